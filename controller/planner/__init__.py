@@ -1,0 +1,50 @@
+"""The pure, allocation-free RHPC-Newton planner (Cunha 2020, chapters 2-4).
+
+No I/O, no clock, no asyncio/can/zenoh: time and measurements are arguments. The numerics live
+in one C kernel (``kernel.c``) shared with the native FMU.
+"""
+
+from .errors import KernelBuildError, PathError, PlannerError, PlannerParameterError
+from .lifted import LiftedSystem, system_from_poles, thesis_system
+from .paths import (
+    FourierPath,
+    LinePath,
+    Path,
+    SinusoidPath,
+    SinusoidTerm,
+    SplinePath,
+    TabulatedPath,
+)
+from .planner import (
+    DynamicTables,
+    Planner,
+    PlannerParams,
+    Prediction,
+    Setpoint,
+    StepFlags,
+    StepStatus,
+)
+
+__all__ = [
+    "DynamicTables",
+    "FourierPath",
+    "KernelBuildError",
+    "LiftedSystem",
+    "LinePath",
+    "Path",
+    "PathError",
+    "Planner",
+    "PlannerError",
+    "PlannerParameterError",
+    "PlannerParams",
+    "Prediction",
+    "Setpoint",
+    "SinusoidPath",
+    "SinusoidTerm",
+    "SplinePath",
+    "StepFlags",
+    "StepStatus",
+    "TabulatedPath",
+    "system_from_poles",
+    "thesis_system",
+]

@@ -1,0 +1,481 @@
+/*
+ * ebplan planner kernel: see kernel.h for the conventions. Plain C99, no allocation, no I/O.
+ *
+ * Thesis references: lifted system eq. 2.27; energy of the linearized system eq. 3.19 and its
+ * discretizations eq. 4.2 / 4.7; Newton update eq. 3.3 / 3.25; fixed-gain update eq. 3.29 / 4.5;
+ * Armijo rule eq. 3.27-3.28; receding horizon Algorithm 1 / 2 with Remark 7.
+ */
+#include "kernel.h"
+
+#include <math.h>
+#include <stddef.h>
+
+int32_t ebp_sizeof_params(void) { return (int32_t)sizeof(ebp_params); }
+int32_t ebp_sizeof_state(void) { return (int32_t)sizeof(ebp_state); }
+int32_t ebp_sizeof_output(void) { return (int32_t)sizeof(ebp_output); }
+int32_t ebp_version(void) { return EBP_KERNEL_VERSION; }
+
+static int finite3(const double z[3]) {
+    return isfinite(z[0]) && isfinite(z[1]) && isfinite(z[2]);
+}
+
+static double sgn(double x) { return (x > 0.0) - (x < 0.0); }
+
+/* ------------------------------------------------------------------------------------------ */
+/* Cubic Hermite interpolation on the uniform s grid.                                          */
+
+typedef struct {
+    int32_t g;          /* left node */
+    double h;           /* node spacing */
+    double b00, b10, b01, b11; /* value basis (b10, b11 already scaled by h) */
+    double d00, d10, d01, d11; /* d/ds basis (d00, d01 already divided by h) */
+} hermite_basis;
+
+static void basis_at(const ebp_params *p, double s, hermite_basis *b, int with_slope) {
+    const int32_t last = p->grid_n - 1;
+    const double h = 1.0 / (double)last, inv_h = (double)last;
+    double u;
+    int32_t g;
+    if (!(s > 0.0)) s = 0.0; /* also maps NaN to 0: callers validate before */
+    if (s > 1.0) s = 1.0;
+    u = s * (double)last;
+    g = (int32_t)u;
+    if (g > last - 1) g = last - 1;
+    {
+        const double t = u - (double)g, t2 = t * t, t3 = t2 * t;
+        b->g = g;
+        b->h = h;
+        b->b00 = 2.0 * t3 - 3.0 * t2 + 1.0;
+        b->b10 = (t3 - 2.0 * t2 + t) * h;
+        b->b01 = -2.0 * t3 + 3.0 * t2;
+        b->b11 = (t3 - t2) * h;
+        if (!with_slope) return;
+        b->d00 = (6.0 * t2 - 6.0 * t) * inv_h;
+        b->d10 = 3.0 * t2 - 4.0 * t + 1.0;
+        b->d01 = (-6.0 * t2 + 6.0 * t) * inv_h;
+        b->d11 = 3.0 * t2 - 2.0 * t;
+    }
+}
+
+/* Value and s-derivative of column k (with derivative column k+1) of a [G][ncol][n] table. */
+static void hermite(const double *table, int32_t ncol, int32_t n, const hermite_basis *b,
+                    int32_t k, int32_t i, double *val, double *dval) {
+    const double *r0 = table + ((size_t)b->g * ncol) * n;
+    const double *r1 = r0 + (size_t)ncol * n;
+    const double y0 = r0[k * n + i], y1 = r1[k * n + i];
+    const double dy0 = r0[(k + 1) * n + i], dy1 = r1[(k + 1) * n + i];
+    *val = b->b00 * y0 + b->b10 * dy0 + b->b01 * y1 + b->b11 * dy1;
+    if (dval) *dval = b->d00 * y0 + b->d10 * dy0 + b->d01 * y1 + b->d11 * dy1;
+}
+
+void ebp_path_eval(const ebp_params *p, double s, double *f, double *fp, double *fpp) {
+    hermite_basis b;
+    int32_t i;
+    basis_at(p, s, &b, 0);
+    for (i = 0; i < p->dim; ++i) {
+        hermite(p->path, 4, p->dim, &b, 0, i, &f[i], NULL);
+        hermite(p->path, 4, p->dim, &b, 1, i, &fp[i], NULL);
+        hermite(p->path, 4, p->dim, &b, 2, i, &fpp[i], NULL);
+    }
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* One horizon sample: the summand g_j of J and its partial derivative in v (horizon fixed).  */
+
+static double sample_term(const ebp_params *p, const double z[3], const double *gam, double *dg) {
+    const double s = z[0], sd = z[1], sdd = z[2];
+    const int32_t n = p->dim;
+    const int want = dg != NULL;
+    const double sv = want ? gam[0] : 0.0, sdv = want ? gam[1] : 0.0, sddv = want ? gam[2] : 0.0;
+    hermite_basis b;
+    double E = 0.0, dE = 0.0;
+    int32_t i;
+    basis_at(p, s, &b, want || p->energy_model == EBP_ENERGY_DYNAMIC);
+    if (p->energy_model == EBP_ENERGY_LINEARIZED) {
+        for (i = 0; i < n; ++i) {
+            double fp, fp_s = 0.0, fpp, fpp_s = 0.0, a;
+            hermite(p->path, 4, n, &b, 1, i, &fp, want ? &fp_s : NULL);
+            hermite(p->path, 4, n, &b, 2, i, &fpp, want ? &fpp_s : NULL);
+            a = fpp * sd * sd + fp * sdd; /* qdd_d of the unit-mass model */
+            E += fabs(fp) * fabs(a);
+            if (want) {
+                const double dfp = fp_s * sv, dfpp = fpp_s * sv;
+                const double da = dfpp * sd * sd + 2.0 * fpp * sd * sdv + dfp * sdd + fp * sddv;
+                dE += sgn(fp) * dfp * fabs(a) + fabs(fp) * sgn(a) * da;
+            }
+        }
+        if (p->energy_sum == EBP_SUM_INTEGRAL) {
+            if (want) *dg = (sdv * E + sd * dE) * p->dt;
+            return sd * E * p->dt;
+        }
+        if (want) *dg = dE;
+        return E;
+    }
+    /* Full dynamics: tau = m sdd + c sd^2 + g along the path; power P = f' sd tau [W]. */
+    for (i = 0; i < n; ++i) {
+        double fp, fp_s, m, m_s, c, c_s, g, g_s, tau, P, cost;
+        hermite(p->path, 4, n, &b, 1, i, &fp, &fp_s);
+        hermite(p->dyn, 6, n, &b, 0, i, &m, &m_s);
+        hermite(p->dyn, 6, n, &b, 2, i, &c, &c_s);
+        hermite(p->dyn, 6, n, &b, 4, i, &g, &g_s);
+        tau = m * sdd + c * sd * sd + g;
+        P = fp * sd * tau;
+        if (p->regeneration) cost = P > 0.0 ? P : p->regen_efficiency * P;
+        else cost = fabs(P);
+        if (p->copper) cost += p->copper[i] * tau * tau;
+        E += cost;
+        if (want) {
+            const double dtau = m_s * sv * sdd + m * sddv + c_s * sv * sd * sd
+                                + 2.0 * c * sd * sdv + g_s * sv;
+            const double dP = fp_s * sv * sd * tau + fp * sdv * tau + fp * sd * dtau;
+            double dcost;
+            if (p->regeneration) dcost = P > 0.0 ? dP : p->regen_efficiency * dP;
+            else dcost = sgn(P) * dP;
+            if (p->copper) dcost += 2.0 * p->copper[i] * tau * dtau;
+            dE += dcost;
+        }
+    }
+    if (want) *dg = dE * p->dt;
+    return E * p->dt;
+}
+
+double ebp_tick_energy(const ebp_params *p, const double z[3]) {
+    return sample_term(p, z, NULL, NULL);
+}
+
+/* z_j = Phi_j z + Gamma_j v */
+static void state_at(const ebp_params *p, int32_t j, const double z[3], double v, double zj[3]) {
+    const double *P = p->phi + (size_t)j * 9;
+    const double *G = p->gamma + (size_t)j * 3;
+    zj[0] = P[0] * z[0] + P[1] * z[1] + P[2] * z[2] + G[0] * v;
+    zj[1] = P[3] * z[0] + P[4] * z[1] + P[5] * z[2] + G[1] * v;
+    zj[2] = P[6] * z[0] + P[7] * z[1] + P[8] * z[2] + G[2] * v;
+}
+
+static double s_at(const ebp_params *p, int32_t j, const double z[3], double v) {
+    const double *P = p->phi + (size_t)j * 9;
+    return P[0] * z[0] + P[1] * z[1] + P[2] * z[2] + p->gamma[(size_t)j * 3] * v;
+}
+
+/* Accumulates the summand at sample j with quadrature weight w. */
+static void add_node(const ebp_params *p, int32_t j, const double z[3], double v, double w,
+                     int want, double *J, double *dJ, double *g_out) {
+    double zj[3], dg = 0.0, g;
+    state_at(p, j, z, v, zj);
+    g = sample_term(p, zj, p->gamma + (size_t)j * 3, want ? &dg : NULL);
+    *J += w * g;
+    if (want) *dJ += w * dg;
+    if (g_out) *g_out = g;
+}
+
+/* Derivative of the horizon end: m moves when v moves (the total derivative adds -g_end ds/dv /
+ * (ds/dj) at the crossing of s = 1, found by linear interpolation between samples m-1 and m). */
+static double end_term(const ebp_params *p, int32_t m, const double z[3], double v, double g_end) {
+    const double sa = s_at(p, m - 1, z, v), sb = s_at(p, m, z, v);
+    const double ds = sb - sa;
+    double frac, sv;
+    if (!(ds > 0.0)) return 0.0;
+    frac = (1.0 - sa) / ds;
+    sv = p->gamma[(size_t)(m - 1) * 3] + frac * (p->gamma[(size_t)m * 3] - p->gamma[(size_t)(m - 1) * 3]);
+    return -g_end * sv / ds;
+}
+
+/* Strided quadrature of sum_{j=0}^{L} g_j (derivative = 0) or of its v-derivative
+ * (derivative = 1) on nodes 0 = c_0 < c_1 < ... < c_K = L spaced q = L / nodes apart.
+ * sum_{j=0}^{L} g_j = int_0^L g dj + (g_0 + g_L)/2 + O(g') (Euler-Maclaurin): trapezoid weights
+ * plus the half end values; with q = 1 this is exactly the per-sample sum. Interior nodes
+ * advance by the q-sample transition (z_{c+q} = Phi_q z_c + Gamma_q v and
+ * Gamma_{c+q} = Phi_q Gamma_c + Gamma_q) instead of reading scattered table rows.
+ * Writes the summand at L into *g_end. */
+static double strided_sum(const ebp_params *p, const double z[3], double v, int32_t L,
+                          int32_t nodes, int derivative, double *g_end) {
+    double acc = 0.0, zc[3], gc[3], val, dval;
+    const double *Pq, *Gq;
+    int32_t q, c, prev = 0, r3;
+    if (L == 0) {
+        double zz[3] = {z[0], z[1], z[2]}, g0[3] = {0.0, 0.0, 0.0};
+        val = sample_term(p, zz, g0, derivative ? &dval : NULL);
+        *g_end = val;
+        return derivative ? dval : val;
+    }
+    q = L / nodes;
+    if (q < 1) q = 1;
+    Pq = p->phi + (size_t)q * 9;
+    Gq = p->gamma + (size_t)q * 3;
+    zc[0] = z[0]; zc[1] = z[1]; zc[2] = z[2];
+    gc[0] = gc[1] = gc[2] = 0.0;
+    c = q < L ? q : L;
+    val = sample_term(p, zc, gc, derivative ? &dval : NULL);
+    acc += (0.5 * (double)c + 0.5) * (derivative ? dval : val);
+    while (c < L) {
+        const int32_t next = c + q < L ? c + q : L;
+        double zn[3], gn[3];
+        for (r3 = 0; r3 < 3; ++r3) {
+            zn[r3] = Pq[3 * r3] * zc[0] + Pq[3 * r3 + 1] * zc[1] + Pq[3 * r3 + 2] * zc[2] + Gq[r3] * v;
+            gn[r3] = Pq[3 * r3] * gc[0] + Pq[3 * r3 + 1] * gc[1] + Pq[3 * r3 + 2] * gc[2] + Gq[r3];
+        }
+        for (r3 = 0; r3 < 3; ++r3) { zc[r3] = zn[r3]; gc[r3] = gn[r3]; }
+        val = sample_term(p, zc, gc, derivative ? &dval : NULL);
+        acc += 0.5 * (double)(next - prev) * (derivative ? dval : val);
+        prev = c;
+        c = next;
+    }
+    state_at(p, L, z, v, zc);
+    val = sample_term(p, zc, p->gamma + (size_t)L * 3, derivative ? &dval : NULL);
+    acc += (0.5 * (double)(L - prev) + 0.5) * (derivative ? dval : val);
+    *g_end = val;
+    return acc;
+}
+
+void ebp_predict(const ebp_params *p, const double z[3], double v, int32_t m_hint,
+                 ebp_prediction *out) {
+    const int32_t M = p->horizon_max;
+    const int want = p->update_rule == EBP_UPDATE_NEWTON;
+    double J = 0.0, dJ = 0.0, g_last = 0.0;
+    int32_t m = -1, j, flags = 0;
+
+    out->evaluations = 1;
+    if (p->stride_nodes <= 0) {
+        /* Exact: every sample until s reaches 1 (Algorithm 1, line 2-3). */
+        for (j = 0; j <= M; ++j) {
+            if (s_at(p, j, z, v) >= 1.0) { m = j; break; }
+            add_node(p, j, z, v, 1.0, want, &J, &dJ, &g_last);
+        }
+    } else {
+        /* Strided: locate m on a coarse grid, refine it by bisection, then integrate the summand
+         * on about stride_nodes nodes. sum_{j=0}^{L} g_j = int_0^L g dj + (g_0 + g_L)/2 + O(g'')
+         * (Euler-Maclaurin), so the trapezoid rule plus half end values tracks the exact sum. */
+        int32_t r = (m_hint > 0 ? m_hint : M) / p->stride_nodes, lo = 0, hi = -1, L, c;
+        if (r < 1) r = 1;
+        if (s_at(p, 0, z, v) >= 1.0) {
+            hi = 0;
+        } else {
+            for (c = r;; c += r) {
+                if (c > M) c = M;
+                if (s_at(p, c, z, v) >= 1.0) { hi = c; break; }
+                lo = c;
+                if (c == M) break;
+            }
+        }
+        if (hi > 0) {
+            while (hi - lo > 1) {
+                const int32_t mid = lo + (hi - lo) / 2;
+                if (s_at(p, mid, z, v) >= 1.0) hi = mid; else lo = mid;
+            }
+        }
+        m = hi;
+        L = (m >= 0 ? m : M + 1) - 1; /* last summed sample */
+        if (L >= 0) {
+            /* the energy on ~stride_nodes nodes; dJ/dv (which only scales Newton's step) on a
+             * quarter as many, where each node costs about three times as much */
+            int32_t nd = p->stride_nodes / 4;
+            if (nd < 16) nd = 16;
+            J = strided_sum(p, z, v, L, p->stride_nodes, 0, &g_last);
+            if (want) {
+                double gdummy;
+                dJ = strided_sum(p, z, v, L, nd, 1, &gdummy);
+            }
+        }
+    }
+    if (m < 0) {
+        m = M + 1;
+        flags |= EBP_FLAG_HORIZON_TRUNCATED;
+    } else if (want && p->derivative == EBP_DERIV_TOTAL && m >= 1) {
+        dJ += end_term(p, m, z, v, g_last);
+    }
+    out->J = J;
+    out->dJ = dJ;
+    out->m = m;
+    out->flags = flags;
+    out->e = 0.0;
+    out->mu = 0.0;
+}
+
+static double clamp_v(const ebp_params *p, double v, int32_t *flags) {
+    if (v <= p->v_min) { *flags |= EBP_FLAG_V_AT_MIN; return p->v_min; }
+    if (v >= p->v_max) { *flags |= EBP_FLAG_V_AT_MAX; return p->v_max; }
+    return v;
+}
+
+int32_t ebp_update(const ebp_params *p, const double z[3], double *v, double budget,
+                   int32_t m_hint, ebp_prediction *out) {
+    double e, step, mu = p->mu, v0 = *v, vc = v0;
+    int32_t flags, b, evaluations = 1;
+    if (!(isfinite(budget) && budget >= 0.0)) return EBP_ERR_INVALID_BUDGET;
+    if (!(finite3(z) && isfinite(v0))) return EBP_ERR_INVALID_STATE;
+    ebp_predict(p, z, v0, m_hint, out);
+    e = out->J - budget;
+    out->e = e;
+    flags = out->flags;
+    if (!isfinite(e)) { out->flags = flags; return EBP_ERR_NUMERIC; }
+    if (p->update_rule == EBP_UPDATE_NEWTON) {
+        if (!(out->dJ > 0.0 && isfinite(out->dJ))) {
+            out->flags = flags | EBP_FLAG_BAD_DERIVATIVE;
+            out->mu = 0.0;
+            return 0;
+        }
+        step = e / out->dJ;
+    } else {
+        step = e;
+    }
+    if (!p->armijo) {
+        vc = clamp_v(p, v0 - mu * step, &flags);
+    } else if (e != 0.0) {
+        /* Backtracking on the predicted error at the same state and budget (eq. 3.27-3.28). */
+        int accepted = 0;
+        ebp_prediction trial;
+        for (b = 0; b <= p->armijo_max_backtracks; ++b) {
+            int32_t cflags = 0;
+            vc = clamp_v(p, v0 - mu * step, &cflags);
+            if (vc == v0) { flags |= cflags; accepted = 1; break; } /* pinned at a bound */
+            ebp_predict(p, z, vc, out->m, &trial);
+            ++evaluations;
+            if (fabs(trial.J - budget) < (1.0 - p->armijo_delta * mu) * fabs(e)) {
+                flags |= cflags;
+                accepted = 1;
+                break;
+            }
+            mu *= p->armijo_sigma;
+        }
+        if (!accepted) { vc = v0; flags |= EBP_FLAG_ARMIJO_REJECTED; mu = 0.0; }
+    }
+    *v = vc;
+    out->mu = mu;
+    out->flags = flags;
+    out->evaluations = evaluations;
+    return 0;
+}
+
+int32_t ebp_check_params(const ebp_params *p) {
+    int32_t k;
+    if (!p || p->dim < 1 || p->dim > EBP_MAX_DIM || p->grid_n < 2 || p->horizon_max < 1)
+        return EBP_ERR_INVALID_PARAMS;
+    if (!p->path || !p->phi || !p->gamma) return EBP_ERR_INVALID_PARAMS;
+    if (p->predict_every < 1 || p->stride_nodes < 0 || p->armijo_max_backtracks < 0)
+        return EBP_ERR_INVALID_PARAMS;
+    if (!(p->dt > 0.0) || !(p->mu > 0.0) || !isfinite(p->mu)) return EBP_ERR_INVALID_PARAMS;
+    if (!(p->v_min < p->v_max) || !isfinite(p->v_min) || !isfinite(p->v_max))
+        return EBP_ERR_INVALID_PARAMS;
+    if (p->armijo && !(p->armijo_sigma > 0.0 && p->armijo_sigma < 1.0 && p->armijo_delta >= 0.0))
+        return EBP_ERR_INVALID_PARAMS;
+    if (p->energy_model == EBP_ENERGY_DYNAMIC) {
+        if (!p->dyn || p->energy_sum != EBP_SUM_INTEGRAL) return EBP_ERR_INVALID_PARAMS;
+        if (!(p->regen_efficiency >= 0.0 && p->regen_efficiency <= 1.0)) return EBP_ERR_INVALID_PARAMS;
+    } else if (p->energy_model != EBP_ENERGY_LINEARIZED) {
+        return EBP_ERR_INVALID_PARAMS;
+    }
+    for (k = 0; k < 9; ++k) if (!isfinite(p->ad[k])) return EBP_ERR_INVALID_PARAMS;
+    for (k = 0; k < 3; ++k) if (!isfinite(p->bd[k])) return EBP_ERR_INVALID_PARAMS;
+    return 0;
+}
+
+int32_t ebp_reset(const ebp_params *p, ebp_state *st, const double z[3], double v) {
+    int32_t i;
+    if (!(finite3(z) && isfinite(v))) return EBP_ERR_INVALID_STATE;
+    st->z[0] = z[0];
+    st->z[1] = z[1];
+    st->z[2] = z[2];
+    st->v = v;
+    st->tick = 0;
+    st->finished = z[0] >= 1.0;
+    st->m_prev = 0;
+    st->have_safe = 0;
+    for (i = 0; i < EBP_MAX_DIM; ++i) st->q_safe[i] = 0.0;
+    (void)p;
+    return 0;
+}
+
+/* Error exit: hold the last good position at rest. */
+static int32_t safe_output(const ebp_params *p, const ebp_state *st, ebp_output *out,
+                           int32_t status) {
+    int32_t i;
+    if (!st->have_safe) {
+        /* no good setpoint yet: the start (or end) of the path, which the robot is at */
+        double fp[EBP_MAX_DIM], fpp[EBP_MAX_DIM];
+        const double s = (isfinite(st->z[0]) && st->z[0] >= 1.0) ? 1.0 : 0.0;
+        ebp_path_eval(p, s, out->q, fp, fpp);
+    } else {
+        for (i = 0; i < p->dim; ++i) out->q[i] = st->q_safe[i];
+    }
+    for (i = 0; i < p->dim; ++i) { out->qd[i] = 0.0; out->qdd[i] = 0.0; }
+    out->s = isfinite(st->z[0]) ? st->z[0] : 0.0;
+    out->sd = 0.0;
+    out->sdd = 0.0;
+    out->v = isfinite(st->v) ? st->v : 0.0;
+    out->energy_tick = 0.0;
+    out->status = status;
+    return status;
+}
+
+int32_t ebp_step(const ebp_params *p, ebp_state *st, double budget, ebp_output *out) {
+    const int32_t n = p->dim;
+    double fp[EBP_MAX_DIM], fpp[EBP_MAX_DIM], znew[3];
+    int32_t i, status = EBP_OK, rc;
+    const double *A = p->ad;
+
+    out->flags = 0;
+    if (!(isfinite(budget) && budget >= 0.0)) return safe_output(p, st, out, EBP_ERR_INVALID_BUDGET);
+    if (!(finite3(st->z) && isfinite(st->v))) return safe_output(p, st, out, EBP_ERR_INVALID_STATE);
+
+    if (st->finished || st->z[0] >= 1.0) {
+        /* End of the path: hold f(1) at rest. */
+        st->finished = 1;
+        ebp_path_eval(p, 1.0, out->q, fp, fpp);
+        for (i = 0; i < n; ++i) { out->qd[i] = 0.0; out->qdd[i] = 0.0; st->q_safe[i] = out->q[i]; }
+        st->have_safe = 1;
+        out->s = 1.0;
+        out->sd = 0.0;
+        out->sdd = 0.0;
+        out->v = st->v;
+        out->energy_tick = 0.0;
+        out->status = EBP_FINISHED;
+        st->tick += 1;
+        return EBP_FINISHED;
+    }
+
+    /* Setpoint from z_k (eq. 2.18 / 2.22, 4.4). */
+    {
+        const double s = st->z[0] < 0.0 ? 0.0 : st->z[0], sd = st->z[1], sdd = st->z[2];
+        ebp_path_eval(p, s, out->q, fp, fpp);
+        for (i = 0; i < n; ++i) {
+            out->qd[i] = fp[i] * sd;
+            out->qdd[i] = fpp[i] * sd * sd + fp[i] * sdd;
+        }
+        out->s = st->z[0];
+        out->sd = sd;
+        out->sdd = sdd;
+    }
+    out->energy_tick = ebp_tick_energy(p, st->z);
+
+    /* A prediction every predict_every ticks updates v (Algorithm 1 line 2-7, Remark 7). */
+    if (st->tick % p->predict_every == 0) {
+        double v = st->v;
+        rc = ebp_update(p, st->z, &v, budget, st->m_prev, &out->pred);
+        if (rc < 0) return safe_output(p, st, out, rc);
+        st->v = v;
+        st->m_prev = out->pred.m;
+        out->flags = out->pred.flags;
+        status = EBP_PREDICTED;
+    }
+    out->v = st->v;
+
+    /* Never emit NaN or inf. */
+    for (i = 0; i < n; ++i)
+        if (!(isfinite(out->q[i]) && isfinite(out->qd[i]) && isfinite(out->qdd[i])))
+            return safe_output(p, st, out, EBP_ERR_NUMERIC);
+    if (!isfinite(out->energy_tick)) return safe_output(p, st, out, EBP_ERR_NUMERIC);
+
+    /* z_{k+1} = A_d z_k + B_d v, with the updated v held over the coming period. */
+    znew[0] = A[0] * st->z[0] + A[1] * st->z[1] + A[2] * st->z[2] + p->bd[0] * st->v;
+    znew[1] = A[3] * st->z[0] + A[4] * st->z[1] + A[5] * st->z[2] + p->bd[1] * st->v;
+    znew[2] = A[6] * st->z[0] + A[7] * st->z[1] + A[8] * st->z[2] + p->bd[2] * st->v;
+    if (!finite3(znew)) return safe_output(p, st, out, EBP_ERR_NUMERIC);
+    st->z[0] = znew[0];
+    st->z[1] = znew[1];
+    st->z[2] = znew[2];
+    for (i = 0; i < n; ++i) st->q_safe[i] = out->q[i];
+    st->have_safe = 1;
+    st->tick += 1;
+    out->status = status;
+    return status;
+}

@@ -1,0 +1,347 @@
+"""The RHPC-Newton planner (thesis Algorithm 1 / 2, Remark 7): setpoints every control tick, a
+prediction and an update of ``v`` every ``predict_every`` ticks, the remaining budget given by
+the caller.
+
+``Planner.__init__`` validates everything and allocates every buffer; ``Planner.step()`` calls
+the C kernel on those buffers, allocates nothing, never raises and never emits NaN or inf: bad
+input returns a negative :class:`StepStatus` with a safe setpoint (last good position, at rest).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import IntEnum, IntFlag
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from . import _kernel
+from .errors import PlannerParameterError
+from .lifted import LiftedSystem
+from .paths import Path, TabulatedPath
+
+F64 = npt.NDArray[np.float64]
+
+UpdateRule = Literal["fixed-gain", "newton"]
+EnergySum = Literal["per-sample", "integral"]
+Derivative = Literal["total", "fixed-horizon"]
+
+
+class StepStatus(IntEnum):
+    """Return codes of ``step()``: ≥ 0 a valid setpoint, < 0 an error with a safe setpoint."""
+
+    OK = 0
+    PREDICTED = 1
+    FINISHED = 2
+    ERR_INVALID_BUDGET = -1
+    ERR_INVALID_STATE = -2
+    ERR_NUMERIC = -3
+    ERR_INVALID_PARAMS = -4
+
+
+class StepFlags(IntFlag):
+    """Conditions reported beside the status (``Setpoint.flags``)."""
+
+    NONE = 0
+    HORIZON_TRUNCATED = 0x01
+    ARMIJO_REJECTED = 0x02
+    V_AT_MIN = 0x04
+    V_AT_MAX = 0x08
+    BAD_DERIVATIVE = 0x10
+
+
+_SUMS = {"per-sample": 0, "integral": 1}
+_RULES = {"fixed-gain": 0, "newton": 1}
+_DERIVS = {"total": 0, "fixed-horizon": 1}
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Plain settings of the planner (the pydantic config maps onto this).
+
+    Attributes:
+        mu: step gain; fixed-gain: [v per energy unit] (thesis 1e-8 … 1), newton: dimensionless
+            (1 = a full Newton step, scale-free).
+        update: "newton" (eq. 3.3 / 3.25) or "fixed-gain" (eq. 4.5 / 3.29).
+        derivative: newton's ∂J/∂v: "total" (the horizon end moves with v) or "fixed-horizon"
+            (m held: the mapping of thesis §3.3, which is J/v from rest on a line path).
+        energy_sum: "per-sample" (eq. 4.2 as printed) or "integral" (Σ ṡ E Δt, eq. 3.21).
+        armijo: backtracking on the predicted error (eq. 3.27-3.28) with ``armijo_delta``,
+            ``armijo_sigma`` and at most ``armijo_max_backtracks`` halvings.
+        v_min, v_max: bounds on v; v_min defaults to 1.001/K_dc (s still tends past 1).
+        predict_every: a prediction every N control ticks (thesis: 1 at 100 Hz, 10 at 50/5 Hz).
+        stride_nodes: 0 = exact prediction over every sample; P > 0 = about P quadrature nodes
+            over the horizon (the strided mode; see ``ebplan bench`` for its accuracy).
+    """
+
+    mu: float
+    update: UpdateRule = "newton"
+    derivative: Derivative = "total"
+    energy_sum: EnergySum = "per-sample"
+    armijo: bool = True
+    armijo_delta: float = 1e-4
+    armijo_sigma: float = 0.5
+    armijo_max_backtracks: int = 12
+    v_min: float | None = None
+    v_max: float = 1e9
+    predict_every: int = 1
+    stride_nodes: int = 0
+
+
+@dataclass(frozen=True)
+class DynamicTables:
+    """Full-dynamics energy tables along the path (``τ = m s̈ + c ṡ² + g``), shape (6, G, n).
+
+    Rows: m, m', c, c', g, g' (primes are d/ds) on the same grid as the path table.
+    ``copper``: per-joint R/(k_t G)² [W/(N·m)²] or None; ``regeneration``: recover
+    ``regen_efficiency`` of negative power instead of paying |P|.
+    """
+
+    table: F64
+    copper: F64 | None = None
+    regeneration: bool = False
+    regen_efficiency: float = 0.0
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """One horizon evaluation (an allocated copy, for analysis and tests)."""
+
+    J: float
+    dJ: float
+    e: float
+    mu: float
+    m: int
+    flags: StepFlags
+    evaluations: int
+
+
+@dataclass
+class Setpoint:
+    """The planner's output buffers (views on the kernel's output, rewritten by every step).
+
+    ``q, qd, qdd`` have shape (dim,): f(s), f'(s)ṡ, f''(s)ṡ² + f'(s)s̈ (joint or task space).
+    """
+
+    raw: _kernel.Output
+    dim: int
+    q: F64 = field(init=False)
+    qd: F64 = field(init=False)
+    qdd: F64 = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.q = np.ctypeslib.as_array(self.raw.q)[: self.dim]
+        self.qd = np.ctypeslib.as_array(self.raw.qd)[: self.dim]
+        self.qdd = np.ctypeslib.as_array(self.raw.qdd)[: self.dim]
+
+    @property
+    def s(self) -> float:
+        return float(self.raw.s)
+
+    @property
+    def sd(self) -> float:
+        return float(self.raw.sd)
+
+    @property
+    def sdd(self) -> float:
+        return float(self.raw.sdd)
+
+    @property
+    def v(self) -> float:
+        return float(self.raw.v)
+
+    @property
+    def energy_tick(self) -> float:
+        """Energy this tick counts for in the planner's own model (the "model" budget meter)."""
+        return float(self.raw.energy_tick)
+
+    @property
+    def status(self) -> StepStatus:
+        return StepStatus(self.raw.status)
+
+    @property
+    def flags(self) -> StepFlags:
+        return StepFlags(self.raw.flags)
+
+    def prediction(self) -> Prediction:
+        return _prediction(self.raw.pred)
+
+
+def _prediction(p: _kernel.Prediction) -> Prediction:
+    return Prediction(J=p.J, dJ=p.dJ, e=p.e, mu=p.mu, m=p.m, flags=StepFlags(p.flags),
+                      evaluations=p.evaluations)
+
+
+def _require(cond: bool, parameter: str, message: str) -> None:
+    if not cond:
+        raise PlannerParameterError(parameter, message)
+
+
+class Planner:
+    """The receding-horizon planner on a tabulated path.
+
+    Args:
+        path: any :class:`Path`; it is tabulated once (``grid_n`` nodes, default adaptive).
+        lifted: the discretized lifted system; its ``dt_s`` is the control period.
+        params: update rule, gains, bounds, rates.
+        v0: initial decision variable.
+        dynamic: full-dynamics tables (energy_model "dynamic"); None = linearized model.
+    """
+
+    def __init__(self, path: Path, lifted: LiftedSystem, params: PlannerParams, v0: float,
+                 dynamic: DynamicTables | None = None, grid_n: int | None = None) -> None:
+        lib = _kernel.library()
+        self._lib = lib
+        self.params = params
+        self.lifted = lifted
+        self.path: TabulatedPath = path.tabulate(grid_n)
+        dim = self.path.dim
+        _require(1 <= dim <= _kernel.MAX_DIM, "path", f"dimension {dim} not in [1, {_kernel.MAX_DIM}]")
+        p = params
+        _require(math.isfinite(p.mu) and p.mu > 0, "planner.mu", f"must be positive, got {p.mu}")
+        _require(p.update in _RULES, "planner.update", f"one of {list(_RULES)}, got {p.update!r}")
+        _require(p.energy_sum in _SUMS, "planner.energy_sum", f"one of {list(_SUMS)}, got {p.energy_sum!r}")
+        _require(p.derivative in _DERIVS, "planner.derivative",
+                 f"one of {list(_DERIVS)}, got {p.derivative!r}")
+        _require(0.0 < p.armijo_sigma < 1.0, "planner.armijo_sigma", f"in (0, 1), got {p.armijo_sigma}")
+        _require(p.armijo_delta >= 0.0 and math.isfinite(p.armijo_delta), "planner.armijo_delta",
+                 f"must be >= 0, got {p.armijo_delta}")
+        _require(isinstance(p.armijo_max_backtracks, int) and 0 <= p.armijo_max_backtracks <= 60,
+                 "planner.armijo_max_backtracks", f"in [0, 60], got {p.armijo_max_backtracks}")
+        _require(isinstance(p.predict_every, int) and p.predict_every >= 1, "planner.predict_every",
+                 f"must be an integer >= 1, got {p.predict_every}")
+        _require(isinstance(p.stride_nodes, int) and p.stride_nodes >= 0, "planner.stride_nodes",
+                 f"must be an integer >= 0, got {p.stride_nodes}")
+        v_min = 1.001 * lifted.v_reach if p.v_min is None else p.v_min
+        _require(math.isfinite(v_min) and v_min * lifted.dc_gain > 1.0, "planner.v_min",
+                 f"must exceed 1/K_dc = {lifted.v_reach:.6g} so that s reaches 1, got {v_min}")
+        _require(math.isfinite(p.v_max) and p.v_max > v_min, "planner.v_max",
+                 f"must be finite and above v_min = {v_min:.6g}, got {p.v_max}")
+        self.v_min, self.v_max = float(v_min), float(p.v_max)
+
+        # Owned, C-contiguous tables the kernel reads through raw pointers.
+        self._path_tab = self.path.kernel_layout()
+        self._phi = np.ascontiguousarray(lifted.phi.reshape(-1, 9))
+        self._gamma = np.ascontiguousarray(lifted.gamma)
+        self._dyn: F64 | None = None
+        self._copper: F64 | None = None
+
+        raw = _kernel.Params()
+        raw.dim = dim
+        raw.grid_n = self.path.grid_n
+        raw.horizon_max = lifted.horizon_max
+        raw.stride_nodes = p.stride_nodes
+        raw.energy_sum = _SUMS[p.energy_sum]
+        raw.update_rule = _RULES[p.update]
+        raw.derivative = _DERIVS[p.derivative]
+        raw.armijo = int(p.armijo)
+        raw.armijo_max_backtracks = p.armijo_max_backtracks
+        raw.predict_every = p.predict_every
+        raw.energy_model = 0
+        raw.dt = lifted.dt_s
+        raw.mu = p.mu
+        raw.armijo_delta = p.armijo_delta
+        raw.armijo_sigma = p.armijo_sigma
+        raw.v_min = self.v_min
+        raw.v_max = self.v_max
+        raw.ad[:] = [float(x) for x in lifted.ad.reshape(-1)]
+        raw.bd[:] = [float(x) for x in lifted.bd]
+        raw.path = self._path_tab.ctypes.data
+        raw.phi = self._phi.ctypes.data
+        raw.gamma = self._gamma.ctypes.data
+        if dynamic is not None:
+            tab = np.asarray(dynamic.table, dtype=float)
+            _require(tab.shape == (6, self.path.grid_n, dim), "energy.dynamic",
+                     f"tables need shape (6, {self.path.grid_n}, {dim}), got {tab.shape}")
+            _require(bool(np.all(np.isfinite(tab))), "energy.dynamic", "non-finite torque table entry")
+            _require(p.energy_sum == "integral", "planner.energy_sum",
+                     'the dynamic model predicts joules: use energy_sum = "integral"')
+            _require(0.0 <= dynamic.regen_efficiency <= 1.0, "energy.regen_efficiency",
+                     f"in [0, 1], got {dynamic.regen_efficiency}")
+            self._dyn = np.ascontiguousarray(tab.transpose(1, 0, 2))
+            raw.dyn = self._dyn.ctypes.data
+            raw.energy_model = 1
+            raw.regeneration = int(dynamic.regeneration)
+            raw.regen_efficiency = dynamic.regen_efficiency
+            if dynamic.copper is not None:
+                cu = np.ascontiguousarray(dynamic.copper, dtype=float)
+                _require(cu.shape == (dim,) and bool(np.all(cu >= 0)), "energy.copper",
+                         f"need {dim} non-negative coefficients")
+                self._copper = cu
+                raw.copper = cu.ctypes.data
+        rc = lib.ebp_check_params(ctypes.byref(raw))
+        _require(rc == 0, "planner", "the kernel rejected the parameter block")
+        self._raw = raw
+        self._state = _kernel.State()
+        self._output = _kernel.Output()
+        self.out = Setpoint(self._output, dim)
+        # Raw addresses, so that step() converts nothing but the budget.
+        self._pp = ctypes.addressof(self._raw)
+        self._sp = ctypes.addressof(self._state)
+        self._op = ctypes.addressof(self._output)
+        self._step_fn = lib.ebp_step
+        self._z0 = (ctypes.c_double * 3)()
+        self.reset(v0)
+
+    # ---- control ------------------------------------------------------------------------
+    def reset(self, v0: float, z0: Sequence[float] = (0.0, 0.0, 0.0)) -> StepStatus:
+        """Restarts the run at ``z0`` with ``v0`` (v clamped to its bounds)."""
+        _require(math.isfinite(v0), "planner.v0", f"must be finite, got {v0}")
+        v = min(max(float(v0), self.v_min), self.v_max)
+        self._z0[:] = [float(x) for x in z0]
+        rc = self._lib.ebp_reset(self._pp, self._sp, self._z0, v)
+        return StepStatus(rc)
+
+    def step(self, budget: float) -> int:
+        """One control tick with the remaining ``budget`` (planner units). Returns a StepStatus code.
+
+        Writes the setpoint into ``self.out``. Allocation-free; never raises for bad numbers.
+        """
+        return self._step_fn(self._pp, self._sp, budget, self._op)  # type: ignore[no-any-return]
+
+    # ---- inspection (allocating; not for the hot loop) ----------------------------------
+    @property
+    def v(self) -> float:
+        return float(self._state.v)
+
+    @property
+    def z(self) -> F64:
+        return np.array(self._state.z[:])
+
+    @property
+    def tick(self) -> int:
+        return int(self._state.tick)
+
+    @property
+    def finished(self) -> bool:
+        return bool(self._state.finished)
+
+    @property
+    def dim(self) -> int:
+        return self.path.dim
+
+    def predict(self, v: float | None = None, z: Sequence[float] | None = None) -> Prediction:
+        """Energy of the remaining path from ``z`` (default: current) with ``v`` held."""
+        zz = (ctypes.c_double * 3)(*(self._state.z[:] if z is None else [float(x) for x in z]))
+        out = _kernel.Prediction()
+        self._lib.ebp_predict(self._pp, zz, self.v if v is None else float(v), 0, ctypes.byref(out))
+        return _prediction(out)
+
+    def update(self, budget: float, v: float, z: Sequence[float] = (0.0, 0.0, 0.0)) -> tuple[float, Prediction]:
+        """One update of ``v`` at a fixed state (offline planning, chapter 3). Returns (v_new, prediction)."""
+        zz = (ctypes.c_double * 3)(*[float(x) for x in z])
+        vv = ctypes.c_double(float(v))
+        out = _kernel.Prediction()
+        rc = self._lib.ebp_update(self._pp, zz, ctypes.byref(vv), float(budget), 0, ctypes.byref(out))
+        if rc < 0:
+            raise PlannerParameterError("budget" if rc == -1 else "state", StepStatus(rc).name)
+        return float(vv.value), _prediction(out)
+
+    def tick_energy(self, z: Sequence[float]) -> float:
+        """Energy one tick at lifted state ``z`` counts for (the planner's model)."""
+        zz = (ctypes.c_double * 3)(*[float(x) for x in z])
+        return float(self._lib.ebp_tick_energy(self._pp, zz))
