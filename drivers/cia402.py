@@ -101,9 +101,7 @@ def state_from_statusword(statusword: int) -> State:
     return State.UNKNOWN
 
 
-def epos_statusword(
-    state: State, *, remote: bool, target_reached: bool, speed_zero: bool
-) -> int:
+def epos_statusword(state: State, *, remote: bool, target_reached: bool, speed_zero: bool) -> int:
     """Statusword an EPOS2 reports in ``state`` (e.g. 0x0740, 0x0721, 0x0723, 0x1737)."""
     sw = EPOS_STATUSWORD.get(state, 0x0000)
     if remote:
@@ -178,11 +176,7 @@ def next_controlword(state: State, target: State) -> Controlword | None:
     if target is State.READY_TO_SWITCH_ON:
         return Controlword.SHUTDOWN
     if state is State.QUICK_STOP_ACTIVE:
-        return (
-            Controlword.ENABLE_OPERATION
-            if target is State.OPERATION_ENABLED
-            else Controlword.DISABLE_VOLTAGE
-        )
+        return Controlword.ENABLE_OPERATION if target is State.OPERATION_ENABLED else Controlword.DISABLE_VOLTAGE
     if state in (State.SWITCH_ON_DISABLED, State.UNKNOWN):
         return Controlword.SHUTDOWN
     if target is State.SWITCHED_ON:

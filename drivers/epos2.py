@@ -133,9 +133,7 @@ class Epos2Config:
         if not (math.isfinite(self.sync_period_s) and self.sync_period_s > 0):
             raise DriveConfigError("sync_period_s must be finite and > 0")
         if self.consumer_heartbeat_ms <= 1000 * self.sync_period_s + 5:
-            raise DriveConfigError(
-                "consumer_heartbeat_ms must exceed the SYNC period (host heartbeat) by > 5 ms"
-            )
+            raise DriveConfigError("consumer_heartbeat_ms must exceed the SYNC period (host heartbeat) by > 5 ms")
         if not 0 < self.producer_heartbeat_ms <= 0xFFFF:
             raise DriveConfigError("producer_heartbeat_ms must be in 1..65535")
         if self.drive_heartbeat_timeout_s * 1000 <= self.producer_heartbeat_ms:
@@ -410,9 +408,7 @@ class Epos2Axes:
         try:
             data = entry.encode(value)
         except struct.error as exc:
-            raise DriveConfigError(
-                f"axis {axis} (node {node.id}): {value} does not fit {entry}"
-            ) from exc
+            raise DriveConfigError(f"axis {axis} (node {node.id}): {value} does not fit {entry}") from exc
         with self._sdo_locks[axis]:
             try:
                 node.sdo.download(entry.index, entry.subindex, data)
@@ -446,8 +442,7 @@ class Epos2Axes:
                 raise BusError(f"axis {axis}: cannot send SDO: {exc}") from exc
         if len(data) != entry.size:
             raise DriveConfigError(
-                f"axis {axis} (node {node.id}): {entry} returned {len(data)} bytes, "
-                f"expected {entry.size}"
+                f"axis {axis} (node {node.id}): {entry} returned {len(data)} bytes, expected {entry.size}"
             )
         return entry.decode(data)
 
@@ -586,9 +581,7 @@ class Epos2Axes:
             await asyncio.sleep(max(0.0, rest))
 
     # ------------------------------------------------------------------ the control tick
-    def tick(
-        self, velocities_rad_s: Sequence[float] | F64, out: Feedback | None = None
-    ) -> Feedback:
+    def tick(self, velocities_rad_s: Sequence[float] | F64, out: Feedback | None = None) -> Feedback:
         """One control period: SYNC, heartbeat, feedback snapshot, fault checks, RxPDOs.
 
         :param velocities_rad_s: target joint velocities [rad/s], one per axis.
@@ -649,9 +642,7 @@ class Epos2Axes:
             raise DriveCommandError("non-finite velocity command; all axes commanded to 0")
         return fb
 
-    def _check(
-        self, fb: Feedback, emcy: tuple[int, int, int] | None, hb_t: float
-    ) -> DriveError | None:
+    def _check(self, fb: Feedback, emcy: tuple[int, int, int] | None, hb_t: float) -> DriveError | None:
         """First new fault, if any: EMCY, statusword fault bit, lost heartbeat, wrong state."""
         cfg = self.config
         if emcy is not None:
@@ -679,14 +670,11 @@ class Epos2Axes:
         if not self._stopping:
             for k in range(self.n_axes):
                 hb = self._rx.heartbeat_state[k]
-                left = hb == od.NMT_STATE_BOOTUP or (
-                    self._rx.operational_seen[k] and hb != od.NMT_STATE_OPERATIONAL
-                )
+                left = hb == od.NMT_STATE_BOOTUP or (self._rx.operational_seen[k] and hb != od.NMT_STATE_OPERATIONAL)
                 if left and not self._faulted[k]:
                     self._faulted[k] = True
                     return DriveLostError(
-                        f"axis {k} (node {cfg.axes[k].node_id}): NMT state 0x{hb:02X} "
-                        "(rebooted or left OPERATIONAL)",
+                        f"axis {k} (node {cfg.axes[k].node_id}): NMT state 0x{hb:02X} (rebooted or left OPERATIONAL)",
                         k,
                     )
                 state = state_from_statusword(int(fb.statusword[k]))

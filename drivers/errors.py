@@ -85,8 +85,7 @@ class BusLoadError(DriveConfigError):
 
     def __init__(self, load: float, limit: float, bits_per_period: int, bitrate: int) -> None:
         super().__init__(
-            f"bus load {load:.1%} exceeds the limit {limit:.0%} "
-            f"({bits_per_period} bit per period at {bitrate} bit/s)"
+            f"bus load {load:.1%} exceeds the limit {limit:.0%} ({bits_per_period} bit per period at {bitrate} bit/s)"
         )
         self.load, self.limit = load, limit
         self.bits_per_period, self.bitrate = bits_per_period, bitrate
@@ -95,9 +94,7 @@ class BusLoadError(DriveConfigError):
 class SdoAbortError(DriveError):
     """The drive aborted an SDO transfer; names the axis, the object and the abort code."""
 
-    def __init__(
-        self, axis: int, node_id: int, index: int, subindex: int, code: int, what: str = ""
-    ) -> None:
+    def __init__(self, axis: int, node_id: int, index: int, subindex: int, code: int, what: str = "") -> None:
         self.axis, self.node_id = axis, node_id
         self.index, self.subindex, self.code = index, subindex, code
         self.meaning = sdo_abort_text(code)

@@ -1,0 +1,68 @@
+"""Plant coupling for the simulated EPOS2 drives, and a default first-order plant.
+
+A plant is any callable ``plant(dt_s, motor_rpm) -> (q_rad, qd_rad_s, current_a)``:
+
+- ``dt_s``: time since the previous call [s];
+- ``motor_rpm``: the drives' velocity demand (0x606B, the PVM ramp output) per axis, at the
+  motor shaft [rpm]; 0 when a power stage is off;
+- returns the joint positions [rad], joint velocities [rad/s] and motor currents [A] per axis,
+  which the drives report as 0x6064 (qc), 0x606C/0x2028 (rpm) and 0x6078/0x2027 (mA).
+
+:class:`FirstOrderVelocityPlant` needs nothing from :mod:`sim` beyond numpy, so the drive tests
+run standalone; a robot plant from :mod:`sim.plants` attaches through the same callable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+PlantCallback = Callable[[float, F64], tuple[F64, F64, F64]]
+_RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+
+class FirstOrderVelocityPlant:
+    """Each motor follows its velocity demand with a first-order lag ``tau_s``.
+
+    Current model (motor side): ``i = k_acc·dω/dt + k_vel·ω`` [A], ω in rad/s, so the currents
+    follow the accelerating and the viscous torques. Joint values are motor values divided by
+    the gear ratio.
+    """
+
+    def __init__(
+        self,
+        gear_ratios: Sequence[float],
+        *,
+        tau_s: float = 0.01,
+        k_acc_a_per_rad_s2: float = 2e-4,
+        k_vel_a_per_rad_s: float = 1e-3,
+    ) -> None:
+        self._gear = np.asarray(gear_ratios, dtype=np.float64)
+        n = len(self._gear)
+        self.tau_s = tau_s
+        self.k_acc = k_acc_a_per_rad_s2
+        self.k_vel = k_vel_a_per_rad_s
+        self._w = np.zeros(n)  # motor velocity [rad/s]
+        self._theta = np.zeros(n)  # motor angle [rad]
+        self._q = np.zeros(n)
+        self._qd = np.zeros(n)
+        self._i = np.zeros(n)
+        self._dw = np.zeros(n)
+
+    def __call__(self, dt_s: float, motor_rpm: F64) -> tuple[F64, F64, F64]:
+        """Advance by ``dt_s`` under the demand ``motor_rpm``; return (q, q̇, i)."""
+        a = 1.0 - math.exp(-dt_s / self.tau_s) if dt_s > 0 else 0.0
+        np.multiply(motor_rpm, _RPM_TO_RAD_S, out=self._dw)
+        np.subtract(self._dw, self._w, out=self._dw)
+        np.multiply(self._dw, a, out=self._dw)  # velocity change this step
+        np.add(self._w, self._dw, out=self._w)
+        self._theta += self._w * dt_s
+        np.divide(self._theta, self._gear, out=self._q)
+        np.divide(self._w, self._gear, out=self._qd)
+        if dt_s > 0:
+            self._i[:] = self.k_acc * self._dw / dt_s + self.k_vel * self._w
+        return self._q, self._qd, self._i
