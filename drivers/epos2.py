@@ -479,17 +479,16 @@ class Epos2Axes:
         self._enabled = False
         deadline = time.monotonic() + self.config.disable_ramp_timeout_s
         while True:
+            t0, states = await self._sync_and_wait()
             with self._rx_lock:
                 vel = list(self._rx.velocity_rpm)
+            cws = [
+                int(Controlword.ENABLE_OPERATION) if s is State.OPERATION_ENABLED else int(Controlword.QUICK_STOP)
+                for s in states
+            ]
+            await self._finish_cycle(t0, cws)
             if all(abs(v) < 1 for v in vel) or time.monotonic() > deadline:
                 break
-            cws = [
-                int(Controlword.ENABLE_OPERATION)
-                if state_from_statusword(sw) is State.OPERATION_ENABLED
-                else int(Controlword.QUICK_STOP)
-                for sw in self._statuswords()
-            ]
-            await self._cycle(cws)
         await self._drive_to(State.READY_TO_SWITCH_ON, "shutdown")
         await self._drive_to(State.SWITCH_ON_DISABLED, "disable voltage")
         for axis in range(self.n_axes):
@@ -501,56 +500,57 @@ class Epos2Axes:
 
         Clears the latched faults; call :meth:`enable` afterwards. Raises
         :class:`DriveTimeoutError` if a drive stays in FAULT (its cause is still present).
+        Axes not in FAULT are held with quick stop meanwhile.
         """
         self._require_started()
         self._enabled = False
         deadline = time.monotonic() + self.config.state_timeout_s
         edge = [False] * self.n_axes
         while True:
-            states = [state_from_statusword(sw) for sw in self._statuswords()]
+            t0, states = await self._sync_and_wait()
             pending = [s in (State.FAULT, State.FAULT_REACTION_ACTIVE) for s in states]
+            cws: list[int] = []
+            for k, p in enumerate(pending):
+                if p and states[k] is State.FAULT:
+                    # 0x0000 first guarantees the rising edge of bit 7.
+                    cws.append(int(Controlword.FAULT_RESET if edge[k] else 0))
+                    edge[k] = not edge[k]
+                else:
+                    cws.append(int(Controlword.QUICK_STOP))
+            await self._finish_cycle(t0, cws)
             if not any(pending):
                 break
             if time.monotonic() > deadline:
                 bad = [k for k, p in enumerate(pending) if p]
                 raise DriveTimeoutError(f"fault reset: axes {bad} still in FAULT", bad[0])
-            cws: list[int] = []
-            for k, p in enumerate(pending):
-                if p and states[k] is State.FAULT:
-                    cws.append(int(Controlword.FAULT_RESET if edge[k] else 0))
-                    edge[k] = not edge[k]
-                else:
-                    cws.append(int(Controlword.QUICK_STOP))
-            await self._cycle(cws)
         with self._rx_lock:
             self._rx.emcy.clear()
         self._faulted = [False] * self.n_axes
 
     async def _drive_to(self, target: State, what: str) -> None:
+        """Cycle until every axis is in ``target``, one CiA 402 step per SYNC period."""
         deadline = time.monotonic() + self.config.state_timeout_s
         while True:
-            states = [state_from_statusword(sw) for sw in self._statuswords()]
+            t0, states = await self._sync_and_wait()
             for k, s in enumerate(states):
                 if s in (State.FAULT, State.FAULT_REACTION_ACTIVE):
                     code, reg = self._last_emcy(k)
                     self._faulted[k] = True
                     raise DriveFaultError(k, self.config.axes[k].node_id, code, reg)
-            if all(s is target for s in states) and self._sync_count > 0:
-                # Keep the last commanded word for one more cycle so the drive holds it.
-                await self._cycle([self._hold_word(target)] * self.n_axes, wait=False)
+            cws = []
+            for s in states:
+                cw = next_controlword(s, target)
+                cws.append(int(cw) if cw is not None else self._hold_word(target))
+            await self._finish_cycle(t0, cws)
+            if all(s is target for s in states):
                 return
             if time.monotonic() > deadline:
                 bad = [k for k, s in enumerate(states) if s is not target]
                 raise DriveTimeoutError(
                     f"{what}: axes {bad} in {[states[k].name for k in bad]}, "
                     f"not {target.name} after {self.config.state_timeout_s} s",
-                    bad[0] if bad else None,
+                    bad[0],
                 )
-            cws = []
-            for s in states:
-                cw = next_controlword(s, target)
-                cws.append(int(cw) if cw is not None else self._hold_word(target))
-            await self._cycle(cws)
 
     @staticmethod
     def _hold_word(state: State) -> int:
@@ -560,25 +560,29 @@ class Epos2Axes:
             State.READY_TO_SWITCH_ON: Controlword.SHUTDOWN,
         }.get(state, Controlword.DISABLE_VOLTAGE).value
 
-    async def _cycle(self, controlwords: Sequence[int], *, wait: bool = True) -> None:
-        """One non-control cycle: SYNC, heartbeat, wait for the answers, RxPDOs with v = 0."""
+    async def _sync_and_wait(self) -> tuple[float, list[State]]:
+        """Start a non-control cycle: SYNC and heartbeat, then wait (bounded) for the answers.
+
+        Waiting lets the next controlword see the state the previous one produced, so each
+        CiA 402 step takes one SYNC period.
+        """
         t0 = time.monotonic()
         before = self._tpdo_counts()
         self._send_sync_and_heartbeat()
-        if wait:
-            # Wait (bounded) for every axis to answer this SYNC so the next decision sees the
-            # state the last controlword produced; the RxPDO then follows in the same cycle.
-            limit = t0 + min(0.5 * self.config.consumer_heartbeat_ms / 1000.0, 0.2)
-            while time.monotonic() < limit:
-                counts = self._tpdo_counts()
-                if all(c > b for c, b in zip(counts, before, strict=True)):
-                    break
-                await asyncio.sleep(0.001)
+        limit = t0 + min(0.5 * self.config.consumer_heartbeat_ms / 1000.0, 0.2)
+        while time.monotonic() < limit:
+            counts = self._tpdo_counts()
+            if all(c > b for c, b in zip(counts, before, strict=True)):
+                break
+            await asyncio.sleep(0.001)
+        return t0, [state_from_statusword(sw) for sw in self._statuswords()]
+
+    async def _finish_cycle(self, t0: float, controlwords: Sequence[int]) -> None:
+        """End a non-control cycle: RxPDOs with zero velocity, then sleep out the period."""
         for axis, cw in enumerate(controlwords):
             self._send_rpdo(axis, cw, 0)
         rest = self.config.sync_period_s - (time.monotonic() - t0)
-        if wait:
-            await asyncio.sleep(max(0.0, rest))
+        await asyncio.sleep(max(0.0, rest))
 
     # ------------------------------------------------------------------ the control tick
     def tick(self, velocities_rad_s: Sequence[float] | F64, out: Feedback | None = None) -> Feedback:
