@@ -63,8 +63,12 @@ def axes_config(**overrides: Any) -> Epos2Config:
     """Four axes, gear 100, consumer heartbeat 100 ms, SYNC 20 ms."""
     axis_kw = {k[5:]: overrides.pop(k) for k in list(overrides) if k.startswith("axis_")}
     axes = tuple(AxisConfig(node_id=n, gear_ratio=GEAR, **axis_kw) for n in NODE_IDS)
-    kw: dict[str, Any] = {"axes": axes, "consumer_heartbeat_ms": 100, "producer_heartbeat_ms": 50,
-                          "drive_heartbeat_timeout_s": 0.3}
+    kw: dict[str, Any] = {
+        "axes": axes,
+        "consumer_heartbeat_ms": 100,
+        "producer_heartbeat_ms": 50,
+        "drive_heartbeat_timeout_s": 0.3,
+    }
     kw.update(overrides)
     return Epos2Config(**kw)
 

@@ -118,19 +118,25 @@ def test_enable_command_4_axes_at_50hz_and_disable(spec: BusSpec) -> None:
             # 5 Hz averaged velocity, gear 100, ramps 10000 rpm/s: settled after 1 s.
             np.testing.assert_allclose(fb.qd_rad_s, qd_cmd, atol=0.02)
             dq = fb.q_rad - q0
-            assert dq[0] > 0.7 and dq[1] > 0.35 and dq[2] < -0.35 and abs(dq[3]) < 1e-6
-            assert fb.current_a[0] > 0 and fb.current_a[2] < 0
+            assert dq[0] > 0.7
+            assert dq[1] > 0.35
+            assert dq[2] < -0.35
+            assert abs(dq[3]) < 1e-6
+            assert fb.current_a[0] > 0
+            assert fb.current_a[2] < 0
             assert fb.energy_a_rad > 0
             assert all(int(sw) & 0x6F == 0x27 and int(sw) & 0x0200 for sw in fb.statusword)
             for n in NODE_IDS:
                 d = r.sim.drive(n)
-                assert d.mode == od.MODE_PROFILE_VELOCITY and d.nmt_state == "OPERATIONAL"
+                assert d.mode == od.MODE_PROFILE_VELOCITY
+                assert d.nmt_state == "OPERATIONAL"
             assert round(r.sim.drive(1).target_rpm) == round(1.0 * GEAR * 60 / (2 * np.pi))
             await r.axes.disable()
             assert r.axes.states() == (State.SWITCH_ON_DISABLED,) * 4
             for n in NODE_IDS:
                 d = r.sim.drive(n)
-                assert d.state is State.SWITCH_ON_DISABLED and d.demand_rpm == 0.0
+                assert d.state is State.SWITCH_ON_DISABLED
+                assert d.demand_rpm == 0.0
                 assert not d.emcy_log
             assert r.axes.malformed_frames == 0
             # Consumer heartbeat disarmed by disable(): silence no longer faults the drives.
@@ -160,7 +166,8 @@ def test_silent_host_quick_stops_and_faults_every_drive(spec: BusSpec) -> None:
                 assert d.heartbeat_fault_latency_s <= consumer_s + PERIOD
                 t_emcy = d.emcy_log[0][0]
                 assert t_emcy - t_silent <= consumer_s + PERIOD
-                assert d.state is State.FAULT and d.demand_rpm == 0.0
+                assert d.state is State.FAULT
+                assert d.demand_rpm == 0.0
             await r.axes.fault_reset()
             await r.axes.enable()
             assert r.axes.states() == (State.OPERATION_ENABLED,) * 4
@@ -182,13 +189,16 @@ def test_emcy_on_one_axis_raises_typed_fault_and_stops_the_others(spec: BusSpec)
                 await ticks(r.axes, [1.0] * 4, 10)
             err = info.value
             assert (err.axis, err.node_id, err.code) == (1, 2, 0x2310)
-            assert "axis 1 (node 2)" in str(err) and "0x2310" in str(err)
+            assert "axis 1 (node 2)" in str(err)
+            assert "0x2310" in str(err)
             assert "over-current" in str(err)
-            assert r.axes.stopping and r.axes.faulted_axes == (1,)
+            assert r.axes.stopping
+            assert r.axes.faulted_axes == (1,)
             await ticks(r.axes, [1.0] * 4, 25)  # velocities ignored, quick stop held
             for n in (1, 3, 4):
                 d = r.sim.drive(n)
-                assert d.state is State.QUICK_STOP_ACTIVE and d.demand_rpm == 0.0
+                assert d.state is State.QUICK_STOP_ACTIVE
+                assert d.demand_rpm == 0.0
             assert r.sim.drive(2).state is State.FAULT
             await r.axes.fault_reset()
             await r.axes.enable()
@@ -207,8 +217,10 @@ def test_sdo_abort_names_object_and_code(spec: BusSpec) -> None:
             assert (err.axis, err.node_id, err.index, err.subindex) == (0, 1, 0x607F, 0)
             assert err.code == 0x06090030
             text = str(err)
-            assert "0x607F:00" in text and "0x06090030" in text
-            assert "value range of parameter exceeded" in text and "max profile velocity" in text
+            assert "0x607F:00" in text
+            assert "0x06090030" in text
+            assert "value range of parameter exceeded" in text
+            assert "max profile velocity" in text
             with pytest.raises(SdoAbortError, match=r"0x06090030.*0x6060:00"):
                 await r.axes.write_object(2, od.MODES_OF_OPERATION, 99)
             with pytest.raises(SdoAbortError, match=r"0x06020000.*0x6099:00"):
