@@ -324,13 +324,29 @@ def test_wire_transcript_of_enable_sequence_and_one_tick(spec: BusSpec) -> None:
         assert startup == STARTUP_TRANSCRIPT
         sync, host_hb = (0x080, ""), (0x77F, "05")
         tpdo2_rest = (0x281, "000000000000")
-        assert enable == [
-            sync, host_hb, (0x181, "400700000000"), tpdo2_rest, (0x201, "060000000000"),
-            sync, host_hb, (0x181, "210700000000"), tpdo2_rest, (0x201, "070000000000"),
-            sync, host_hb, (0x181, "230700000000"), tpdo2_rest, (0x201, "0f0000000000"),
-            sync, host_hb, (0x181, "371700000000"), tpdo2_rest, (0x201, "0f0000000000"),
+
+        # Frames of different senders interleave at random on the bus: pin each sender's own.
+        def host(fs: list[tuple[int, str]]) -> list[tuple[int, str]]:
+            return [f for f in fs if f[0] in (0x080, 0x77F, 0x201)]
+
+        def drive(fs: list[tuple[int, str]]) -> list[tuple[int, str]]:
+            return [f for f in fs if f[0] in (0x181, 0x281)]
+
+        def cycle(cw: str) -> list[tuple[int, str]]:
+            return [sync, host_hb, (0x201, cw)]
+
+        # One CiA 402 step per SYNC: shutdown, switch on, enable operation, hold.
+        assert host(enable) == (
+            cycle("060000000000") + cycle("070000000000")
+            + cycle("0f0000000000") + cycle("0f0000000000")
+        )  # fmt: skip
+        # EPOS statuswords: 0x0740 → 0x0721 → 0x0723 → 0x1737 (bit 9 remote, 10 target
+        # reached, 12 speed = 0); TxPDO2 = position 0 qc, current 0 mA.
+        assert drive(enable) == [
+            (0x181, "400700000000"), tpdo2_rest, (0x181, "210700000000"), tpdo2_rest,
+            (0x181, "230700000000"), tpdo2_rest, (0x181, "371700000000"), tpdo2_rest,
         ]  # fmt: skip
-        assert tick[:3] == [sync, host_hb, (0x201, "0f00bb030000")]
-        assert sorted(tick[3:]) == [(0x181, "371700000000"), tpdo2_rest]
+        assert host(tick) == cycle("0f00bb030000")  # SYNC, heartbeat, RxPDO1 0x000F, 955 rpm
+        assert drive(tick) == [(0x181, "371700000000"), tpdo2_rest]
 
     run(body())
