@@ -227,10 +227,41 @@ static double strided_sum(const ebp_params *p, const double z[3], double v, int3
     return acc;
 }
 
+/* Strided energy: locates the horizon end m (first s_j >= 1) on a coarse grid of about
+ * m_hint / nodes samples (bisection inside the bracketing segment), then sums the summand on
+ * about `nodes` quadrature nodes. *m_out is -1 when s stays below 1 within horizon_max. */
+static double strided_energy(const ebp_params *p, const double z[3], double v, int32_t m_hint,
+                             int32_t nodes, int32_t *m_out) {
+    const int32_t M = p->horizon_max;
+    int32_t r = (m_hint > 0 ? m_hint : M) / nodes, lo = 0, hi = -1, c, L;
+    double g_end;
+    if (r < 1) r = 1;
+    if (s_at(p, 0, z, v) >= 1.0) {
+        hi = 0;
+    } else {
+        for (c = r;; c += r) {
+            if (c > M) c = M;
+            if (s_at(p, c, z, v) >= 1.0) { hi = c; break; }
+            lo = c;
+            if (c == M) break;
+        }
+    }
+    if (hi > 0) {
+        while (hi - lo > 1) {
+            const int32_t mid = lo + (hi - lo) / 2;
+            if (s_at(p, mid, z, v) >= 1.0) hi = mid; else lo = mid;
+        }
+    }
+    *m_out = hi;
+    L = (hi >= 0 ? hi : M + 1) - 1; /* last summed sample */
+    return L >= 0 ? strided_sum(p, z, v, L, nodes, 0, &g_end) : 0.0;
+}
+
 void ebp_predict(const ebp_params *p, const double z[3], double v, int32_t m_hint,
                  ebp_prediction *out) {
     const int32_t M = p->horizon_max;
     const int want = p->update_rule == EBP_UPDATE_NEWTON;
+    int want_end = 1;
     double J = 0.0, dJ = 0.0, g_last = 0.0;
     int32_t m = -1, j, flags = 0;
 
@@ -242,45 +273,25 @@ void ebp_predict(const ebp_params *p, const double z[3], double v, int32_t m_hin
             add_node(p, j, z, v, 1.0, want, &J, &dJ, &g_last);
         }
     } else {
-        /* Strided: locate m on a coarse grid, refine it by bisection, then integrate the summand
-         * on about stride_nodes nodes. sum_{j=0}^{L} g_j = int_0^L g dj + (g_0 + g_L)/2 + O(g'')
-         * (Euler-Maclaurin), so the trapezoid rule plus half end values tracks the exact sum. */
-        int32_t r = (m_hint > 0 ? m_hint : M) / p->stride_nodes, lo = 0, hi = -1, L, c;
-        if (r < 1) r = 1;
-        if (s_at(p, 0, z, v) >= 1.0) {
-            hi = 0;
-        } else {
-            for (c = r;; c += r) {
-                if (c > M) c = M;
-                if (s_at(p, c, z, v) >= 1.0) { hi = c; break; }
-                lo = c;
-                if (c == M) break;
-            }
-        }
-        if (hi > 0) {
-            while (hi - lo > 1) {
-                const int32_t mid = lo + (hi - lo) / 2;
-                if (s_at(p, mid, z, v) >= 1.0) hi = mid; else lo = mid;
-            }
-        }
-        m = hi;
-        L = (m >= 0 ? m : M + 1) - 1; /* last summed sample */
-        if (L >= 0) {
-            /* the energy on ~stride_nodes nodes; dJ/dv (which only scales Newton's step) on a
-             * quarter as many, where each node costs about three times as much */
-            int32_t nd = p->stride_nodes / 4;
+        /* Strided: the energy on about stride_nodes quadrature nodes. dJ/dv is the central
+         * secant of that energy over v(1 +- 1%), on half as many nodes: the pointwise derivative
+         * of a coarse quadrature is noisy, because every |.| kink of the summand that a node
+         * crosses changes its slope, while the secant is smooth and includes the motion of the
+         * horizon end (so no end term is added). */
+        J = strided_energy(p, z, v, m_hint, p->stride_nodes, &m);
+        if (want) {
+            int32_t m_plus, m_minus, nd = p->stride_nodes / 2;
+            const double dv = 0.01 * fabs(v) + 1e-12;
             if (nd < 16) nd = 16;
-            J = strided_sum(p, z, v, L, p->stride_nodes, 0, &g_last);
-            if (want) {
-                double gdummy;
-                dJ = strided_sum(p, z, v, L, nd, 1, &gdummy);
-            }
+            dJ = (strided_energy(p, z, v + dv, m, nd, &m_plus)
+                  - strided_energy(p, z, v - dv, m, nd, &m_minus)) / (2.0 * dv);
+            want_end = 0;
         }
     }
     if (m < 0) {
         m = M + 1;
         flags |= EBP_FLAG_HORIZON_TRUNCATED;
-    } else if (want && p->derivative == EBP_DERIV_TOTAL && m >= 1) {
+    } else if (want && want_end && p->derivative == EBP_DERIV_TOTAL && m >= 1) {
         dJ += end_term(p, m, z, v, g_last);
     }
     out->J = J;

@@ -279,19 +279,28 @@ class Planner:
         self._state = _kernel.State()
         self._output = _kernel.Output()
         self.out = Setpoint(self._output, dim)
-        # Raw addresses, so that step() converts nothing but the budget.
+        # Raw addresses for the inspection calls (argtypes declared) ...
         self._pp = ctypes.addressof(self._raw)
         self._sp = ctypes.addressof(self._state)
         self._op = ctypes.addressof(self._output)
-        self._step_fn = lib.ebp_step
+        # ... and, for step(), prebuilt ctypes arguments and a foreign function without argtypes:
+        # with argtypes, ctypes builds a converted argument object per int/float on every call
+        # (~300 B of transient allocations); with ready ctypes objects it converts nothing.
+        self._ref_p = ctypes.byref(self._raw)
+        self._ref_s = ctypes.byref(self._state)
+        self._ref_o = ctypes.byref(self._output)
+        self._budget = ctypes.c_double(0.0)
+        self._step_fn = ctypes.CFUNCTYPE(ctypes.c_int32)(("ebp_step", lib))
         self._z0 = (ctypes.c_double * 3)()
         self.reset(v0)
 
     # ---- control ------------------------------------------------------------------------
     def reset(self, v0: float, z0: Sequence[float] = (0.0, 0.0, 0.0)) -> StepStatus:
-        """Restarts the run at ``z0`` with ``v0`` (v clamped to its bounds)."""
-        _require(math.isfinite(v0), "planner.v0", f"must be finite, got {v0}")
-        v = min(max(float(v0), self.v_min), self.v_max)
+        """Restarts the run at ``z0`` with ``v0`` (v clamped to its bounds).
+
+        A non-finite ``v0`` or ``z0`` leaves the planner as it was and returns ERR_INVALID_STATE.
+        """
+        v = min(max(float(v0), self.v_min), self.v_max) if math.isfinite(v0) else math.nan
         self._z0[:] = [float(x) for x in z0]
         rc = self._lib.ebp_reset(self._pp, self._sp, self._z0, v)
         return StepStatus(rc)
@@ -301,7 +310,8 @@ class Planner:
 
         Writes the setpoint into ``self.out``. Allocation-free; never raises for bad numbers.
         """
-        return self._step_fn(self._pp, self._sp, budget, self._op)  # type: ignore[no-any-return]
+        self._budget.value = budget
+        return self._step_fn(self._ref_p, self._ref_s, self._budget, self._ref_o)  # type: ignore[no-any-return]
 
     # ---- inspection (allocating; not for the hot loop) ----------------------------------
     @property

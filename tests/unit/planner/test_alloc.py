@@ -1,0 +1,71 @@
+"""``Planner.step()`` allocates nothing after construction (style guide §2)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tracemalloc
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from controller.planner import LiftedSystem, Planner, PlannerParams, SinusoidPath, StepStatus
+
+
+def traced_bytes(fn: Callable[[], object], calls: int = 2000) -> tuple[int, int]:
+    """Net growth and transient peak of traced memory over ``calls`` calls (after warm-up)."""
+    for _ in range(50):
+        fn()
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        before, _ = tracemalloc.get_traced_memory()
+        for _ in itertools.repeat(None, calls):
+            fn()
+        after, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return after - before, peak - before
+
+
+@pytest.fixture(params=["newton", "fixed-gain", "strided", "rare-predictions"])
+def planner(request: pytest.FixtureRequest, rr_path: SinusoidPath, rr_lifted: LiftedSystem) -> Planner:
+    params = {
+        "newton": PlannerParams(mu=1.0),
+        "fixed-gain": PlannerParams(mu=1e-5, update="fixed-gain", armijo=False),
+        "strided": PlannerParams(mu=1.0, stride_nodes=256),
+        "rare-predictions": PlannerParams(mu=1.0, predict_every=10),
+    }[request.param]
+    return Planner(rr_path, rr_lifted, params, v0=45.0)
+
+
+@pytest.mark.alloc
+def test_step_allocates_less_than_one_temporary(planner: Planner) -> None:
+    q = planner.out.q
+    _, one_temporary = traced_bytes(lambda: np.negative(q))
+    grown, peak = traced_bytes(lambda: planner.step(2e5))
+    assert grown == 0
+    assert peak < one_temporary
+
+
+@pytest.mark.alloc
+def test_the_check_catches_a_planted_temporary(planner: Planner) -> None:
+    q = planner.out.q
+
+    def leaky_step() -> int:
+        _ = q - planner.out.qd  # the kind of temporary a careless change would add
+        return planner.step(2e5)
+
+    _, one_temporary = traced_bytes(lambda: np.negative(q))
+    _, peak = traced_bytes(leaky_step)
+    assert peak >= one_temporary
+
+
+@pytest.mark.alloc
+def test_error_path_allocates_nothing(planner: Planner) -> None:
+    q = planner.out.q
+    _, one_temporary = traced_bytes(lambda: np.negative(q))
+    assert planner.step(math.nan) == StepStatus.ERR_INVALID_BUDGET
+    grown, peak = traced_bytes(lambda: planner.step(math.nan))
+    assert grown == 0 and peak < one_temporary
