@@ -1,0 +1,446 @@
+"""Export a :class:`~controller.planner.Planner` as a native FMI 2.0 Co-Simulation FMU.
+
+The FMU runs the planner's own C kernel (``controller/planner/kernel.c``, compiled into the FMU's
+binary beside the FMI wrapper ``fmu/c/ebplan_fmu.c``) on the tables the Python planner built:
+
+- ``resources/path.f64``  the path table, C order (G, 4, n): f, f', f'', f''' per node
+- ``resources/phi.f64``   Φ_j, (M + 1, 9) row-major; ``resources/gamma.f64`` Γ_j, (M + 1, 3)
+- ``resources/dyn.f64``, ``resources/copper.f64``  full-dynamics tables (energy model "dynamic")
+- ``resources/params.txt`` the kernel's parameter block, ``key value`` lines, doubles as C99
+  hexadecimal floats (exact round trip through ``strtod``)
+
+All ``.f64`` files are raw little-endian IEEE float64. The FMI 2.0 headers come from the installed
+FMPy package (``fmpy/c-code``) at build time; they are not part of this repository.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from controller.planner import LiftedSystem, Planner, PlannerParams, _kernel, thesis_system
+
+HERE = Path(__file__).resolve().parent
+WRAPPER = HERE / "c" / "ebplan_fmu.c"
+CFLAGS = ("-O3", "-std=c99", "-fno-fast-math", "-fPIC", "-shared")  # as controller/planner/_kernel.py
+EXTRA_CFLAGS = ("-fvisibility=hidden",)  # export only the fmi2* functions (FMI2_Export), not ebp_*
+
+# Base value references of the setpoint vectors: q_d[i] = Q_BASE + i, and so on (n <= 16).
+Q_BASE, QD_BASE, QDD_BASE = 100, 200, 300
+
+
+class FmuBuildError(RuntimeError):
+    """The FMU could not be built (no compiler, no FMI headers, compile error, bad planner)."""
+
+
+@dataclass(frozen=True)
+class Var:
+    """One scalar variable of the model description."""
+
+    name: str
+    vr: int
+    type: str  # Real | Integer | Boolean
+    causality: str
+    variability: str
+    description: str
+    start: float | int | bool | None = None
+    initial: str | None = None
+    unit: str | None = None
+    min: float | int | None = None
+    max: float | int | None = None
+    c_name: str | None = None  # the C define VR_<c_name>; None for the vector entries
+
+
+@dataclass(frozen=True)
+class Units:
+    """Units of the setpoints and of the energy (depend on the planner)."""
+
+    q: str
+    qd: str
+    qdd: str
+    energy: str
+
+
+UNIT_DEFS: dict[str, dict[str, int]] = {
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "EU": {},  # the planner's energy unit of the linearized (unit-mass) model
+}
+
+
+def _fmt(x: float | int | bool) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, int):
+        return str(x)
+    return repr(float(x))
+
+
+def variables(planner: Planner, budget0: float, units: Units) -> list[Var]:
+    """The variables of the FMU, in model-description order."""
+    raw = planner._raw
+    n = planner.dim
+    rule = "fixed-gain: [v per energy unit]; newton: dimensionless (1 = full Newton step)"
+    out: list[Var] = [
+        # parameters users tune (tunable: may change between steps; checked by ebp_check_params)
+        Var("mu", 1, "Real", "parameter", "tunable", f"step gain of the update of v ({rule})",
+            start=float(raw.mu), initial="exact", min=0.0, c_name="MU"),
+        Var("update_rule", 10, "Integer", "parameter", "tunable",
+            "update of v: 0 fixed-gain v <- v - mu e (eq. 4.5), 1 newton v <- v - mu e/(dJ/dv) (eq. 3.25)",
+            start=int(raw.update_rule), initial="exact", min=0, max=1, c_name="UPDATE_RULE"),
+        Var("energy_sum", 11, "Integer", "parameter", "tunable",
+            "energy sum: 0 per-sample J = sum E_j (eq. 4.2), 1 integral J = sum sd_j E_j dt (eq. 3.21)",
+            start=int(raw.energy_sum), initial="exact", min=0, max=1, c_name="ENERGY_SUM"),
+        Var("armijo", 16, "Boolean", "parameter", "tunable",
+            "Armijo backtracking on the predicted error (eq. 3.27-3.28)",
+            start=bool(raw.armijo), initial="exact", c_name="ARMIJO"),
+        Var("armijo_delta", 5, "Real", "parameter", "tunable", "Armijo delta (eq. 3.27)",
+            start=float(raw.armijo_delta), initial="exact", min=0.0, c_name="ARMIJO_DELTA"),
+        Var("armijo_sigma", 6, "Real", "parameter", "tunable", "Armijo step reduction sigma in (0, 1) (eq. 3.28)",
+            start=float(raw.armijo_sigma), initial="exact", min=0.0, max=1.0, c_name="ARMIJO_SIGMA"),
+        Var("armijo_max_backtracks", 14, "Integer", "parameter", "tunable", "at most this many Armijo halvings",
+            start=int(raw.armijo_max_backtracks), initial="exact", min=0, c_name="ARMIJO_MAX_BACKTRACKS"),
+        Var("derivative", 13, "Integer", "parameter", "tunable",
+            "newton dJ/dv: 0 total (horizon end moves with v), 1 fixed-horizon (thesis ex. 1-3)",
+            start=int(raw.derivative), initial="exact", min=0, max=1, c_name="DERIVATIVE"),
+        Var("v_min", 2, "Real", "parameter", "tunable", "lower bound of v (above 1/K_dc so that s reaches 1)",
+            start=float(raw.v_min), initial="exact", c_name="V_MIN"),
+        Var("v_max", 3, "Real", "parameter", "tunable", "upper bound of v",
+            start=float(raw.v_max), initial="exact", c_name="V_MAX"),
+        Var("predict_every", 12, "Integer", "parameter", "tunable",
+            "a prediction and update of v every N control ticks (Remark 7)",
+            start=int(raw.predict_every), initial="exact", min=1, c_name="PREDICT_EVERY"),
+        Var("stride_nodes", 15, "Integer", "parameter", "tunable",
+            "0: exact prediction over every sample; P > 0: about P quadrature nodes over the horizon",
+            start=int(raw.stride_nodes), initial="exact", min=0, c_name="STRIDE_NODES"),
+        Var("v0", 4, "Real", "parameter", "fixed", "initial decision variable v (clamped to [v_min, v_max])",
+            start=float(planner.v), initial="exact", c_name="V0"),
+        # fixed by the exported tables
+        Var("dt", 20, "Real", "local", "constant",
+            "control period: every doStep must be exactly this long (the lifted system is discretized at dt)",
+            start=float(raw.dt), initial="exact", unit="s", c_name="DT"),
+        Var("dim", 21, "Integer", "local", "constant", "path dimension n (entries of q_d, qd_d, qdd_d)",
+            start=n, initial="exact", c_name="DIM"),
+        # inputs
+        Var("budget", 30, "Real", "input", "continuous",
+            "remaining energy budget (planner units); NaN, inf or negative -> status -1, safe setpoint",
+            start=float(budget0), unit=units.energy, c_name="BUDGET"),
+        Var("v_override", 31, "Real", "input", "discrete",
+            "value v is reset to (clamped to [v_min, v_max]) at every step where v_reset is true",
+            start=float(planner.v), c_name="V_OVERRIDE"),
+        Var("v_reset", 32, "Boolean", "input", "discrete",
+            "when true at a doStep, v starts that tick from v_override (the tick's update then applies)",
+            start=False, c_name="V_RESET"),
+        # outputs (the setpoint of the tick just stepped, as Planner.step() writes planner.out)
+        Var("s", 40, "Real", "output", "discrete", "path parameter s in [0, 1] of this tick's setpoint",
+            c_name="S"),
+        Var("sd", 41, "Real", "output", "discrete", "ds/dt", unit="1/s", c_name="SD"),
+        Var("sdd", 42, "Real", "output", "discrete", "d2s/dt2", unit="1/s2", c_name="SDD"),
+        Var("v", 43, "Real", "output", "discrete", "decision variable v after this tick's update",
+            c_name="V"),
+        Var("error", 44, "Real", "output", "discrete",
+            "e = J - budget of the last prediction (held between predictions)", unit=units.energy,
+            c_name="ERROR"),
+        Var("predicted_energy", 45, "Real", "output", "discrete",
+            "J: predicted energy of the remaining path at the last prediction", unit=units.energy,
+            c_name="PREDICTED_ENERGY"),
+        Var("dJ_dv", 46, "Real", "output", "discrete", "dJ/dv of the last prediction (newton only)",
+            c_name="DJ_DV"),
+        Var("energy_tick", 47, "Real", "output", "discrete",
+            "energy this tick counts for in the planner's model (the model budget meter subtracts it)",
+            unit=units.energy, c_name="ENERGY_TICK"),
+        Var("status", 50, "Integer", "output", "discrete",
+            "0 ok, 1 predicted, 2 finished; <0 error with a safe setpoint: -1 invalid budget, "
+            "-2 invalid state, -3 numeric", c_name="STATUS"),
+        Var("flags", 51, "Integer", "output", "discrete",
+            "bits: 1 horizon truncated, 2 Armijo rejected, 4 v at v_min, 8 v at v_max, 16 bad dJ/dv",
+            c_name="FLAGS"),
+        Var("horizon", 52, "Integer", "output", "discrete", "horizon length m (samples) of the last prediction",
+            c_name="HORIZON"),
+        Var("tick", 53, "Integer", "output", "discrete", "control ticks done", c_name="TICK"),
+        Var("finished", 54, "Boolean", "output", "discrete", "s reached 1: holding the end of the path",
+            c_name="FINISHED"),
+    ]
+    vectors = (("q_d", Q_BASE, "setpoint position f_{k}(s)", units.q),
+               ("qd_d", QD_BASE, "setpoint velocity f'_{k}(s) sd", units.qd),
+               ("qdd_d", QDD_BASE, "setpoint acceleration f''_{k}(s) sd^2 + f'_{k}(s) sdd", units.qdd))
+    for name, base, desc, unit in vectors:
+        out.extend(Var(f"{name}[{i + 1}]", base + i, "Real", "output", "discrete", desc.format(k=i + 1), unit=unit)
+                   for i in range(n))
+    for v in out:
+        if v.causality == "output":
+            object.__setattr__(v, "initial", "calculated")
+    return out
+
+
+def units_for(planner: Planner) -> Units:
+    space = getattr(planner.path, "space", "joint")
+    base = "m" if space == "task" else "rad"
+    energy = "J" if int(planner._raw.energy_model) == 1 else "EU"
+    return Units(q=base, qd=f"{base}/s", qdd=f"{base}/s2", energy=energy)
+
+
+def model_description(planner: Planner, model_name: str, guid: str, budget0: float,
+                      description: str) -> bytes:
+    """The modelDescription.xml of the planner FMU."""
+    units = units_for(planner)
+    vars_ = variables(planner, budget0, units)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": model_name, "guid": guid, "description": description,
+        "generationTool": f"ebplan fmu build (kernel {_kernel.source_digest()})",
+        "variableNamingConvention": "structured", "numberOfEventIndicators": "0",
+    })
+    cs = ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": model_name,
+        "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "false",
+        "canInterpolateInputs": "false",
+        "maxOutputDerivativeOrder": "0",
+        "canRunAsynchronuously": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canNotUseMemoryManagementFunctions": "false",
+        "canGetAndSetFMUstate": "false",
+        "canSerializeFMUstate": "false",
+        "providesDirectionalDerivative": "false",
+    })
+    files = ET.SubElement(cs, "SourceFiles")
+    for f in ("kernel.c", "ebplan_fmu.c"):
+        ET.SubElement(files, "File", {"name": f})
+    used = sorted({v.unit for v in vars_ if v.unit})
+    ud = ET.SubElement(root, "UnitDefinitions")
+    for u in used:
+        ue = ET.SubElement(ud, "Unit", {"name": u})
+        exps = UNIT_DEFS[u]
+        if exps:
+            ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in exps.items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, desc in (("logStatusError", "errors"), ("logStatusWarning", "warnings (e.g. planner error status)"),
+                       ("logInfo", "information (only with debug logging on)")):
+        ET.SubElement(cats, "Category", {"name": name, "description": desc})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stepSize": repr(float(planner._raw.dt))})
+    mv = ET.SubElement(root, "ModelVariables")
+    for v in vars_:
+        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial:
+            attrs["initial"] = v.initial
+        sv = ET.SubElement(mv, "ScalarVariable", attrs)
+        tattrs: dict[str, str] = {}
+        if v.unit:
+            tattrs["unit"] = v.unit
+        if v.min is not None:
+            tattrs["min"] = _fmt(v.min)
+        if v.max is not None:
+            tattrs["max"] = _fmt(v.max)
+        if v.start is not None:
+            tattrs["start"] = _fmt(v.start)
+        ET.SubElement(sv, v.type, tattrs)
+    ms = ET.SubElement(root, "ModelStructure")
+    outs = ET.SubElement(ms, "Outputs")
+    init = ET.SubElement(ms, "InitialUnknowns")
+    for idx, v in enumerate(vars_, start=1):
+        if v.causality == "output":
+            ET.SubElement(outs, "Unknown", {"index": str(idx)})
+            ET.SubElement(init, "Unknown", {"index": str(idx)})
+    ET.indent(root)
+    body: bytes = ET.tostring(root, encoding="utf-8")
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + body + b"\n"
+
+
+def config_header(planner: Planner, guid: str, model_name: str) -> str:
+    """``ebplan_fmu_config.h``: GUID, dimension and value references shared with the XML."""
+    lines = ["/* generated by fmu/build.py: GUID and value references of this FMU */",
+             "#ifndef EBPLAN_FMU_CONFIG_H", "#define EBPLAN_FMU_CONFIG_H",
+             f'#define EBP_FMU_GUID "{guid}"', f'#define EBP_FMU_MODEL "{model_name}"',
+             f"#define EBP_FMU_DIM {planner.dim}",
+             f"#define VR_Q_BASE {Q_BASE}", f"#define VR_QD_BASE {QD_BASE}", f"#define VR_QDD_BASE {QDD_BASE}"]
+    lines.extend(f"#define VR_{v.c_name} {v.vr}" for v in variables(planner, 0.0, units_for(planner)) if v.c_name)
+    lines.append("#endif")
+    return "\n".join(lines) + "\n"
+
+
+_INT_FIELDS = ("dim", "grid_n", "horizon_max", "stride_nodes", "energy_sum", "update_rule", "derivative",
+               "armijo", "armijo_max_backtracks", "predict_every", "energy_model", "regeneration")
+_DBL_FIELDS = ("dt", "mu", "armijo_delta", "armijo_sigma", "v_min", "v_max", "regen_efficiency")
+
+
+def params_text(planner: Planner, budget0: float) -> str:
+    """``resources/params.txt``: the kernel parameter block, doubles as exact hex floats."""
+    raw = planner._raw
+    lines = ["# ebplan planner parameter block (kernel.h ebp_params); doubles are C99 hex floats",
+             f"kernel_version {_kernel.library().ebp_version()}", "little_endian 1"]
+    lines += [f"{name} {int(getattr(raw, name))}" for name in _INT_FIELDS]
+    lines += [f"{name} {float(getattr(raw, name)).hex()}" for name in _DBL_FIELDS]
+    lines += [f"ad{k} {float(raw.ad[k]).hex()}" for k in range(9)]
+    lines += [f"bd{k} {float(raw.bd[k]).hex()}" for k in range(3)]
+    lines += [f"v0 {float(planner.v).hex()}", f"budget {float(budget0).hex()}",
+              f"has_copper {int(planner._copper is not None)}"]
+    return "\n".join(lines) + "\n"
+
+
+def _f64(a: npt.NDArray[np.float64]) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+def resources(planner: Planner, budget0: float) -> dict[str, bytes]:
+    """The resource files, by name."""
+    res = {"params.txt": params_text(planner, budget0).encode(),
+           "path.f64": _f64(planner._path_tab), "phi.f64": _f64(planner._phi), "gamma.f64": _f64(planner._gamma)}
+    if planner._dyn is not None:
+        res["dyn.f64"] = _f64(planner._dyn)
+    if planner._copper is not None:
+        res["copper.f64"] = _f64(planner._copper)
+    return res
+
+
+def fmi_headers_dir() -> Path:
+    """The directory of ``fmi2Functions.h`` inside the installed FMPy package."""
+    try:
+        import fmpy
+    except ImportError as exc:  # pragma: no cover - fmpy is a dependency
+        raise FmuBuildError("FMPy is not installed: it provides the FMI 2.0 headers") from exc
+    root = Path(fmpy.__file__).resolve().parent
+    for cand in [root / "c-code", *sorted(p.parent for p in root.rglob("fmi2Functions.h"))]:
+        if all((cand / h).is_file() for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")):
+            return cand
+    raise FmuBuildError(f"no fmi2Functions.h / fmi2FunctionTypes.h / fmi2TypesPlatform.h under {root}")
+
+
+def platform_dir() -> str:
+    if sys.platform.startswith("linux") and ctypes.sizeof(ctypes.c_void_p) == 8:
+        return "linux64"
+    raise FmuBuildError(f"building the binary is supported on linux64 only (this is {sys.platform})")
+
+
+def _compile(sources_dir: Path, out: Path) -> None:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise FmuBuildError("no C compiler found (set CC or install gcc)")
+    cmd = [cc, *CFLAGS, *EXTRA_CFLAGS, f"-I{fmi_headers_dir()}", f"-I{sources_dir}",
+           str(sources_dir / "kernel.c"), str(sources_dir / "ebplan_fmu.c"), "-o", str(out), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise FmuBuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr}")
+
+
+def _guid(parts: Iterator[bytes]) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(hashlib.sha256(p).digest())
+    return "{" + str(uuid.UUID(bytes=h.digest()[:16], version=4)) + "}"
+
+
+def build_fmu(planner: Planner, out_path: str | os.PathLike[str], model_name: str = "EbplanPlanner",
+              budget0: float = 0.0, description: str = "ebplan energy-budget trajectory planner (RHPC-Newton)") -> Path:
+    """Writes the planner FMU to ``out_path`` and returns its path.
+
+    Args:
+        planner: a constructed planner; its tables, parameter block and current ``v`` (as ``v0``)
+            are exported. Build it fresh (not mid-run).
+        out_path: the ``.fmu`` file to write.
+        model_name: modelName and modelIdentifier (binary name): a C identifier.
+        budget0: start value of the ``budget`` input.
+    """
+    if not model_name.isidentifier() or not model_name.isascii():
+        raise FmuBuildError(f"model_name must be an ASCII C identifier, got {model_name!r}")
+    if not math.isfinite(budget0):
+        raise FmuBuildError(f"budget0 must be finite, got {budget0}")
+    plat = platform_dir()
+    res = resources(planner, budget0)
+    kernel_c, kernel_h, wrapper = _kernel.SOURCE.read_bytes(), _kernel.HEADER.read_bytes(), WRAPPER.read_bytes()
+    guid = _guid(iter([model_name.encode(), kernel_c, kernel_h, wrapper, *(res[k] for k in sorted(res))]))
+    xml = model_description(planner, model_name, guid, budget0, description)
+    header = config_header(planner, guid, model_name).encode()
+    out = Path(out_path)
+    with tempfile.TemporaryDirectory(prefix="ebplan-fmu-") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        for name, data in (("kernel.c", kernel_c), ("kernel.h", kernel_h), ("ebplan_fmu.c", wrapper),
+                           ("ebplan_fmu_config.h", header)):
+            (src / name).write_bytes(data)
+        so = Path(tmp) / f"{model_name}.so"
+        _compile(src, so)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        part = out.with_name(out.name + f".{os.getpid()}.part")
+        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("modelDescription.xml", xml)
+            for name in ("kernel.c", "kernel.h", "ebplan_fmu.c", "ebplan_fmu_config.h"):
+                zf.write(src / name, f"sources/{name}")
+            zf.write(so, f"binaries/{plat}/{model_name}.so")
+            for name in sorted(res):
+                zf.writestr(f"resources/{name}", res[name])
+        part.replace(out)
+    return out
+
+
+# ---- scenarios ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MeterSpec:
+    """The "model" budget meter of a scenario: budget -= energy_tick, one drop of the remainder."""
+
+    budget0: float
+    drop_at_s: float | None = None
+    drop_fraction: float = 0.0
+
+
+SCENARIOS: dict[str, tuple[str, MeterSpec]] = {
+    "rr-planar": ("thesis §4.3.1 RR planar circle, fixed-gain mu = 1e-5, per-sample energy, dt = 10 ms",
+                  MeterSpec(2e5, drop_at_s=0.3, drop_fraction=0.2)),
+    "one-joint": ("thesis §3.3 one joint, line path s*q_f, newton (fixed horizon), dt = 1 ms",
+                  MeterSpec(1.3e5)),
+}
+
+
+def planner_for(name: str, v0: float | None = None, update: str | None = None, mu: float | None = None,
+                energy_sum: str | None = None, armijo: bool | None = None) -> Planner:
+    """The planner of a named scenario (thesis objects of ``sim.thesis``), with optional overrides."""
+    from sim import thesis
+
+    if name == "rr-planar":
+        # exactly sim.thesis.rr_planar_planner's construction (§4.3.1 printed parameters)
+        a_z, b_z = thesis_system(3e-4)
+        lifted = LiftedSystem(a_z, b_z, 0.01, 60_000)
+        upd = update or "fixed-gain"
+        params = PlannerParams(mu=mu if mu is not None else (1e-5 if upd == "fixed-gain" else 1.0),
+                               update=upd,  # type: ignore[arg-type]
+                               energy_sum=energy_sum or "per-sample",  # type: ignore[arg-type]
+                               armijo=bool(armijo) if armijo is not None else False)
+        return Planner(thesis.rr_planar_path(), lifted, params, v0=200.0 if v0 is None else v0)
+    if name == "one-joint":
+        if update not in (None, "newton") or energy_sum not in (None, "per-sample"):
+            raise FmuBuildError("one-joint is the thesis's newton / per-sample setting")
+        p = thesis.one_joint_planner(mu=1.0 if mu is None else mu, armijo=bool(armijo))
+        if v0 is not None:
+            p.reset(v0)
+        return p
+    raise FmuBuildError(f"unknown scenario {name!r}; known: {', '.join(sorted(SCENARIOS))}")
+
+
+def meter_for(name: str) -> MeterSpec:
+    if name not in SCENARIOS:
+        raise FmuBuildError(f"unknown scenario {name!r}; known: {', '.join(sorted(SCENARIOS))}")
+    return SCENARIOS[name][1]

@@ -1,0 +1,733 @@
+/*
+ * ebplan planner as an FMI 2.0 Co-Simulation slave.
+ *
+ * The numerics are those of controller/planner/kernel.c (compiled into the same binary): every
+ * fmi2DoStep is exactly one ebp_step. The tables the kernel reads (path table, Phi_j, Gamma_j,
+ * optional full-dynamics tables) and the default settings are exported by fmu/build.py into
+ * resources/ and loaded at fmi2Instantiate from fmuResourceLocation (a file:// URI).
+ *
+ * Timing: doStep(t_k, h) with h == dt (the period the lifted system was discretized at) reads the
+ * budget input at t_k, computes the setpoint of tick k from z_k (and a prediction every
+ * predict_every ticks) and advances z to z_{k+1}; the outputs at t_{k+1} are that setpoint, as
+ * Planner.step() writes planner.out. Any other step size is rejected with fmi2Error.
+ *
+ * Plain C99. Allocation only at instantiation (through the host's allocateMemory).
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "kernel.h"
+#include "ebplan_fmu_config.h"
+
+typedef enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED, M_ERROR } fmu_mode;
+
+typedef struct {
+    /* host */
+    fmi2CallbackLogger logger;
+    fmi2CallbackAllocateMemory alloc;
+    fmi2CallbackFreeMemory dealloc;
+    fmi2ComponentEnvironment env;
+    char name[128];
+    int logging_on;
+    fmu_mode mode;
+    /* tables (owned) */
+    double *path, *phi, *gamma, *dyn, *copper;
+    /* settings: p is active, p_default as loaded from resources */
+    ebp_params p, p_default;
+    double v0, v0_default, budget_default;
+    /* inputs */
+    double budget, v_override;
+    fmi2Boolean v_reset;
+    /* kernel state and output */
+    ebp_state st;
+    ebp_output out;
+    double pred_J, pred_e, pred_dJ;
+    int32_t pred_m;
+    int32_t last_status;
+    double time, start_time;
+} fmu_instance;
+
+/* ---- logging -------------------------------------------------------------------------- */
+
+static void logf_(fmu_instance *c, fmi2Status status, const char *category, const char *fmt, ...) {
+    char msg[512];
+    va_list ap;
+    if (!c || !c->logger) return;
+    if (status == fmi2OK && !c->logging_on) return; /* info only when logging is on */
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    c->logger(c->env, c->name, status, category, "%s", msg);
+}
+
+#define LOG_ERROR(c, ...) logf_((c), fmi2Error, "logStatusError", __VA_ARGS__)
+#define LOG_WARN(c, ...) logf_((c), fmi2Warning, "logStatusWarning", __VA_ARGS__)
+#define LOG_INFO(c, ...) logf_((c), fmi2OK, "logInfo", __VA_ARGS__)
+
+/* ---- resources ------------------------------------------------------------------------ */
+
+static int hexval(char ch) {
+    if (ch >= '0' && ch <= '9') return ch - '0';
+    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
+    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
+    return -1;
+}
+
+/* file:///a/b%20c/ -> /a/b c/ (also file:/a, file://localhost/a and a plain path). */
+static int uri_to_path(const char *uri, char *out, size_t n) {
+    const char *s = uri;
+    size_t k = 0;
+    if (!uri) return -1;
+    if (strncmp(s, "file://localhost/", 17) == 0) s += 16;
+    else if (strncmp(s, "file:///", 8) == 0) s += 7;
+    else if (strncmp(s, "file:/", 6) == 0) s += 5;
+    else if (strncmp(s, "file:", 5) == 0) return -1;
+    for (; *s; ++s) {
+        char ch = *s;
+        if (ch == '%' && hexval(s[1]) >= 0 && hexval(s[2]) >= 0) {
+            ch = (char)(hexval(s[1]) * 16 + hexval(s[2]));
+            s += 2;
+        }
+        if (k + 1 >= n) return -1;
+        out[k++] = ch;
+    }
+    while (k > 1 && out[k - 1] == '/') --k;
+    out[k] = '\0';
+    return 0;
+}
+
+/* Reads resources/<name> of exactly count doubles (native little-endian float64). */
+static double *load_f64(fmu_instance *c, const char *dir, const char *name, size_t count) {
+    char file[4096];
+    FILE *fh;
+    long size;
+    double *buf;
+    snprintf(file, sizeof file, "%s/%s", dir, name);
+    fh = fopen(file, "rb");
+    if (!fh) { LOG_ERROR(c, "cannot open resource %s", file); return NULL; }
+    if (fseek(fh, 0, SEEK_END) != 0 || (size = ftell(fh)) < 0 || fseek(fh, 0, SEEK_SET) != 0) {
+        fclose(fh);
+        LOG_ERROR(c, "cannot size resource %s", file);
+        return NULL;
+    }
+    if ((size_t)size != count * sizeof(double)) {
+        fclose(fh);
+        LOG_ERROR(c, "resource %s has %ld bytes, expected %lu", file, size,
+                  (unsigned long)(count * sizeof(double)));
+        return NULL;
+    }
+    buf = (double *)c->alloc(count ? count : 1, sizeof(double));
+    if (!buf) { fclose(fh); LOG_ERROR(c, "out of memory loading %s", file); return NULL; }
+    if (fread(buf, sizeof(double), count, fh) != count) {
+        fclose(fh);
+        c->dealloc(buf);
+        LOG_ERROR(c, "short read on %s", file);
+        return NULL;
+    }
+    fclose(fh);
+    return buf;
+}
+
+static int set_key(fmu_instance *c, ebp_params *p, const char *key, const char *val) {
+    char *end = NULL;
+    const double d = strtod(val, &end);
+    const long i = (long)d;
+    int k;
+    if (end == val || *end != '\0') return -1;
+#define INT_KEY(NAME) if (strcmp(key, #NAME) == 0) { p->NAME = (int32_t)i; return 0; }
+#define DBL_KEY(NAME) if (strcmp(key, #NAME) == 0) { p->NAME = d; return 0; }
+    INT_KEY(dim) INT_KEY(grid_n) INT_KEY(horizon_max) INT_KEY(stride_nodes) INT_KEY(energy_sum)
+    INT_KEY(update_rule) INT_KEY(derivative) INT_KEY(armijo) INT_KEY(armijo_max_backtracks)
+    INT_KEY(predict_every) INT_KEY(energy_model) INT_KEY(regeneration)
+    DBL_KEY(dt) DBL_KEY(mu) DBL_KEY(armijo_delta) DBL_KEY(armijo_sigma) DBL_KEY(v_min)
+    DBL_KEY(v_max) DBL_KEY(regen_efficiency)
+#undef INT_KEY
+#undef DBL_KEY
+    for (k = 0; k < 9; ++k) {
+        char nm[8];
+        snprintf(nm, sizeof nm, "ad%d", k);
+        if (strcmp(key, nm) == 0) { p->ad[k] = d; return 0; }
+    }
+    for (k = 0; k < 3; ++k) {
+        char nm[8];
+        snprintf(nm, sizeof nm, "bd%d", k);
+        if (strcmp(key, nm) == 0) { p->bd[k] = d; return 0; }
+    }
+    if (strcmp(key, "v0") == 0) { c->v0_default = d; return 0; }
+    if (strcmp(key, "budget") == 0) { c->budget_default = d; return 0; }
+    if (strcmp(key, "kernel_version") == 0) return (i == EBP_KERNEL_VERSION) ? 0 : -2;
+    if (strcmp(key, "has_copper") == 0 || strcmp(key, "little_endian") == 0) return 0;
+    return 0; /* unknown keys are informational */
+}
+
+static int load_resources(fmu_instance *c, const char *dir) {
+    char file[4096], line[512], key[128], val[256];
+    FILE *fh;
+    int has_copper = 0, lineno = 0;
+    ebp_params *p = &c->p_default;
+    size_t G, n, M;
+    memset(p, 0, sizeof *p);
+    snprintf(file, sizeof file, "%s/params.txt", dir);
+    fh = fopen(file, "r");
+    if (!fh) { LOG_ERROR(c, "cannot open resource %s", file); return -1; }
+    while (fgets(line, sizeof line, fh)) {
+        int rc;
+        ++lineno;
+        if (line[0] == '#' || line[0] == '\n') continue;
+        if (sscanf(line, "%127s %255s", key, val) != 2) continue;
+        if (strcmp(key, "has_copper") == 0) has_copper = atoi(val);
+        rc = set_key(c, p, key, val);
+        if (rc == -2) {
+            fclose(fh);
+            LOG_ERROR(c, "%s: kernel_version %s does not match the compiled kernel %d", file, val,
+                      EBP_KERNEL_VERSION);
+            return -1;
+        }
+        if (rc != 0) {
+            fclose(fh);
+            LOG_ERROR(c, "%s:%d: cannot parse value of %s", file, lineno, key);
+            return -1;
+        }
+    }
+    fclose(fh);
+    if (p->dim != EBP_FMU_DIM || p->dim < 1 || p->dim > EBP_MAX_DIM || p->grid_n < 2 || p->horizon_max < 1) {
+        LOG_ERROR(c, "params.txt: inconsistent sizes (dim %d, FMU built for %d, grid %d, horizon %d)",
+                  (int)p->dim, EBP_FMU_DIM, (int)p->grid_n, (int)p->horizon_max);
+        return -1;
+    }
+    G = (size_t)p->grid_n;
+    n = (size_t)p->dim;
+    M = (size_t)p->horizon_max;
+    if (!(c->path = load_f64(c, dir, "path.f64", G * 4 * n))) return -1;
+    if (!(c->phi = load_f64(c, dir, "phi.f64", (M + 1) * 9))) return -1;
+    if (!(c->gamma = load_f64(c, dir, "gamma.f64", (M + 1) * 3))) return -1;
+    if (p->energy_model == EBP_ENERGY_DYNAMIC) {
+        if (!(c->dyn = load_f64(c, dir, "dyn.f64", G * 6 * n))) return -1;
+        if (has_copper && !(c->copper = load_f64(c, dir, "copper.f64", n))) return -1;
+    }
+    p->path = c->path;
+    p->phi = c->phi;
+    p->gamma = c->gamma;
+    p->dyn = c->dyn;
+    p->copper = c->copper;
+    if (ebp_check_params(p) != 0) {
+        LOG_ERROR(c, "the exported parameter block is rejected by ebp_check_params");
+        return -1;
+    }
+    return 0;
+}
+
+static void free_tables(fmu_instance *c) {
+    if (c->path) c->dealloc(c->path);
+    if (c->phi) c->dealloc(c->phi);
+    if (c->gamma) c->dealloc(c->gamma);
+    if (c->dyn) c->dealloc(c->dyn);
+    if (c->copper) c->dealloc(c->copper);
+    c->path = c->phi = c->gamma = c->dyn = c->copper = NULL;
+}
+
+/* ---- state ---------------------------------------------------------------------------- */
+
+static double clamp_v(const ebp_params *p, double v) {
+    return v < p->v_min ? p->v_min : (v > p->v_max ? p->v_max : v);
+}
+
+static double finite_or(double x, double fallback) { return isfinite(x) ? x : fallback; }
+
+static void set_defaults(fmu_instance *c) {
+    c->p = c->p_default;
+    c->v0 = c->v0_default;
+    c->budget = c->budget_default;
+    c->v_override = c->v0_default;
+    c->v_reset = fmi2False;
+    memset(&c->st, 0, sizeof c->st);
+    memset(&c->out, 0, sizeof c->out);
+    c->pred_J = c->pred_e = c->pred_dJ = 0.0;
+    c->pred_m = 0;
+    c->last_status = 0;
+    c->time = c->start_time = 0.0;
+}
+
+/* Outputs before the first step: the setpoint at rest at z0 (no prediction yet). */
+static void initial_outputs(fmu_instance *c) {
+    double fp[EBP_MAX_DIM], fpp[EBP_MAX_DIM];
+    int32_t i;
+    const double s = c->st.z[0] < 0.0 ? 0.0 : c->st.z[0];
+    ebp_path_eval(&c->p, s, c->out.q, fp, fpp);
+    for (i = 0; i < c->p.dim; ++i) {
+        c->out.qd[i] = fp[i] * c->st.z[1];
+        c->out.qdd[i] = fpp[i] * c->st.z[1] * c->st.z[1] + fp[i] * c->st.z[2];
+        c->out.q[i] = finite_or(c->out.q[i], 0.0);
+    }
+    c->out.s = c->st.z[0];
+    c->out.sd = c->st.z[1];
+    c->out.sdd = c->st.z[2];
+    c->out.v = c->st.v;
+    c->out.energy_tick = 0.0;
+    c->out.status = EBP_OK;
+    c->out.flags = 0;
+}
+
+/* ---- common functions ----------------------------------------------------------------- */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    (void)nCategories;
+    (void)categories;
+    if (!c) return fmi2Error;
+    c->logging_on = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn) {
+    fmu_instance *c;
+    char dir[4096];
+    (void)visible;
+    if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
+    c = (fmu_instance *)functions->allocateMemory(1, sizeof(fmu_instance));
+    if (!c) return NULL;
+    memset(c, 0, sizeof *c);
+    c->logger = functions->logger;
+    c->alloc = functions->allocateMemory;
+    c->dealloc = functions->freeMemory;
+    c->env = functions->componentEnvironment;
+    c->logging_on = loggingOn ? 1 : 0;
+    snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "ebplan");
+    if (fmuType != fmi2CoSimulation) {
+        LOG_ERROR(c, "this FMU supports Co-Simulation only");
+        goto fail;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, EBP_FMU_GUID) != 0) {
+        LOG_ERROR(c, "GUID mismatch: got %s, this binary is %s", fmuGUID ? fmuGUID : "(null)",
+                  EBP_FMU_GUID);
+        goto fail;
+    }
+    if (uri_to_path(fmuResourceLocation, dir, sizeof dir) != 0) {
+        LOG_ERROR(c, "unsupported fmuResourceLocation %s (need a file:// URI)",
+                  fmuResourceLocation ? fmuResourceLocation : "(null)");
+        goto fail;
+    }
+    if (load_resources(c, dir) != 0) goto fail;
+    set_defaults(c);
+    c->mode = M_INSTANTIATED;
+    LOG_INFO(c, "instantiated: dim %d, grid %d, horizon %d, dt %g", (int)c->p.dim, (int)c->p.grid_n,
+             (int)c->p.horizon_max, c->p.dt);
+    return c;
+fail:
+    free_tables(c);
+    functions->freeMemory(c);
+    return NULL;
+}
+
+void fmi2FreeInstance(fmi2Component comp) {
+    fmu_instance *c = (fmu_instance *)comp;
+    fmi2CallbackFreeMemory dealloc;
+    if (!c) return;
+    dealloc = c->dealloc;
+    free_tables(c);
+    dealloc(c);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    fmu_instance *c = (fmu_instance *)comp;
+    (void)toleranceDefined;
+    (void)tolerance;
+    (void)stopTimeDefined;
+    (void)stopTime;
+    if (!c) return fmi2Error;
+    if (c->mode != M_INSTANTIATED) {
+        LOG_ERROR(c, "fmi2SetupExperiment is only allowed after fmi2Instantiate");
+        return fmi2Error;
+    }
+    c->start_time = c->time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (!c) return fmi2Error;
+    if (c->mode != M_INSTANTIATED) {
+        LOG_ERROR(c, "fmi2EnterInitializationMode is only allowed after fmi2Instantiate");
+        return fmi2Error;
+    }
+    c->mode = M_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
+    fmu_instance *c = (fmu_instance *)comp;
+    const double z0[3] = {0.0, 0.0, 0.0};
+    if (!c) return fmi2Error;
+    if (c->mode != M_INIT) {
+        LOG_ERROR(c, "fmi2ExitInitializationMode outside initialization mode");
+        return fmi2Error;
+    }
+    if (ebp_check_params(&c->p) != 0) {
+        LOG_ERROR(c, "inconsistent parameters (mu > 0 finite, v_min < v_max finite, predict_every >= 1, "
+                     "armijo_sigma in (0, 1), armijo_delta >= 0, enums in range)");
+        c->mode = M_ERROR;
+        return fmi2Error;
+    }
+    if (!isfinite(c->v0) || ebp_reset(&c->p, &c->st, z0, clamp_v(&c->p, c->v0)) != 0) {
+        LOG_ERROR(c, "v0 must be finite, got %g", c->v0);
+        c->mode = M_ERROR;
+        return fmi2Error;
+    }
+    initial_outputs(c);
+    c->mode = M_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component comp) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (!c) return fmi2Error;
+    if (c->mode != M_STEP && c->mode != M_ERROR) {
+        LOG_ERROR(c, "fmi2Terminate outside step mode");
+        return fmi2Error;
+    }
+    c->mode = M_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component comp) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (!c) return fmi2Error;
+    set_defaults(c);
+    c->mode = M_INSTANTIATED;
+    return fmi2OK;
+}
+
+/* ---- get / set ------------------------------------------------------------------------ */
+
+static int vr_block(fmi2ValueReference vr, fmi2ValueReference base, int32_t dim) {
+    return vr >= base && vr < base + (fmi2ValueReference)dim ? (int)(vr - base) : -1;
+}
+
+fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    size_t k;
+    if (!c) return fmi2Error;
+    for (k = 0; k < nvr; ++k) {
+        double x;
+        int i;
+        switch (vr[k]) {
+        case VR_MU: x = c->p.mu; break;
+        case VR_V_MIN: x = c->p.v_min; break;
+        case VR_V_MAX: x = c->p.v_max; break;
+        case VR_V0: x = c->v0; break;
+        case VR_ARMIJO_DELTA: x = c->p.armijo_delta; break;
+        case VR_ARMIJO_SIGMA: x = c->p.armijo_sigma; break;
+        case VR_DT: x = c->p.dt; break;
+        case VR_BUDGET: x = c->budget; break;
+        case VR_V_OVERRIDE: x = c->v_override; break;
+        case VR_S: x = c->out.s; break;
+        case VR_SD: x = c->out.sd; break;
+        case VR_SDD: x = c->out.sdd; break;
+        case VR_V: x = c->out.v; break;
+        case VR_ERROR: x = c->pred_e; break;
+        case VR_PREDICTED_ENERGY: x = c->pred_J; break;
+        case VR_DJ_DV: x = c->pred_dJ; break;
+        case VR_ENERGY_TICK: x = c->out.energy_tick; break;
+        default:
+            if ((i = vr_block(vr[k], VR_Q_BASE, c->p.dim)) >= 0) x = c->out.q[i];
+            else if ((i = vr_block(vr[k], VR_QD_BASE, c->p.dim)) >= 0) x = c->out.qd[i];
+            else if ((i = vr_block(vr[k], VR_QDD_BASE, c->p.dim)) >= 0) x = c->out.qdd[i];
+            else { LOG_ERROR(c, "fmi2GetReal: unknown value reference %u", (unsigned)vr[k]); return fmi2Error; }
+        }
+        value[k] = x;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    size_t k;
+    if (!c) return fmi2Error;
+    for (k = 0; k < nvr; ++k) {
+        switch (vr[k]) {
+        case VR_UPDATE_RULE: value[k] = c->p.update_rule; break;
+        case VR_ENERGY_SUM: value[k] = c->p.energy_sum; break;
+        case VR_PREDICT_EVERY: value[k] = c->p.predict_every; break;
+        case VR_DERIVATIVE: value[k] = c->p.derivative; break;
+        case VR_ARMIJO_MAX_BACKTRACKS: value[k] = c->p.armijo_max_backtracks; break;
+        case VR_STRIDE_NODES: value[k] = c->p.stride_nodes; break;
+        case VR_DIM: value[k] = c->p.dim; break;
+        case VR_STATUS: value[k] = c->out.status; break;
+        case VR_FLAGS: value[k] = c->out.flags; break;
+        case VR_HORIZON: value[k] = c->pred_m; break;
+        case VR_TICK: value[k] = (fmi2Integer)c->st.tick; break;
+        default: LOG_ERROR(c, "fmi2GetInteger: unknown value reference %u", (unsigned)vr[k]); return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    size_t k;
+    if (!c) return fmi2Error;
+    for (k = 0; k < nvr; ++k) {
+        switch (vr[k]) {
+        case VR_ARMIJO: value[k] = c->p.armijo ? fmi2True : fmi2False; break;
+        case VR_V_RESET: value[k] = c->v_reset; break;
+        case VR_FINISHED: value[k] = c->st.finished ? fmi2True : fmi2False; break;
+        default: LOG_ERROR(c, "fmi2GetBoolean: unknown value reference %u", (unsigned)vr[k]); return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    (void)vr;
+    (void)value;
+    if (!c) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    LOG_ERROR(c, "fmi2GetString: this FMU has no String variables");
+    return fmi2Error;
+}
+
+/* Parameters may be set before initialization; tunable ones also between steps, where the new
+ * block must pass ebp_check_params or nothing changes. */
+static int settable_param(fmu_instance *c, fmi2ValueReference vr, int tunable) {
+    if (c->mode == M_INSTANTIATED || c->mode == M_INIT) return 1;
+    if (c->mode == M_STEP && tunable) return 1;
+    LOG_ERROR(c, "value reference %u cannot be set in this state", (unsigned)vr);
+    return 0;
+}
+
+static fmi2Status commit_params(fmu_instance *c, const ebp_params *backup, const char *fn) {
+    if (c->mode == M_STEP && ebp_check_params(&c->p) != 0) {
+        c->p = *backup;
+        LOG_ERROR(c, "%s: the new parameter values are inconsistent; kept the previous ones", fn);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    ebp_params backup;
+    size_t k;
+    if (!c) return fmi2Error;
+    backup = c->p;
+    for (k = 0; k < nvr; ++k) {
+        const double x = value[k];
+        switch (vr[k]) {
+        case VR_MU: if (!settable_param(c, vr[k], 1)) goto bad; c->p.mu = x; break;
+        case VR_V_MIN: if (!settable_param(c, vr[k], 1)) goto bad; c->p.v_min = x; break;
+        case VR_V_MAX: if (!settable_param(c, vr[k], 1)) goto bad; c->p.v_max = x; break;
+        case VR_ARMIJO_DELTA: if (!settable_param(c, vr[k], 1)) goto bad; c->p.armijo_delta = x; break;
+        case VR_ARMIJO_SIGMA: if (!settable_param(c, vr[k], 1)) goto bad; c->p.armijo_sigma = x; break;
+        case VR_V0: if (!settable_param(c, vr[k], 0)) goto bad; c->v0 = x; break;
+        case VR_BUDGET: c->budget = x; break; /* checked by the kernel: NaN/negative -> status -1 */
+        case VR_V_OVERRIDE: c->v_override = x; break;
+        default:
+            LOG_ERROR(c, "fmi2SetReal: value reference %u is not settable", (unsigned)vr[k]);
+            goto bad;
+        }
+    }
+    return commit_params(c, &backup, "fmi2SetReal");
+bad:
+    c->p = backup;
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    ebp_params backup;
+    size_t k;
+    if (!c) return fmi2Error;
+    backup = c->p;
+    for (k = 0; k < nvr; ++k) {
+        const fmi2Integer x = value[k];
+        if (!settable_param(c, vr[k], 1)) goto bad;
+        switch (vr[k]) {
+        case VR_UPDATE_RULE:
+            if (x != EBP_UPDATE_FIXED_GAIN && x != EBP_UPDATE_NEWTON) {
+                LOG_ERROR(c, "update_rule must be 0 (fixed-gain) or 1 (newton), got %d", (int)x);
+                goto bad;
+            }
+            c->p.update_rule = x;
+            break;
+        case VR_ENERGY_SUM:
+            if (x != EBP_SUM_PER_SAMPLE && x != EBP_SUM_INTEGRAL) {
+                LOG_ERROR(c, "energy_sum must be 0 (per-sample) or 1 (integral), got %d", (int)x);
+                goto bad;
+            }
+            c->p.energy_sum = x;
+            break;
+        case VR_DERIVATIVE:
+            if (x != EBP_DERIV_TOTAL && x != EBP_DERIV_FIXED_HORIZON) {
+                LOG_ERROR(c, "derivative must be 0 (total) or 1 (fixed-horizon), got %d", (int)x);
+                goto bad;
+            }
+            c->p.derivative = x;
+            break;
+        case VR_PREDICT_EVERY: c->p.predict_every = x; break;
+        case VR_ARMIJO_MAX_BACKTRACKS: c->p.armijo_max_backtracks = x; break;
+        case VR_STRIDE_NODES: c->p.stride_nodes = x; break;
+        default:
+            LOG_ERROR(c, "fmi2SetInteger: value reference %u is not settable", (unsigned)vr[k]);
+            goto bad;
+        }
+    }
+    if (c->mode != M_STEP && (c->p.predict_every < 1 || c->p.stride_nodes < 0 || c->p.armijo_max_backtracks < 0)) {
+        LOG_ERROR(c, "fmi2SetInteger: predict_every >= 1, stride_nodes >= 0, armijo_max_backtracks >= 0");
+        goto bad;
+    }
+    return commit_params(c, &backup, "fmi2SetInteger");
+bad:
+    c->p = backup;
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    ebp_params backup;
+    size_t k;
+    if (!c) return fmi2Error;
+    backup = c->p;
+    for (k = 0; k < nvr; ++k) {
+        switch (vr[k]) {
+        case VR_ARMIJO: if (!settable_param(c, vr[k], 1)) goto bad; c->p.armijo = value[k] ? 1 : 0; break;
+        case VR_V_RESET: c->v_reset = value[k] ? fmi2True : fmi2False; break;
+        default:
+            LOG_ERROR(c, "fmi2SetBoolean: value reference %u is not settable", (unsigned)vr[k]);
+            goto bad;
+        }
+    }
+    return commit_params(c, &backup, "fmi2SetBoolean");
+bad:
+    c->p = backup;
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
+    fmu_instance *c = (fmu_instance *)comp;
+    (void)vr;
+    (void)value;
+    if (!c) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    LOG_ERROR(c, "fmi2SetString: this FMU has no String variables");
+    return fmi2Error;
+}
+
+/* ---- unsupported optional features (capability flags are false) ----------------------- */
+
+static fmi2Status unsupported(fmi2Component comp, const char *fn) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (c) LOG_ERROR(c, "%s is not supported by this FMU", fn);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "fmi2GetFMUstate"); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { (void)s; return unsupported(c, "fmi2SetFMUstate"); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "fmi2FreeFMUstate"); }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
+    (void)s; (void)n; return unsupported(c, "fmi2SerializedFMUstateSize");
+}
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
+    (void)s; (void)b; (void)n; return unsupported(c, "fmi2SerializeFMUstate");
+}
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
+    (void)b; (void)n; (void)s; return unsupported(c, "fmi2DeSerializeFMUstate");
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
+                                        fmi2Real dz[]) {
+    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)vr; (void)nvr; (void)order; (void)value;
+    return unsupported(c, "fmi2SetRealInputDerivatives");
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr; (void)nvr; (void)order; (void)value;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
+fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep"); }
+
+/* ---- stepping ------------------------------------------------------------------------- */
+
+fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    fmu_instance *c = (fmu_instance *)comp;
+    const double h = communicationStepSize, dt = c ? c->p.dt : 0.0;
+    fmi2Status ret = fmi2OK;
+    int32_t rc;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!c) return fmi2Error;
+    if (c->mode != M_STEP) {
+        LOG_ERROR(c, "fmi2DoStep outside step mode");
+        return fmi2Error;
+    }
+    if (!(fabs(h - dt) <= 1e-9 * dt)) {
+        LOG_ERROR(c, "fmi2DoStep: communication step %.17g s != dt = %.17g s; the planner advances one "
+                     "control tick per step of exactly dt (the lifted system was discretized at dt)", h, dt);
+        return fmi2Error;
+    }
+    if (c->v_reset) {
+        if (isfinite(c->v_override)) {
+            c->st.v = clamp_v(&c->p, c->v_override);
+        } else {
+            LOG_WARN(c, "t = %g: v_reset with a non-finite v_override ignored", currentCommunicationPoint);
+            ret = fmi2Warning;
+        }
+    }
+    rc = ebp_step(&c->p, &c->st, c->budget, &c->out);
+    if (rc == EBP_PREDICTED) {
+        c->pred_J = finite_or(c->out.pred.J, 0.0);
+        c->pred_e = finite_or(c->out.pred.e, 0.0);
+        c->pred_dJ = finite_or(c->out.pred.dJ, 0.0);
+        c->pred_m = c->out.pred.m;
+    }
+    if (rc < 0 && rc != c->last_status)
+        LOG_WARN(c, "t = %g: planner status %d (budget %g); holding a safe setpoint", currentCommunicationPoint,
+                 (int)rc, c->budget);
+    c->last_status = rc;
+    c->time = currentCommunicationPoint + h;
+    return ret;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)c; (void)s; (void)value;
+    return fmi2Discard; /* doStep is synchronous: there is never a pending step */
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (c && s == fmi2LastSuccessfulTime && value) { *value = c->time; return fmi2OK; }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)c; (void)s; (void)value;
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (c && s == fmi2Terminated && value) { *value = c->st.finished ? fmi2True : fmi2False; return fmi2OK; }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)c; (void)s; (void)value;
+    return fmi2Discard;
+}

@@ -1,0 +1,250 @@
+"""A fixed-step co-simulation master on FMPy's low-level ``FMU2Slave`` API.
+
+For now the planner FMU runs against the scenario's "model" budget meter, the planner's own
+energy model: each step the master sets ``budget``, calls ``doStep(t, dt)``, reads the outputs
+and subtracts the ``energy_tick`` output from the budget (with the thesis's one-time drop of the
+remainder, 20 % at s = 0.3 for rr-planar) — the loop of ``sim.thesis.rr_planar_planner``.
+
+Writes ``trace.csv`` (one row per control tick) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from .build import MeterSpec
+
+FINISHED = 2
+
+
+class FmuError(RuntimeError):
+    """An FMI call failed or the FMU does not look like an ebplan planner FMU."""
+
+
+LogSink = Callable[[int, str, str], None]
+
+
+class PlannerFmu:
+    """One instance of a planner FMU (extracted to a temporary directory), ready to step.
+
+    Args:
+        fmu_path: the ``.fmu`` file.
+        start_values: parameter/input values set before initialization, by name.
+        log: optional callable ``(status, category, message)`` receiving the FMU's log messages;
+            None prints nothing.
+        logging_on: debug logging (info messages).
+    """
+
+    def __init__(self, fmu_path: str | Path, start_values: dict[str, float | int | bool] | None = None,
+                 log: LogSink | None = None, logging_on: bool = False, instance_name: str = "planner") -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        self._tmp = tempfile.mkdtemp(prefix="ebplan-cosim-")
+        self._slave: Any = None
+        try:
+            self.md = read_model_description(str(fmu_path))
+            if self.md.coSimulation is None:
+                raise FmuError(f"{fmu_path} is not a co-simulation FMU")
+            unzip = extract(str(fmu_path), unzipdir=self._tmp)
+            self.vars: dict[str, Any] = {v.name: v for v in self.md.modelVariables}
+            self.dt = float(self.md.defaultExperiment.stepSize)
+            self.dim = sum(1 for n in self.vars if n.startswith("q_d["))
+            self._log = log
+
+            def _logger(env: object, name: bytes, status: int, category: bytes, message: bytes) -> None:
+                if self._log is not None:
+                    self._log(int(status), category.decode(errors="replace"), message.decode(errors="replace"))
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(_logger)
+            cb.allocateMemory = defaultCallbacks.allocateMemory
+            cb.freeMemory = defaultCallbacks.freeMemory
+            try:
+                from ctypes import byref
+
+                from fmpy.logging import addLoggerProxy
+
+                addLoggerProxy(byref(cb))
+            except Exception:  # pragma: no cover - the proxy only formats variadic messages
+                pass
+            self._callbacks = cb  # keep the ctypes objects alive as long as the instance
+            self._logger_ref = _logger
+            slave = FMU2Slave(guid=self.md.guid, unzipDirectory=unzip,
+                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+            slave.instantiate(callbacks=cb, loggingOn=logging_on)
+            self._slave = slave
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
+            for name, value in (start_values or {}).items():
+                self.set(name, value)
+            slave.exitInitializationMode()
+        except BaseException:
+            self.close()
+            raise
+        self.t = 0.0
+        self.ticks = 0
+        self._budget_vr = [self.vr("budget")]
+        self.out_names = ["s", "sd", "sdd", "v", "error", "predicted_energy", "energy_tick",
+                          *[f"q_d[{i + 1}]" for i in range(self.dim)],
+                          *[f"qd_d[{i + 1}]" for i in range(self.dim)],
+                          *[f"qdd_d[{i + 1}]" for i in range(self.dim)]]
+        self._out_vrs = [self.vr(n) for n in self.out_names]
+        self._int_vrs = [self.vr("status"), self.vr("flags")]
+
+    # ---- plumbing ----------------------------------------------------------------------
+    def vr(self, name: str) -> int:
+        try:
+            return int(self.vars[name].valueReference)
+        except KeyError:
+            raise FmuError(f"the FMU has no variable {name!r}") from None
+
+    def set(self, name: str, value: float | int | bool) -> None:
+        var = self.vars.get(name)
+        if var is None:
+            raise FmuError(f"the FMU has no variable {name!r}")
+        vr = [int(var.valueReference)]
+        if var.type == "Real":
+            self._slave.setReal(vr, [float(value)])
+        elif var.type == "Integer":
+            self._slave.setInteger(vr, [int(value)])
+        elif var.type == "Boolean":
+            self._slave.setBoolean(vr, [bool(value)])
+        else:
+            raise FmuError(f"{name}: unsupported type {var.type}")
+
+    def get(self, name: str) -> float | int | bool:
+        var = self.vars[name]
+        vr = [int(var.valueReference)]
+        if var.type == "Real":
+            return float(self._slave.getReal(vr)[0])
+        if var.type == "Integer":
+            return int(self._slave.getInteger(vr)[0])
+        return bool(self._slave.getBoolean(vr)[0])
+
+    # ---- stepping ----------------------------------------------------------------------
+    def set_budget(self, budget: float) -> None:
+        self._slave.setReal(self._budget_vr, [budget])
+
+    def do_step(self) -> None:
+        """One control tick (communication step of exactly dt)."""
+        self._slave.doStep(currentCommunicationPoint=self.t, communicationStepSize=self.dt)
+        self.ticks += 1
+        self.t = self.ticks * self.dt
+
+    def step(self, budget: float) -> int:
+        """Sets the budget, steps one tick and returns the status output."""
+        self.set_budget(budget)
+        self.do_step()
+        return int(self._slave.getInteger(self._int_vrs[:1])[0])
+
+    def outputs(self) -> list[float]:
+        """The Real outputs in the order of ``out_names``."""
+        return [float(x) for x in self._slave.getReal(self._out_vrs)]
+
+    def status_flags(self) -> tuple[int, int]:
+        st, fl = self._slave.getInteger(self._int_vrs)
+        return int(st), int(fl)
+
+    @property
+    def raw(self) -> Any:
+        """The underlying ``fmpy.fmi2.FMU2Slave``."""
+        return self._slave
+
+    def close(self) -> None:
+        if self._slave is not None:
+            slave, self._slave = self._slave, None
+            try:
+                slave.terminate()
+            finally:
+                slave.freeInstance()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self) -> PlannerFmu:
+        return self
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class CosimSummary:
+    """What ``summary.json`` holds."""
+
+    fmu: str
+    meter: str
+    ticks: int
+    dt_s: float
+    duration_s: float
+    status: int
+    finished: bool
+    v0: float
+    v_before_drop: float | None
+    v_final: float
+    budget0: float
+    budget_left: float
+    energy_used: float
+
+
+def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None = None,
+              start_values: dict[str, float | int | bool] | None = None, max_ticks: int | None = None,
+              log: LogSink | None = None) -> CosimSummary:
+    """Runs the planner FMU against the model budget meter until it finishes or fails.
+
+    The loop of ``sim.thesis.rr_planar_planner``: step with ``max(budget, 0)``; stop on an error
+    status or FINISHED; else ``budget -= energy_tick`` and, once, ``budget *= 1 - drop_fraction``
+    when ``s >= drop_at_s``. Writes ``trace.csv`` and ``summary.json`` into ``out_dir`` if given.
+    """
+    rows: list[Sequence[float]] = []
+    budget = meter.budget0
+    dropped = meter.drop_at_s is None
+    v_before: float | None = None
+    with PlannerFmu(fmu_path, start_values=start_values, log=log) as fmu:
+        v0 = float(fmu.get("v"))
+        limit = max_ticks if max_ticks is not None else int(fmu.get("tick")) + 10_000_000
+        status = 0
+        energy = 0.0
+        s_idx, v_idx, e_idx = (fmu.out_names.index(n) for n in ("s", "v", "energy_tick"))
+        while fmu.ticks < limit:
+            status = fmu.step(max(budget, 0.0))
+            if status < 0 or status == FINISHED:
+                break
+            out = fmu.outputs()
+            budget -= out[e_idx]
+            energy += out[e_idx]
+            if not dropped and meter.drop_at_s is not None and out[s_idx] >= meter.drop_at_s:
+                v_before = out[v_idx]
+                budget *= 1.0 - meter.drop_fraction
+                dropped = True
+            st, fl = fmu.status_flags()
+            rows.append([fmu.t, *out, budget, st, fl])
+        header = ["t", *fmu.out_names, "budget", "status", "flags"]
+        summary = CosimSummary(
+            fmu=str(fmu_path), meter="model", ticks=fmu.ticks, dt_s=fmu.dt,
+            duration_s=float(rows[-1][0]) if rows else 0.0, status=int(status),
+            finished=status == FINISHED, v0=v0, v_before_drop=v_before,
+            v_final=float(rows[-1][fmu.out_names.index("v") + 1]) if rows else v0,
+            budget0=meter.budget0, budget_left=budget, energy_used=energy)
+    if out_dir is not None:
+        d = Path(out_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        with (d / "trace.csv").open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            for r in rows:
+                w.writerow([repr(float(x)) if isinstance(x, float) else x for x in r])
+        (d / "summary.json").write_text(json.dumps(_jsonable(asdict(summary)), indent=2) + "\n")
+    return summary
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
