@@ -294,20 +294,16 @@ def test_wire_transcript_of_enable_sequence_and_one_tick(spec: BusSpec) -> None:
             try:
                 async with rig(spec, cfg) as r:
                     await r.axes.start()
-                    n_start = len(sniffer.frames)
                     await r.axes.enable()
-                    await asyncio.sleep(0.01)
-                    n_enable = len(sniffer.frames)
                     r.axes.tick([1.0])  # 1 rad/s × 100 × 60/2π = 954.9 → 955 rpm = 0x03BB
-                    await asyncio.sleep(0.01)
-                    n_tick = len(sniffer.frames)
+                    await asyncio.sleep(0.05)
             finally:
                 notifier.stop()
         hb = [f for f in sniffer.frames if f[0] == 0x701]  # drive heartbeats: timing-dependent
         frames = [f for f in sniffer.frames if f[0] != 0x701]
-        startup = [f for f in sniffer.frames[:n_start] if f[0] != 0x701]
-        enable = [f for f in sniffer.frames[n_start:n_enable] if f[0] != 0x701]
-        tick = [f for f in sniffer.frames[n_enable:n_tick] if f[0] != 0x701]
+        # The sniffer's receive thread lags: split the record by content, not by time.
+        n_start = frames.index((0x000, "0101")) + 1
+        startup, after = frames[:n_start], frames[n_start:]
         assert hb[0] == (0x701, "00")  # boot-up after NMT reset communication
         assert frames[:1] == [(0x000, "8201")]
         assert startup[1:5] == [
@@ -336,17 +332,19 @@ def test_wire_transcript_of_enable_sequence_and_one_tick(spec: BusSpec) -> None:
             return [sync, host_hb, (0x201, cw)]
 
         # One CiA 402 step per SYNC: shutdown, switch on, enable operation, hold.
-        assert host(enable) == (
+        host_after, drive_after = host(after), drive(after)
+        enable, tick = host_after[:12], host_after[12:15]
+        assert enable == (
             cycle("060000000000") + cycle("070000000000")
             + cycle("0f0000000000") + cycle("0f0000000000")
         )  # fmt: skip
         # EPOS statuswords: 0x0740 → 0x0721 → 0x0723 → 0x1737 (bit 9 remote, 10 target
         # reached, 12 speed = 0); TxPDO2 = position 0 qc, current 0 mA.
-        assert drive(enable) == [
+        assert drive_after[:8] == [
             (0x181, "400700000000"), tpdo2_rest, (0x181, "210700000000"), tpdo2_rest,
             (0x181, "230700000000"), tpdo2_rest, (0x181, "371700000000"), tpdo2_rest,
         ]  # fmt: skip
-        assert host(tick) == cycle("0f00bb030000")  # SYNC, heartbeat, RxPDO1 0x000F, 955 rpm
-        assert drive(tick) == [(0x181, "371700000000"), tpdo2_rest]
+        assert tick == cycle("0f00bb030000")  # SYNC, heartbeat, RxPDO1 0x000F, 955 rpm
+        assert drive_after[8:10] == [(0x181, "371700000000"), tpdo2_rest]
 
     run(body())
