@@ -92,7 +92,7 @@ def _time(fn: Callable[[], object], repeats: int) -> npt.NDArray[np.float64]:
     return out * 1e6
 
 
-def run(nodes: int = 2048, repeats: int = 300, naive_repeats: int = 3) -> list[BenchRecord]:
+def run(nodes: int = 1024, repeats: int = 300, naive_repeats: int = 3) -> list[BenchRecord]:
     a_z, b_z = thesis_system(3e-4)
     path = rr_path()
     records: list[BenchRecord] = []
@@ -154,7 +154,7 @@ def format_table(records: list[BenchRecord]) -> str:
     return "\n".join(rows)
 
 
-def main(json_path: str | None = None, nodes: int = 2048, repeats: int = 300) -> int:
+def main(json_path: str | None = None, nodes: int = 1024, repeats: int = 300) -> int:
     records = run(nodes=nodes, repeats=repeats)
     print("one prediction (energy + dJ/dv) on the rr-planar path, from rest; "
           "update = prediction + Newton step + Armijo trial")

@@ -180,51 +180,79 @@ static double end_term(const ebp_params *p, int32_t m, const double z[3], double
     return -g_end * sv / ds;
 }
 
+/* Advances a node by the q-sample transition: z_{c+q} = Phi_q z_c + Gamma_q v and
+ * Gamma_{c+q} = Phi_q Gamma_c + Gamma_q (no scattered table reads along the horizon). */
+static void advance(const double *Pq, const double *Gq, double v, double zc[3], double gc[3]) {
+    double zn[3], gn[3];
+    int32_t r;
+    for (r = 0; r < 3; ++r) {
+        zn[r] = Pq[3 * r] * zc[0] + Pq[3 * r + 1] * zc[1] + Pq[3 * r + 2] * zc[2] + Gq[r] * v;
+        gn[r] = Pq[3 * r] * gc[0] + Pq[3 * r + 1] * gc[1] + Pq[3 * r + 2] * gc[2] + Gq[r];
+    }
+    for (r = 0; r < 3; ++r) { zc[r] = zn[r]; gc[r] = gn[r]; }
+}
+
 /* Strided quadrature of sum_{j=0}^{L} g_j (derivative = 0) or of its v-derivative
- * (derivative = 1) on nodes 0 = c_0 < c_1 < ... < c_K = L spaced q = L / nodes apart.
- * sum_{j=0}^{L} g_j = int_0^L g dj + (g_0 + g_L)/2 + O(g') (Euler-Maclaurin): trapezoid weights
- * plus the half end values; with q = 1 this is exactly the per-sample sum. Interior nodes
- * advance by the q-sample transition (z_{c+q} = Phi_q z_c + Gamma_q v and
- * Gamma_{c+q} = Phi_q Gamma_c + Gamma_q) instead of reading scattered table rows.
- * Writes the summand at L into *g_end. */
+ * (derivative = 1) on about `nodes` nodes spaced q = L / nodes samples apart.
+ * sum_{j=0}^{L} g_j = int_0^L g dj + (g_0 + g_L)/2 + O(g') (Euler-Maclaurin): composite Simpson
+ * on [0, 2Kq], the trapezoid on the remaining (< 2q) stretch to L, plus the half end values.
+ * Simpson matters: the summand is a sum of |.| humps (40 on the ten-turn RR path) and the
+ * trapezoid's O(h^2) error on them is ten times Simpson's at 1024 nodes. With q = 1 the
+ * samples are summed exactly. Writes the summand at L into *g_end. */
 static double strided_sum(const ebp_params *p, const double z[3], double v, int32_t L,
                           int32_t nodes, int derivative, double *g_end) {
-    double acc = 0.0, zc[3], gc[3], val, dval;
+    double acc = 0.0, zc[3], gc[3], val, dval, first, last;
+    int32_t q = L / nodes, k, pairs, j;
     const double *Pq, *Gq;
-    int32_t q, c, prev = 0, r3;
-    if (L == 0) {
-        double zz[3] = {z[0], z[1], z[2]}, g0[3] = {0.0, 0.0, 0.0};
-        val = sample_term(p, zz, g0, derivative ? &dval : NULL);
-        *g_end = val;
-        return derivative ? dval : val;
-    }
-    q = L / nodes;
-    if (q < 1) q = 1;
-    Pq = p->phi + (size_t)q * 9;
-    Gq = p->gamma + (size_t)q * 3;
+#define TERM() (val = sample_term(p, zc, gc, derivative ? &dval : NULL), derivative ? dval : val)
     zc[0] = z[0]; zc[1] = z[1]; zc[2] = z[2];
     gc[0] = gc[1] = gc[2] = 0.0;
-    c = q < L ? q : L;
-    val = sample_term(p, zc, gc, derivative ? &dval : NULL);
-    acc += (0.5 * (double)c + 0.5) * (derivative ? dval : val);
-    while (c < L) {
-        const int32_t next = c + q < L ? c + q : L;
-        double zn[3], gn[3];
-        for (r3 = 0; r3 < 3; ++r3) {
-            zn[r3] = Pq[3 * r3] * zc[0] + Pq[3 * r3 + 1] * zc[1] + Pq[3 * r3 + 2] * zc[2] + Gq[r3] * v;
-            gn[r3] = Pq[3 * r3] * gc[0] + Pq[3 * r3 + 1] * gc[1] + Pq[3 * r3 + 2] * gc[2] + Gq[r3];
+    first = TERM();
+    if (L == 0) { *g_end = val; return first; }
+    if (q <= 1) { /* exact sum */
+        acc = first;
+        for (j = 1; j <= L; ++j) {
+            state_at(p, j, z, v, zc);
+            val = sample_term(p, zc, p->gamma + (size_t)j * 3, derivative ? &dval : NULL);
+            acc += derivative ? dval : val;
         }
-        for (r3 = 0; r3 < 3; ++r3) { zc[r3] = zn[r3]; gc[r3] = gn[r3]; }
-        val = sample_term(p, zc, gc, derivative ? &dval : NULL);
-        acc += 0.5 * (double)(next - prev) * (derivative ? dval : val);
-        prev = c;
-        c = next;
+        *g_end = val;
+        return acc;
     }
-    state_at(p, L, z, v, zc);
-    val = sample_term(p, zc, p->gamma + (size_t)L * 3, derivative ? &dval : NULL);
-    acc += (0.5 * (double)(L - prev) + 0.5) * (derivative ? dval : val);
+    Pq = p->phi + (size_t)q * 9;
+    Gq = p->gamma + (size_t)q * 3;
+    pairs = (L / q) / 2;
+    last = first;
+    j = 0;
+    if (pairs >= 1) {
+        acc += first;
+        for (k = 1; k <= 2 * pairs; ++k) {
+            advance(Pq, Gq, v, zc, gc);
+            last = TERM();
+            acc += (k == 2 * pairs ? 1.0 : (k & 1 ? 4.0 : 2.0)) * last;
+        }
+        acc *= (double)q / 3.0;
+        j = 2 * pairs * q;
+    }
+    while (j < L) {
+        const int32_t step = q < L - j ? q : L - j;
+        double now;
+        if (j + step == L) {
+            state_at(p, L, z, v, zc);
+            gc[0] = p->gamma[(size_t)L * 3];
+            gc[1] = p->gamma[(size_t)L * 3 + 1];
+            gc[2] = p->gamma[(size_t)L * 3 + 2];
+        } else {
+            advance(Pq, Gq, v, zc, gc);
+        }
+        now = TERM();
+        acc += 0.5 * (double)step * (last + now);
+        last = now;
+        j += step;
+    }
+#undef TERM
     *g_end = val;
-    return acc;
+    return acc + 0.5 * (first + last);
 }
 
 /* Strided energy: locates the horizon end m (first s_j >= 1) on a coarse grid of about
@@ -274,13 +302,13 @@ void ebp_predict(const ebp_params *p, const double z[3], double v, int32_t m_hin
         }
     } else {
         /* Strided: the energy on about stride_nodes quadrature nodes. dJ/dv is the central
-         * secant of that energy over v(1 +- 1%), on half as many nodes: the pointwise derivative
+         * secant of that energy over v(1 +- 1%), on a quarter as many nodes: the pointwise derivative
          * of a coarse quadrature is noisy, because every |.| kink of the summand that a node
          * crosses changes its slope, while the secant is smooth and includes the motion of the
          * horizon end (so no end term is added). */
         J = strided_energy(p, z, v, m_hint, p->stride_nodes, &m);
         if (want) {
-            int32_t m_plus, m_minus, nd = p->stride_nodes / 2;
+            int32_t m_plus, m_minus, nd = p->stride_nodes / 4;
             const double dv = 0.01 * fabs(v) + 1e-12;
             if (nd < 16) nd = 16;
             dJ = (strided_energy(p, z, v + dv, m, nd, &m_plus)
