@@ -1,0 +1,20 @@
+"""Plants for the closed-loop simulations: joint-space (computed torque) and kinematic (velocity).
+
+* :class:`JointPlant` + :class:`ComputedTorquePD` (``sim.plants.joint``)
+* :class:`KinematicPlant` + :class:`KinematicController` (``sim.plants.kinematic``)
+* budget meters (``sim.plants.meters``)
+"""
+
+from sim.plants.joint import ComputedTorquePD, JointPlant, TickResult
+from sim.plants.kinematic import KinematicController, KinematicPlant
+from sim.plants.meters import METERS, BudgetMeter
+
+__all__ = [
+    "METERS",
+    "BudgetMeter",
+    "ComputedTorquePD",
+    "JointPlant",
+    "KinematicController",
+    "KinematicPlant",
+    "TickResult",
+]

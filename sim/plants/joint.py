@@ -1,0 +1,138 @@
+"""Joint-space plant: torque-driven rigid-body dynamics under computed torque + PD.
+
+The plant carries the *true* model (payload, friction the controller does not know); the
+controller uses the *nominal* model:
+
+    τ = M̂(q) (q̈_d + Kp (q_d − q) + Kd (q̇_d − q̇)) + Ĉ(q, q̇) q̇ + ĝ(q)     (thesis eq. 2.8, 4.11)
+
+computed once per control tick from the measured state and held over the tick (ZOH,
+:meth:`JointPlant.advance`) — or, as the thesis's Matlab simulations do (ode45 with the control
+law inside the integrated function), evaluated continuously by the solver with the tick's
+setpoint extrapolated along the path, ``q_d(τ) = q_d + q̇_d τ + ½ q̈_d τ²``
+(:meth:`JointPlant.advance_continuous`). ZOH torque with PD gains is stable only while
+``Kd·Δt`` stays below about 2 (for a ``Kd``-dominated loop ``q̇_{k+1} ≈ (1 − Kd Δt) q̇_k``): the
+§4.3.2 gains Kd = 2000 at Δt = 0.01 give a factor −19, so those scenarios use the continuous
+law. Between ticks the plant's forward dynamics ``q̈ = M(q)⁻¹(τ − C q̇ − g − τ_f(q̇))`` is integrated with
+``scipy.integrate.solve_ivp`` (RK45, tight tolerances), augmented with two energy integrals that
+are exact to the solver tolerance: the mechanical work ``∫|q̇|ᵀ|τ| dt`` [J] and the drive-current
+measure of eq. 5.1 ``∫|τ/(k_t G)|ᵀ|q̇| dt`` [A·rad].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.integrate import solve_ivp
+
+from sim.models import RobotModel
+
+F64 = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TickResult:
+    """What one control tick did to the plant.
+
+    ``qdd_mean`` is ``(q̇(t+Δt) − q̇(t)) / Δt``; ``work_j`` and ``current_energy`` are the
+    tick's integrals; ``command`` is the applied torque (joint plant) or velocity command.
+    """
+
+    work_j: float
+    current_energy: float
+    qdd_mean: F64
+    command: F64
+
+
+class ComputedTorquePD:
+    """``τ = rnea_nominal(q, q̇, q̈_d + Kp e + Kd ė)`` (no friction compensation)."""
+
+    def __init__(self, nominal: RobotModel, kp: float, kd: float) -> None:
+        self.nominal = nominal
+        self.kp = float(kp)
+        self.kd = float(kd)
+        self._u = np.zeros(nominal.nq)
+        self._tau = np.zeros(nominal.nq)
+
+    def torque(self, q: F64, qd: F64, q_d: F64, qd_d: F64, qdd_d: F64) -> F64:
+        u = self._u
+        np.subtract(q_d, q, out=u)
+        u *= self.kp
+        u += qdd_d
+        u += self.kd * (qd_d - qd)
+        return self.nominal.rnea(q, qd, u, out=self._tau)
+
+
+class JointPlant:
+    """State ``(q, q̇)`` of the true robot, advanced one tick at a time under a held torque."""
+
+    def __init__(self, true_model: RobotModel, q0: F64, qd0: F64 | None = None, *,
+                 current_scale: F64 | None = None, rtol: float = 1e-8, atol: float = 1e-10) -> None:
+        n = true_model.nq
+        self.model = true_model
+        self.n = n
+        self.q = np.array(q0, dtype=float).reshape(n)
+        self.qd = np.zeros(n) if qd0 is None else np.array(qd0, dtype=float).reshape(n)
+        # 1 / (k_t G) per joint [A / (N·m)]; ones when no drive data (then "currents" = work).
+        self.current_scale = np.ones(n) if current_scale is None else np.asarray(current_scale, float)
+        self.rtol = rtol
+        self.atol = atol
+        self.t = 0.0
+        self.nfev = 0
+
+    def _rhs(self, _t: float, x: F64, tau: F64, abs_i: F64) -> F64:
+        n = self.n
+        q, qd = x[:n], x[n:2 * n]
+        qdd = self.model.forward_dynamics(q, qd, tau)
+        aq = np.abs(qd)
+        return np.concatenate((qd, qdd, [float(aq @ np.abs(tau)), float(aq @ abs_i)]))
+
+    def _rhs_ctl(self, t: float, x: F64, ctl: ComputedTorquePD, sp: tuple[F64, F64, F64]) -> F64:
+        n = self.n
+        q, qd = x[:n], x[n:2 * n]
+        q_d, qd_d, qdd_d = sp
+        tau = ctl.torque(q, qd, q_d + t * qd_d + (0.5 * t * t) * qdd_d, qd_d + t * qdd_d, qdd_d)
+        qdd = self.model.forward_dynamics(q, qd, tau)
+        aq = np.abs(qd)
+        at = np.abs(tau)
+        return np.concatenate((qd, qdd, [float(aq @ at), float(aq @ (at * self.current_scale))]))
+
+    def advance_continuous(self, ctl: ComputedTorquePD, q_d: F64, qd_d: F64, qdd_d: F64,
+                           dt: float) -> TickResult:
+        """Integrates ``dt`` with the control law evaluated inside the solver (see module doc)."""
+        n = self.n
+        tau0 = np.array(ctl.torque(self.q, self.qd, q_d, qd_d, qdd_d))
+        x0 = np.concatenate((self.q, self.qd, [0.0, 0.0]))
+        sp = (np.array(q_d), np.array(qd_d), np.array(qdd_d))
+        sol = solve_ivp(self._rhs_ctl, (0.0, dt), x0, method="RK45", rtol=self.rtol,
+                        atol=self.atol, args=(ctl, sp))
+        if not sol.success:  # pragma: no cover
+            raise RuntimeError(f"plant integration failed: {sol.message}")
+        self.nfev += int(sol.nfev)
+        x1 = sol.y[:, -1]
+        qd_old = self.qd
+        self.q = np.array(x1[:n])
+        self.qd = np.array(x1[n:2 * n])
+        self.t += dt
+        return TickResult(work_j=float(x1[2 * n]), current_energy=float(x1[2 * n + 1]),
+                          qdd_mean=(self.qd - qd_old) / dt, command=tau0)
+
+    def advance(self, tau: F64, dt: float) -> TickResult:
+        """Integrates ``dt`` seconds with ``tau`` held; updates ``q, qd, t``."""
+        n = self.n
+        x0 = np.concatenate((self.q, self.qd, [0.0, 0.0]))
+        tau_c = np.array(tau, dtype=float)
+        abs_i = np.abs(tau_c * self.current_scale)
+        sol = solve_ivp(self._rhs, (0.0, dt), x0, method="RK45", rtol=self.rtol,
+                        atol=self.atol, args=(tau_c, abs_i))
+        if not sol.success:  # pragma: no cover - RK45 on smooth dynamics does not fail
+            raise RuntimeError(f"plant integration failed: {sol.message}")
+        self.nfev += int(sol.nfev)
+        x1 = sol.y[:, -1]
+        qd_old = self.qd
+        self.q = np.array(x1[:n])
+        self.qd = np.array(x1[n:2 * n])
+        self.t += dt
+        return TickResult(work_j=float(x1[2 * n]), current_energy=float(x1[2 * n + 1]),
+                          qdd_mean=(self.qd - qd_old) / dt, command=tau_c)

@@ -1,0 +1,339 @@
+"""Scenario configuration: pydantic models of the TOML scenario files, loading and ``--set``.
+
+A scenario file (``sim/scenarios/<name>.toml``) holds one :class:`ScenarioConfig`; it may carry
+``[variants.<name>]`` tables, each a partial configuration deep-merged over the base when the
+variant is selected (``load_scenario(name, variant=...)`` or ``--set variant=<name>``... see
+:func:`load_scenario`). ``--set dotted.key=value`` overrides are parsed as TOML values (numbers,
+strings, arrays, inline tables); a bare word that is not valid TOML is taken as a string. Every
+model is frozen, forbids unknown keys and rejects NaN/inf, so a typo or a bad value fails with the
+field's dotted name (:class:`ScenarioError`).
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path as FsPath
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+__all__ = [
+    "BudgetConfig",
+    "ControllerConfig",
+    "Disturbance",
+    "DriveConfig",
+    "LiftedConfig",
+    "PathConfig",
+    "PlannerConfig",
+    "PlantConfig",
+    "RunConfig",
+    "ScenarioConfig",
+    "ScenarioError",
+    "SinusoidTermConfig",
+    "builtin_scenarios",
+    "load_scenario",
+    "parse_override",
+    "scenario_dir",
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be loaded or an override that does not validate (names the field)."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class SinusoidTermConfig(_Model):
+    """``amplitude · sin(omega_pi·π·s + phase)`` (``kind = "cos"``: cosine) on ``component``."""
+
+    component: int = Field(ge=0)
+    amplitude: float
+    omega_pi: float = Field(description="angular frequency in s, in multiples of π")
+    phase: float = 0.0
+    kind: Literal["sin", "cos"] = "sin"
+
+
+class PathConfig(_Model):
+    """The path ``f(s)``: ``sinusoid`` (offset + terms), ``fourier`` (Table 4.1 form) or ``line``."""
+
+    kind: Literal["sinusoid", "fourier", "line"]
+    space: Literal["joint", "task"] = "joint"
+    offset: list[float] = Field(default_factory=list)
+    terms: list[SinusoidTermConfig] = Field(default_factory=list)
+    a0: list[float] = Field(default_factory=list)
+    a: list[list[float]] = Field(default_factory=list)
+    b: list[list[float]] = Field(default_factory=list)
+    omega_pi: float = 0.0
+    start: list[float] = Field(default_factory=list)
+    end: list[float] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _check(self) -> PathConfig:
+        if self.kind == "sinusoid" and not self.offset:
+            raise ValueError("a sinusoid path needs `offset`")
+        if self.kind == "fourier" and (not self.a0 or self.omega_pi <= 0):
+            raise ValueError("a fourier path needs `a0`, `a`, `b` and `omega_pi` > 0")
+        if self.kind == "line" and (not self.start or len(self.start) != len(self.end)):
+            raise ValueError("a line path needs `start` and `end` of equal length")
+        return self
+
+    @property
+    def dim(self) -> int:
+        return len({"sinusoid": self.offset, "fourier": self.a0, "line": self.start}[self.kind])
+
+
+class LiftedConfig(_Model):
+    """The thesis's lifted system ``A_z = [[0,1,0],[0,0,1],[-a,-1,-2]]``, ``B_z = [0,0,a]``."""
+
+    a: float = Field(gt=0.0)
+    dt_s: float = Field(gt=0.0, description="control period [s]")
+    horizon_max: int = Field(ge=1, le=5_000_000, description="longest horizon tabulated [ticks]")
+
+
+class PlannerConfig(_Model):
+    """Maps onto :class:`controller.planner.PlannerParams` (same names) plus ``v0``."""
+
+    v0: float = Field(gt=0.0)
+    mu: float = Field(gt=0.0)
+    update: Literal["fixed-gain", "newton"] = "fixed-gain"
+    energy_sum: Literal["per-sample", "integral"] = "per-sample"
+    derivative: Literal["total", "fixed-horizon"] = "total"
+    armijo: bool = False
+    predict_every: int = Field(default=1, ge=1)
+    v_min: float | None = None
+    v_max: float = Field(default=1e9, gt=0.0)
+    stride_nodes: int = Field(default=0, ge=0)
+
+
+class Disturbance(_Model):
+    """Remove ``drop_fraction`` of the *remaining* budget when ``s`` first reaches ``at_s`` or at
+    time ``at_t`` [s] (exactly one of the two)."""
+
+    at_s: float | None = Field(default=None, ge=0.0, le=1.0)
+    at_t: float | None = Field(default=None, ge=0.0)
+    drop_fraction: float = Field(ge=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _one(self) -> Disturbance:
+        if (self.at_s is None) == (self.at_t is None):
+            raise ValueError("give exactly one of `at_s`, `at_t`")
+        return self
+
+
+Meter = Literal["model", "plant-linearized", "plant-work", "currents"]
+
+
+class BudgetConfig(_Model):
+    """The remaining budget ``J̃_B``: initial value, meter, calibration and disturbances.
+
+    meter:
+        ``model`` — the planner's own model of the executed ticks (``out.energy_tick``);
+        ``plant-linearized`` — the linearized measure of the plant's actual motion in path
+        coordinates (per-sample: ``|ẋ|ᵀ|ẍ| / max(ṡ, sd_floor)``; integral: ``|ẋ|ᵀ|ẍ| Δt``);
+        ``plant-work`` — ``Σ|q̇|ᵀ|τ|Δt`` [J]; ``currents`` — eq. 5.1 ``Σ|i|ᵀ|q̇|Δt`` [A·rad].
+        Every meter's tick reading is divided by ``calibration_ratio`` (eq. 3.22: measured over
+        linearized energy of a reference run) before it is taken from the budget.
+    calibrate: ``true`` runs the scenario once first with the ``model`` meter and no
+        disturbances (the reference trajectory of §5.1) and sets the ratio to meter/model of
+        that run (``calibration_ratio`` is then ignored).
+    """
+
+    initial: float = Field(gt=0.0)
+    meter: Meter = "model"
+    calibration_ratio: float = Field(default=1.0, gt=0.0)
+    calibrate: bool = False
+    sd_floor: float = Field(default=1e-4, gt=0.0)
+    disturbances: list[Disturbance] = Field(default_factory=list)
+
+
+class DriveConfig(_Model):
+    """Drive constants for the ``currents`` meter: ``i = τ / (k_t G)`` per joint [A]."""
+
+    kt: list[float] = Field(default_factory=list, description="motor torque constants [N·m/A]")
+    gear: list[float] = Field(default_factory=list, description="gear ratios")
+
+    @field_validator("kt", "gear")
+    @classmethod
+    def _positive(cls, v: list[float]) -> list[float]:
+        if any(x <= 0 for x in v):
+            raise ValueError("entries must be positive")
+        return v
+
+
+class PlantConfig(_Model):
+    """The simulated robot: a nominal built-in model plus unmodelled effects.
+
+    kind ``joint``: torque-driven forward dynamics (solve_ivp) under computed torque + PD.
+    kind ``kinematic``: velocity-controlled joints with a first-order lag ``velocity_lag_s``.
+    """
+
+    kind: Literal["joint", "kinematic"]
+    robot: Literal["one-joint", "rr-planar", "tetis"]
+    payload_kg: float = Field(default=0.0, ge=0.0)
+    payload_inertia_zz: float = Field(default=0.0, ge=0.0, description="rr-planar only [kg·m²]")
+    coulomb_fraction: float = Field(default=0.0, ge=0.0, description="× rated torque (Tetis)")
+    coulomb_velocity: float = Field(default=0.02, gt=0.0, description="tanh smoothing [rad/s]")
+    velocity_lag_s: float = Field(default=0.02, gt=0.0)
+    rtol: float = Field(default=1e-8, gt=0.0)
+    atol: float = Field(default=1e-10, gt=0.0)
+    q0: list[float] | None = None
+    q0_guess: list[float] | None = None
+    start_offset: list[float] | None = None
+
+
+class ControllerConfig(_Model):
+    """Joint: ``τ = M̂(u) + n̂`` with ``u = q̈_d + Kp e + Kd ė``; kinematic: ``J⁻¹(ṗ_d + K e)``."""
+
+    kp: float = Field(default=0.0, ge=0.0)
+    kd: float = Field(default=0.0, ge=0.0)
+    k: float = Field(default=0.0, ge=0.0)
+    jacobian_inverse: Literal["auto", "solve", "lstsq"] = "auto"
+    torque_update: Literal["zoh", "continuous"] = Field(
+        default="zoh", description="joint plant: torque held per tick, or the law inside the ODE")
+
+
+class RunConfig(_Model):
+    """Stopping: the run ends when the planner reports FINISHED, an error, or at ``max_time_s``."""
+
+    max_time_s: float = Field(default=600.0, gt=0.0)
+    max_s: float = Field(default=1.0, gt=0.0, le=1.0, description="stop early at this s")
+
+
+class ScenarioConfig(_Model):
+    """A whole scenario (see the module docstring)."""
+
+    name: str
+    description: str = ""
+    thesis: str = ""
+    lifted: LiftedConfig
+    planner: PlannerConfig
+    path: PathConfig
+    plant: PlantConfig
+    controller: ControllerConfig = ControllerConfig()
+    budget: BudgetConfig
+    drive: DriveConfig = DriveConfig()
+    run: RunConfig = RunConfig()
+    reported: dict[str, str | float | list[float]] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ScenarioConfig:
+        if self.plant.kind == "joint" and self.path.space != "joint":
+            raise ValueError("a joint plant needs a joint-space path (path.space = \"joint\")")
+        if self.plant.kind == "kinematic" and self.path.space != "task":
+            raise ValueError("a kinematic plant needs a task-space path (path.space = \"task\")")
+        return self
+
+
+# ---------------------------------------------------------------------------------- loading
+def scenario_dir() -> FsPath:
+    """Directory of the built-in scenario files."""
+    return FsPath(__file__).resolve().parent
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the built-in scenarios."""
+    return sorted(p.stem for p in scenario_dir().glob("*.toml"))
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``dotted.key=value`` → (key path, value): the value parsed as TOML, else a bare string."""
+    if "=" not in text:
+        raise ScenarioError(f"override {text!r}: expected dotted.key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    parts = key.split(".")
+    if not key or any(not p for p in parts):
+        raise ScenarioError(f"override {text!r}: bad key {key!r}")
+    try:
+        value = tomllib.loads(f"x = {raw.strip()}")["x"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return parts, value
+
+
+def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _set_path(data: dict[str, Any], parts: Sequence[str], value: Any) -> None:
+    node = data
+    for i, p in enumerate(parts[:-1]):
+        nxt = node.get(p)
+        if nxt is None:
+            nxt = {}
+            node[p] = nxt
+        if not isinstance(nxt, dict):
+            raise ScenarioError(f"--set {'.'.join(parts)}: {'.'.join(parts[: i + 1])} is not a table")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def _format_error(err: ValidationError, prefix: str) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(x) for x in e["loc"])
+        lines.append(f"{prefix}{loc}: {e['msg']}" + (f" (got {e['input']!r})" if "input" in e and
+                                                     not isinstance(e["input"], dict) else ""))
+    return "; ".join(lines)
+
+
+def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
+                  variant: str | None = None) -> ScenarioConfig:
+    """Loads a built-in scenario by name or a TOML file, applies a variant and ``--set`` overrides.
+
+    ``overrides`` are ``dotted.key=value`` strings applied in order after the variant; the special
+    key ``variant=<name>`` selects a variant too. Raises :class:`ScenarioError` naming the field.
+    """
+    path = FsPath(scenario)
+    if path.suffix != ".toml":
+        path = scenario_dir() / f"{scenario}.toml"
+        if not path.is_file():
+            raise ScenarioError(f"unknown scenario {str(scenario)!r}; built-ins: "
+                                f"{', '.join(builtin_scenarios())}, or a path to a .toml file")
+    if not path.is_file():
+        raise ScenarioError(f"scenario file {str(path)!r} not found")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+    variants = data.pop("variants", {})
+    if not isinstance(variants, dict):
+        raise ScenarioError(f"{path}: `variants` must be a table of tables")
+    parsed = [parse_override(o) for o in overrides]
+    for parts, value in parsed:
+        if parts == ["variant"]:
+            variant = str(value)
+    if variant is not None:
+        if variant not in variants:
+            raise ScenarioError(f"variant: unknown variant {variant!r} of {data.get('name', path.stem)}; "
+                                f"available: {', '.join(sorted(variants)) or 'none'}")
+        data = _deep_merge(data, variants[variant])
+        data["name"] = f"{data.get('name', path.stem)}@{variant}"
+    for parts, value in parsed:
+        if parts != ["variant"]:
+            _set_path(data, parts, value)
+    try:
+        return ScenarioConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_format_error(exc, "")) from None
+
+
+def variants_of(scenario: str | FsPath) -> list[str]:
+    """Variant names of a scenario file."""
+    path = FsPath(scenario)
+    if path.suffix != ".toml":
+        path = scenario_dir() / f"{scenario}.toml"
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    v = data.get("variants", {})
+    return sorted(v) if isinstance(v, dict) else []
+

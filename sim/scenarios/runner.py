@@ -1,0 +1,435 @@
+"""Closed-loop scenario runner: planner + controller + plant + budget meter, and ``ebplan sim``.
+
+``run_scenario(cfg)`` runs one :class:`ScenarioConfig` and returns a :class:`Result` (per-tick
+trace columns and a summary). ``main(argv)`` is the ``ebplan sim`` command:
+
+    ebplan sim SCENARIO [--variant NAME] [--set dotted.key=value ...] [--out DIR] [--plot]
+
+Per control tick k (period Δt):
+ 1. ``status = planner.step(max(budget, 0))`` gives the setpoint ``f(s_k), f'ṡ, f''ṡ²+f's̈``;
+ 2. the controller turns it and the measured plant state into a torque (joint plant) or a
+    joint velocity command (kinematic plant), held over the tick;
+ 3. the plant advances Δt; the meter reads the tick, ``budget -= reading / calibration_ratio``;
+ 4. disturbances fire (``s`` first reaching ``at_s`` or ``t`` reaching ``at_t``: that fraction of
+    the remaining budget is removed);
+ 5. one trace row is recorded (state after the tick, setpoint of the tick).
+The run ends when the planner reports FINISHED or an error, or at ``run.max_time_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from controller.planner import (
+    FourierPath,
+    LiftedSystem,
+    LinePath,
+    Path,
+    Planner,
+    PlannerParams,
+    SinusoidPath,
+    SinusoidTerm,
+    StepStatus,
+    thesis_system,
+)
+from sim.models import RobotModel, builtin, rr_planar_payload, tetis_friction, tetis_payload
+from sim.plants import BudgetMeter, ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
+from sim.scenarios.config import ScenarioConfig, ScenarioError, load_scenario
+
+F64 = npt.NDArray[np.float64]
+
+__all__ = ["Result", "build_path", "build_plant_model", "main", "run_scenario", "write_outputs"]
+
+
+@dataclass
+class Result:
+    """A finished run: ``trace`` columns (one value per control tick) and the ``summary``."""
+
+    config: ScenarioConfig
+    trace: dict[str, F64]
+    summary: dict[str, Any]
+    columns: list[str] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------- building
+def build_path(cfg: ScenarioConfig) -> Path:
+    """The planner path of the scenario."""
+    p = cfg.path
+    if p.kind == "sinusoid":
+        terms = [SinusoidTerm(t.component, t.amplitude, t.omega_pi * math.pi, t.phase, t.kind)
+                 for t in p.terms]
+        return SinusoidPath(p.offset, terms, space=p.space)
+    if p.kind == "fourier":
+        return FourierPath(p.a0, p.a, p.b, p.omega_pi * math.pi, space=p.space)
+    return LinePath(p.start, p.end, space=p.space)
+
+
+def build_plant_model(cfg: ScenarioConfig) -> RobotModel:
+    """The *true* robot: the nominal built-in with the scenario's unmodelled payload / friction."""
+    pc = cfg.plant
+    if pc.robot == "rr-planar":
+        robot = rr_planar_payload(pc.payload_kg, pc.payload_inertia_zz) if (
+            pc.payload_kg or pc.payload_inertia_zz) else builtin("rr-planar")
+    elif pc.robot == "tetis":
+        robot = tetis_payload(pc.payload_kg) if pc.payload_kg else builtin("tetis")
+        if pc.coulomb_fraction:
+            robot = tetis_friction(pc.coulomb_fraction, base=robot, coulomb_velocity=pc.coulomb_velocity)
+    else:
+        robot = builtin(pc.robot)
+        if pc.payload_kg:
+            robot = robot.with_payload(pc.payload_kg, (0.0, 0.0, 0.0))
+    return robot
+
+
+def _current_scale(cfg: ScenarioConfig, n: int) -> F64 | None:
+    d = cfg.drive
+    if not d.kt:
+        return None
+    if len(d.kt) != n or len(d.gear) != n:
+        raise ScenarioError(f"drive.kt / drive.gear: need {n} entries each")
+    scale: F64 = 1.0 / (np.asarray(d.kt, dtype=float) * np.asarray(d.gear, dtype=float))
+    return scale
+
+
+def _planner(cfg: ScenarioConfig, path: Path) -> Planner:
+    a_z, b_z = thesis_system(cfg.lifted.a)
+    lifted = LiftedSystem(a_z, b_z, cfg.lifted.dt_s, cfg.lifted.horizon_max)
+    pc = cfg.planner
+    params = PlannerParams(mu=pc.mu, update=pc.update, energy_sum=pc.energy_sum,
+                           derivative=pc.derivative, armijo=pc.armijo,
+                           predict_every=pc.predict_every, v_min=pc.v_min, v_max=pc.v_max,
+                           stride_nodes=pc.stride_nodes)
+    return Planner(path, lifted, params, v0=pc.v0)
+
+
+# ---------------------------------------------------------------------------------- running
+def run_scenario(cfg: ScenarioConfig, progress: Callable[[float], None] | None = None) -> Result:
+    """Runs one scenario in closed loop (pure: no I/O; ``progress(s)`` is called now and then)."""
+    from controller.planner.errors import PlannerError
+
+    ratio = cfg.budget.calibration_ratio
+    calibration: dict[str, float] | None = None
+    if cfg.budget.calibrate and cfg.budget.meter != "model":
+        ref = cfg.model_copy(update={"budget": cfg.budget.model_copy(
+            update={"meter": "model", "calibrate": False, "disturbances": []})})
+        ref_res = run_scenario(ref)
+        tot = ref_res.summary["meter_totals"]
+        ratio = tot[cfg.budget.meter] / tot["model"]
+        calibration = {"reference_model_energy": tot["model"],
+                       "reference_meter_energy": tot[cfg.budget.meter], "ratio": ratio}
+    try:
+        return _run(cfg, ratio, calibration, progress)
+    except PlannerError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None,
+         progress: Callable[[float], None] | None) -> Result:
+    path = build_path(cfg)
+    nominal = builtin(cfg.plant.robot)
+    true_model = build_plant_model(cfg)
+    n = nominal.nq
+    dim = path.dim
+    kinematic = cfg.plant.kind == "kinematic"
+    continuous = not kinematic and cfg.controller.torque_update == "continuous"
+    if kinematic and dim != nominal.task_dim:
+        raise ScenarioError(f"path: task-space path has {dim} entries, the {cfg.plant.robot} task "
+                            f"vector has {nominal.task_dim}")
+    if not kinematic and dim != n:
+        raise ScenarioError(f"path: joint path has {dim} entries, {cfg.plant.robot} has {n} joints")
+    planner = _planner(cfg, path)
+    dt = cfg.lifted.dt_s
+    f0 = path.values([0.0], order=0)[0, 0]
+    scale = _current_scale(cfg, n)
+
+    # initial joint configuration
+    if cfg.plant.q0 is not None:
+        if len(cfg.plant.q0) != n:
+            raise ScenarioError(f"plant.q0: need {n} entries")
+        q0 = np.asarray(cfg.plant.q0, dtype=float)
+    elif kinematic:
+        guess = np.asarray(cfg.plant.q0_guess if cfg.plant.q0_guess else np.zeros(n), dtype=float)
+        target = f0 + (np.asarray(cfg.plant.start_offset) if cfg.plant.start_offset else 0.0)
+        q0, res = nominal.inverse_kinematics(target, guess)
+        if float(np.max(np.abs(res))) > 1e-6:
+            raise ScenarioError(f"plant.q0_guess: IK of the start {target} did not converge")
+    else:
+        q0 = np.array(f0)
+    ctl_j: ComputedTorquePD | None = None
+    ctl_k: KinematicController | None = None
+    plant: JointPlant | KinematicPlant
+    if kinematic:
+        ctl_k = KinematicController(nominal, cfg.controller.k, cfg.controller.jacobian_inverse)
+        plant = KinematicPlant(true_model, q0, cfg.plant.velocity_lag_s, current_scale=scale)
+    else:
+        ctl_j = ComputedTorquePD(nominal, cfg.controller.kp, cfg.controller.kd)
+        plant = JointPlant(true_model, q0, current_scale=scale, rtol=cfg.plant.rtol, atol=cfg.plant.atol)
+    meter = BudgetMeter(cfg.budget.meter, cfg.planner.energy_sum, dt, cfg.budget.sd_floor)
+    totals = {"model": 0.0, "plant-linearized": 0.0, "plant-work": 0.0, "currents": 0.0}
+    lin_meter = BudgetMeter("plant-linearized", cfg.planner.energy_sum, dt, cfg.budget.sd_floor)
+
+    def path_coords(q: F64, qd: F64) -> tuple[F64, F64]:
+        if kinematic:
+            return nominal.task(q), nominal.task_jacobian(q) @ qd
+        return q.copy(), qd.copy()
+
+    budget0 = cfg.budget.initial
+    budget = budget0
+    fired = [False] * len(cfg.budget.disturbances)
+    v_at_drop: list[float] = []
+    drop_ticks: list[int] = []
+    rows: dict[str, list[Any]] = {k: [] for k in ("t", "s", "sd", "sdd", "v", "budget", "error",
+                                                   "status", "energy_tick", "meter_tick")}
+    vec: dict[str, list[F64]] = {"q": [], "qd": [], "x": [], "x_d": [], "e": [], "cmd": [],
+                                 "p": [], "p_d": []}
+    task_dim = nominal.task_dim
+    pos_idx = list(range(min(3, dim))) if kinematic else list(range(dim))
+    status = int(StepStatus.OK)
+    predictions = 0
+    last_pred: dict[str, float] = {}
+    x, xd = path_coords(plant.q, plant.qd)
+    t = 0.0
+    max_ticks = math.ceil(cfg.run.max_time_s / dt)
+    next_report = 0.0
+    for _ in range(max_ticks):
+        status = planner.step(max(budget, 0.0))
+        if status < 0 or status == StepStatus.FINISHED:
+            break
+        out = planner.out
+        if status == StepStatus.PREDICTED:
+            predictions += 1
+        sp_q, sp_qd, sp_qdd = out.q.copy(), out.qd.copy(), out.qdd.copy()
+        if ctl_k is not None:
+            cmd, _p = ctl_k.command(plant.q, sp_q, sp_qd)
+        else:
+            assert ctl_j is not None
+            cmd = ctl_j.torque(plant.q, plant.qd, sp_q, sp_qd, sp_qdd)
+        if continuous:
+            assert isinstance(plant, JointPlant)
+            assert ctl_j is not None
+            tick = plant.advance_continuous(ctl_j, sp_q, sp_qd, sp_qdd, dt)
+        else:
+            tick = plant.advance(cmd, dt)
+        t += dt
+        x_new, xd_new = path_coords(plant.q, plant.qd)
+        reading = meter.reading(model_tick=out.energy_tick, sd=out.sd, x_prev=x, x_next=x_new,
+                                xd_prev=xd, xd_next=xd_new, work_j=tick.work_j,
+                                current_energy=tick.current_energy)
+        totals["model"] += out.energy_tick
+        totals["plant-linearized"] += lin_meter.reading(
+            model_tick=out.energy_tick, sd=out.sd, x_prev=x, x_next=x_new, xd_prev=xd,
+            xd_next=xd_new, work_j=tick.work_j, current_energy=tick.current_energy)
+        totals["plant-work"] += tick.work_j
+        totals["currents"] += tick.current_energy
+        budget -= reading / ratio
+        for i, d in enumerate(cfg.budget.disturbances):
+            if not fired[i] and ((d.at_s is not None and out.s >= d.at_s) or
+                                 (d.at_t is not None and t >= d.at_t)):
+                fired[i] = True
+                v_at_drop.append(out.v)
+                drop_ticks.append(len(rows["t"]))
+                budget -= d.drop_fraction * max(budget, 0.0)
+        x, xd = x_new, xd_new
+        err = sp_q - x
+        rows["t"].append(t)
+        rows["s"].append(out.s)
+        rows["sd"].append(out.sd)
+        rows["sdd"].append(out.sdd)
+        rows["v"].append(out.v)
+        rows["budget"].append(budget)
+        rows["error"].append(float(np.max(np.abs(err[pos_idx]))))
+        rows["status"].append(int(status))
+        rows["energy_tick"].append(out.energy_tick)
+        rows["meter_tick"].append(reading / ratio)
+        vec["q"].append(plant.q.copy())
+        vec["qd"].append(plant.qd.copy())
+        vec["x"].append(x.copy())
+        vec["x_d"].append(sp_q)
+        vec["e"].append(err)
+        vec["cmd"].append(tick.command.copy())
+        if kinematic:
+            vec["p"].append(x.copy())
+            vec["p_d"].append(sp_q)
+        else:
+            vec["p"].append(nominal.task(plant.q))
+            vec["p_d"].append(nominal.task(sp_q))
+        if status == StepStatus.PREDICTED or predictions == 0:
+            pr = out.prediction()
+            last_pred = {"J": pr.J, "e": pr.e, "dJ": pr.dJ, "m": float(pr.m)}
+        if progress is not None and out.s >= next_report:
+            progress(out.s)
+            next_report = out.s + 0.01
+        if out.s >= cfg.run.max_s:
+            break
+    if progress is not None:
+        progress(1.0)
+
+    trace: dict[str, F64] = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+    cols = list(rows)
+    labels = {"q": [f"q{i + 1}" for i in range(n)], "qd": [f"qd{i + 1}" for i in range(n)],
+              "x": [f"x{i + 1}" for i in range(dim)], "x_d": [f"x{i + 1}_d" for i in range(dim)],
+              "e": [f"e{i + 1}" for i in range(dim)],
+              "cmd": [(f"u{i + 1}" if kinematic else f"tau{i + 1}") for i in range(n)],
+              "p": [f"p{i + 1}" for i in range(task_dim)], "p_d": [f"p{i + 1}_d" for i in range(task_dim)]}
+    if kinematic:
+        del labels["p"], labels["p_d"]
+    for key, names in labels.items():
+        arr = np.asarray(vec[key], dtype=float).reshape(-1, len(names))
+        for j, nm in enumerate(names):
+            trace[nm] = arr[:, j]
+            cols.append(nm)
+    summary = _summary(cfg, trace, budget0, budget, status, predictions, last_pred, v_at_drop,
+                       drop_ticks, totals, ratio, calibration, kinematic, pos_idx, dim)
+    return Result(config=cfg, trace=trace, summary=summary, columns=cols)
+
+
+def _summary(cfg: ScenarioConfig, tr: dict[str, F64], budget0: float, budget: float, status: int,
+             predictions: int, last_pred: dict[str, float], v_at_drop: list[float],
+             drop_ticks: list[int], totals: dict[str, float], ratio: float, calibration: dict[str, float] | None,
+             kinematic: bool, pos_idx: list[int], dim: int) -> dict[str, Any]:
+    t = tr["t"]
+    v = tr["v"]
+    s = tr["s"]
+    n_ticks = int(t.size)
+    err = np.stack([tr[f"e{i + 1}"] for i in range(dim)], axis=1) if n_ticks else np.zeros((0, dim))
+    settled = s >= 0.05
+    max_err = np.max(np.abs(err), axis=0) if n_ticks else np.zeros(dim)
+    max_err_settled = (np.max(np.abs(err[settled]), axis=0) if np.any(settled) else max_err)
+    # v plateaus: the value held just before each disturbance, and the final value.
+    plateaus = [*v_at_drop, float(v[-1]) if n_ticks else math.nan]
+    # time for v to come within 1 % of its first plateau
+    settle_t = math.nan
+    if n_ticks:
+        target = plateaus[0]
+        first_drop = drop_ticks[0] if drop_ticks else n_ticks
+        window = v[:first_drop]
+        outside = np.flatnonzero(np.abs(window - target) > 0.01 * abs(target))
+        settle_t = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < window.size else (
+            float(t[0]) if not outside.size else math.nan)
+    unit = "mm" if kinematic else "rad"
+    summary: dict[str, Any] = {
+        "scenario": cfg.name,
+        "status": StepStatus(status).name if status in StepStatus._value2member_map_ else status,
+        "finished": status == StepStatus.FINISHED,
+        "ticks": n_ticks,
+        "duration_s": float(t[-1]) if n_ticks else 0.0,
+        "s_final": float(s[-1]) if n_ticks else 0.0,
+        "budget_initial": budget0,
+        "budget_left": budget,
+        "budget_left_fraction": budget / budget0,
+        "energy_used": float(np.sum(tr["meter_tick"])) if n_ticks else 0.0,
+        "meter": cfg.budget.meter,
+        "calibration_ratio": ratio,
+        "calibration": calibration,
+        "v0": cfg.planner.v0,
+        "v_final": float(v[-1]) if n_ticks else math.nan,
+        "v_plateaus": plateaus,
+        "v_settle_s": settle_t,
+        "predictions": predictions,
+        "last_prediction": last_pred,
+        "error_unit": unit,
+        "max_tracking_error": float(np.max(max_err[pos_idx])) if n_ticks else 0.0,
+        "max_tracking_error_components": [float(x) for x in max_err],
+        "max_tracking_error_settled": float(np.max(max_err_settled[pos_idx])) if n_ticks else 0.0,
+        "max_tracking_error_settled_components": [float(x) for x in max_err_settled],
+        "mechanical_work_j": totals["plant-work"],
+        "current_energy": totals["currents"],
+        "meter_totals": totals,
+        "reported": dict(cfg.reported),
+    }
+    if not kinematic:
+        summary["max_tracking_error_deg"] = [float(np.degrees(x)) for x in max_err]
+        summary["max_tracking_error_settled_deg"] = [float(np.degrees(x)) for x in max_err_settled]
+    return summary
+
+
+# ---------------------------------------------------------------------------------- output
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def write_outputs(result: Result, out_dir: FsPath, plot: bool = False) -> list[FsPath]:
+    """Writes ``trace.csv``, ``summary.json`` (and the PNGs with ``plot``); returns the paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    trace_path = out_dir / "trace.csv"
+    cols = result.columns
+    data = np.column_stack([result.trace[c] for c in cols]) if cols else np.zeros((0, 0))
+    with trace_path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for row in data:
+            w.writerow([f"{x:.10g}" for x in row])
+    written.append(trace_path)
+    summary_path = out_dir / "summary.json"
+    summary_path.write_text(json.dumps(_jsonable(result.summary), indent=2) + "\n", encoding="utf-8")
+    written.append(summary_path)
+    if plot:
+        from sim.scenarios.plots import plot_result
+
+        written.extend(plot_result(result, out_dir))
+    return written
+
+
+def _progress_bar(stream: Any) -> Callable[[float], None]:
+    def show(s: float) -> None:
+        width = 40
+        k = int(max(0.0, min(1.0, s)) * width)
+        stream.write(f"\r[{'#' * k}{'.' * (width - k)}] s = {s:5.3f}")
+        if s >= 1.0:
+            stream.write("\n")
+        stream.flush()
+    return show
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ebplan sim SCENARIO [--variant V] [--set k=v ...] [--out DIR] [--plot]``; returns the exit code.
+
+    ``argv`` are the arguments after ``sim``. Exit 0 on success, 2 on a bad scenario or override,
+    1 when the planner ended in an error status.
+    """
+    ap = argparse.ArgumentParser(prog="ebplan sim", description="Run a thesis scenario in closed loop.")
+    ap.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    ap.add_argument("--variant", default=None, help="a [variants.NAME] table of the scenario")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a configuration field (value parsed as TOML)")
+    ap.add_argument("--out", default=None, help="output directory (default: sim-out/<scenario>)")
+    ap.add_argument("--plot", action="store_true", help="write PNG figures")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    try:
+        args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    try:
+        cfg = load_scenario(args.scenario, args.overrides, variant=args.variant)
+        result = run_scenario(cfg, None if args.quiet else _progress_bar(sys.stderr))
+    except ScenarioError as exc:
+        sys.stderr.write(f"ebplan sim: error: {exc}\n")
+        return 2
+    out_dir = FsPath(args.out) if args.out else FsPath("sim-out") / cfg.name.replace("@", "-")
+    paths = write_outputs(result, out_dir, plot=args.plot)
+    sm = result.summary
+    sys.stdout.write(f"{cfg.name}: {sm['status']} in {sm['duration_s']:.2f} s, v plateaus "
+          f"{', '.join(f'{x:.4g}' for x in sm['v_plateaus'])}, budget left {sm['budget_left']:.4g} "
+          f"({100 * sm['budget_left_fraction']:.3f} %), max error {sm['max_tracking_error']:.4g} "
+          f"{sm['error_unit']}\n")
+    for p in paths:
+        sys.stdout.write(f"  wrote {p}\n")
+    return 0 if sm["status"] in ("FINISHED", "OK", "PREDICTED") else 1
