@@ -111,14 +111,17 @@ static double sample_term(const ebp_params *p, const double z[3], const double *
         if (want) *dg = dE;
         return E;
     }
-    /* Full dynamics: tau = m sdd + c sd^2 + g along the path; power P = f' sd tau [W]. */
+    /* Full dynamics along the path: tau = m sdd + c sd^2 + b sd + g (b: viscous friction
+     * B f'; g: gravity plus Coulomb friction Tc sign(f'), valid for sd > 0); power
+     * P = f' sd tau [W]. */
     for (i = 0; i < n; ++i) {
-        double fp, fp_s, m, m_s, c, c_s, g, g_s, tau, P, cost;
+        double fp, fp_s, m, m_s, c, c_s, g, g_s, bv, bv_s, tau, P, cost;
         hermite(p->path, 4, n, &b, 1, i, &fp, &fp_s);
-        hermite(p->dyn, 6, n, &b, 0, i, &m, &m_s);
-        hermite(p->dyn, 6, n, &b, 2, i, &c, &c_s);
-        hermite(p->dyn, 6, n, &b, 4, i, &g, &g_s);
-        tau = m * sdd + c * sd * sd + g;
+        hermite(p->dyn, 8, n, &b, 0, i, &m, &m_s);
+        hermite(p->dyn, 8, n, &b, 2, i, &c, &c_s);
+        hermite(p->dyn, 8, n, &b, 4, i, &g, &g_s);
+        hermite(p->dyn, 8, n, &b, 6, i, &bv, &bv_s);
+        tau = m * sdd + c * sd * sd + bv * sd + g;
         P = fp * sd * tau;
         if (p->regeneration) cost = P > 0.0 ? P : p->regen_efficiency * P;
         else cost = fabs(P);
@@ -126,7 +129,7 @@ static double sample_term(const ebp_params *p, const double z[3], const double *
         E += cost;
         if (want) {
             const double dtau = m_s * sv * sdd + m * sddv + c_s * sv * sd * sd
-                                + 2.0 * c * sd * sdv + g_s * sv;
+                                + 2.0 * c * sd * sdv + bv_s * sv * sd + bv * sdv + g_s * sv;
             const double dP = fp_s * sv * sd * tau + fp * sdv * tau + fp * sd * dtau;
             double dcost;
             if (p->regeneration) dcost = P > 0.0 ? dP : p->regen_efficiency * dP;

@@ -52,7 +52,7 @@ extern "C" {
 #define EBP_DERIV_FIXED_HORIZON 1 /* dJ/dv with the horizon length m held (thesis ex. 1-3) */
 
 #define EBP_ENERGY_LINEARIZED 0 /* E = |f'|^T |f'' sd^2 + f' sdd| (unit-mass model, eq. 3.19) */
-#define EBP_ENERGY_DYNAMIC 1    /* E = |f'|^T |tau|, tau = m sdd + c sd^2 + g (full dynamics) */
+#define EBP_ENERGY_DYNAMIC 1    /* E = sum_i cost(f'_i sd tau_i) dt, tau = m sdd + c sd^2 + b sd + g */
 
 typedef struct {
     int32_t dim;            /* n: path dimension */
@@ -78,7 +78,7 @@ typedef struct {
     const double *path;     /* [G][4][n]: f, f', f'', f''' at node g */
     const double *phi;      /* [M+1][9] row-major Phi_j */
     const double *gamma;    /* [M+1][3] Gamma_j */
-    const double *dyn;      /* dynamic model: [G][6][n]: m, m', c, c', g, g' at node g */
+    const double *dyn;      /* dynamic model: [G][8][n]: m, m', c, c', g, g', b, b' at node g */
     const double *copper;   /* dynamic model: [n] R/(kt G)^2 per joint [W/(N m)^2], or NULL */
 } ebp_params;
 

@@ -94,9 +94,10 @@ class PlannerParams:
 
 @dataclass(frozen=True)
 class DynamicTables:
-    """Full-dynamics energy tables along the path (``τ = m s̈ + c ṡ² + g``), shape (6, G, n).
+    """Full-dynamics energy tables along the path (``τ = m s̈ + c ṡ² + b ṡ + g``), shape (8, G, n).
 
-    Rows: m, m', c, c', g, g' (primes are d/ds) on the same grid as the path table.
+    Rows: m, m', c, c', g, g', b, b' (primes are d/ds) on the same grid as the path table;
+    ``b`` is viscous friction along the path, ``g`` gravity plus Coulomb friction (for ṡ > 0).
     ``copper``: per-joint R/(k_t G)² [W/(N·m)²] or None; ``regeneration``: recover
     ``regen_efficiency`` of negative power instead of paying |P|.
     """
@@ -255,8 +256,8 @@ class Planner:
         raw.gamma = self._gamma.ctypes.data
         if dynamic is not None:
             tab = np.asarray(dynamic.table, dtype=float)
-            _require(tab.shape == (6, self.path.grid_n, dim), "energy.dynamic",
-                     f"tables need shape (6, {self.path.grid_n}, {dim}), got {tab.shape}")
+            _require(tab.shape == (8, self.path.grid_n, dim), "energy.dynamic",
+                     f"tables need shape (8, {self.path.grid_n}, {dim}), got {tab.shape}")
             _require(bool(np.all(np.isfinite(tab))), "energy.dynamic", "non-finite torque table entry")
             _require(p.energy_sum == "integral", "planner.energy_sum",
                      'the dynamic model predicts joules: use energy_sum = "integral"')
