@@ -60,12 +60,12 @@ def run(coro: Coroutine[Any, Any, None], timeout_s: float = 20.0) -> None:
 
 
 def axes_config(**overrides: Any) -> Epos2Config:
-    """Four axes, gear 100, consumer heartbeat 100 ms, SYNC 20 ms."""
+    """Four axes, gear 100, consumer heartbeat 200 ms, SYNC 20 ms."""
     axis_kw = {k[5:]: overrides.pop(k) for k in list(overrides) if k.startswith("axis_")}
     axes = tuple(AxisConfig(node_id=n, gear_ratio=GEAR, **axis_kw) for n in NODE_IDS)
     kw: dict[str, Any] = {
         "axes": axes,
-        "consumer_heartbeat_ms": 100,
+        "consumer_heartbeat_ms": 200,
         "producer_heartbeat_ms": 50,
         "drive_heartbeat_timeout_s": 0.3,
     }

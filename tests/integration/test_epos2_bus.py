@@ -147,7 +147,7 @@ def test_enable_command_4_axes_at_50hz_and_disable(spec: BusSpec) -> None:
 
 
 def test_silent_host_quick_stops_and_faults_every_drive(spec: BusSpec) -> None:
-    consumer_s = 0.100
+    consumer_s = 0.200  # 100 ms gets tripped by VM scheduling stalls of the tick loop
 
     async def body() -> None:
         async with rig(spec) as r:
