@@ -139,3 +139,13 @@ def test_cosim_reproduces_the_thesis_planner_run(rr_fmu: Path, tmp_path: Path) -
     lines = (tmp_path / "trace.csv").read_text().splitlines()
     assert lines[0].startswith("t,s,sd,sdd,v,")
     assert len(lines) == len(ref.t) + 1
+
+
+def test_c_host_runs_the_fmu_without_python() -> None:
+    from fmu.bench import c_host
+
+    result = c_host(10.0)
+    ref = rr_planar_planner(10.0)
+    assert result["status"] == 2
+    assert result["v_final"] == ref.v_after_drop
+    assert result["budget_left"] == pytest.approx(ref.budget_left, abs=1e-12)
