@@ -335,6 +335,7 @@ def _summary(cfg: ScenarioConfig, tr: dict[str, F64], budget0: float, budget: fl
         "v0": cfg.planner.v0,
         "v_final": float(v[-1]) if n_ticks else math.nan,
         "v_plateaus": plateaus,
+        "v_at_s_half": float(v[int(np.argmax(s >= 0.5))]) if n_ticks and s[-1] >= 0.5 else math.nan,
         "v_settle_s": settle_t,
         "predictions": predictions,
         "last_prediction": last_pred,
