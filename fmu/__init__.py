@@ -1,0 +1,18 @@
+"""Native FMI 2.0 Co-Simulation FMU of the planner, and a co-simulation master.
+
+- ``fmu.build``: ``build_fmu(planner, out_path)`` exports a :class:`controller.planner.Planner`
+  (its tables and parameter block) as an FMU whose binary is ``controller/planner/kernel.c`` plus
+  the FMI wrapper ``fmu/c/ebplan_fmu.c``, compiled at build time with the system C compiler and
+  FMPy's FMI 2.0 headers; ``planner_for(name)`` builds the planners of named scenarios.
+- ``fmu.cosim``: ``PlannerFmu`` (one FMU2Slave instance) and ``run_cosim`` (fixed-step master
+  against the scenario's model budget meter, writes ``trace.csv`` / ``summary.json``).
+- ``fmu.cli``: ``add_parsers(subparsers)`` registers ``ebplan fmu build`` and ``ebplan cosim``.
+- ``fmu.bench``: ``main()`` prints doStep medians (FMPy, C host) beside ``Planner.step()``.
+
+FMU semantics: one ``doStep`` of exactly ``dt`` (the period the lifted system was discretized
+at; anything else is fmi2Error with a logged message) is one ``ebp_step``: it reads ``budget``
+at t_k and outputs the setpoint of tick k (computed from z_k) at t_{k+1}, like ``planner.out``
+after ``planner.step()``. ``v_reset`` is level-triggered: at every step where it is true, v
+starts from ``v_override`` (clamped to [v_min, v_max]) before that tick's update. Bad budgets
+give ``status < 0`` and a finite safe setpoint, never NaN.
+"""

@@ -102,7 +102,7 @@ static int uri_to_path(const char *uri, char *out, size_t n) {
 
 /* Reads resources/<name> of exactly count doubles (native little-endian float64). */
 static double *load_f64(fmu_instance *c, const char *dir, const char *name, size_t count) {
-    char file[4096];
+    char file[4096 + 64];
     FILE *fh;
     long size;
     double *buf;
@@ -165,7 +165,7 @@ static int set_key(fmu_instance *c, ebp_params *p, const char *key, const char *
 }
 
 static int load_resources(fmu_instance *c, const char *dir) {
-    char file[4096], line[512], key[128], val[256];
+    char file[4096 + 64], line[512], key[128], val[256];
     FILE *fh;
     int has_copper = 0, lineno = 0;
     ebp_params *p = &c->p_default;

@@ -149,3 +149,20 @@ def test_c_host_runs_the_fmu_without_python() -> None:
     assert result["status"] == 2
     assert result["v_final"] == ref.v_after_drop
     assert result["budget_left"] == pytest.approx(ref.budget_left, abs=1e-12)
+
+
+def test_reset_returns_to_the_instantiated_state(rr_fmu: Path) -> None:
+    with PlannerFmu(rr_fmu, start_values={"v0": 10.0}) as fmu:
+        first = [fmu.step(2e5) for _ in range(30)]
+        out_first = fmu.outputs()
+        slave = fmu.raw
+        slave.reset()
+        assert fmu.get("v0") == 200.0  # the exported start value again
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        fmu.set("v0", 10.0)
+        slave.exitInitializationMode()
+        fmu.t, fmu.ticks = 0.0, 0
+        again = [fmu.step(2e5) for _ in range(30)]
+        assert again == first
+        assert fmu.outputs() == out_first
