@@ -1,6 +1,7 @@
 """The ``ebplan`` command line.
 
 Subcommands:
+  sim SCENARIO  closed-loop thesis scenario (planner + controller + simulated robot + meter)
   thesis NAME   run a planner-level thesis experiment with its printed parameters
   bench         cost of one prediction (exact and strided) beside a plain Python loop
 """
@@ -54,9 +55,21 @@ def _bench(args: argparse.Namespace) -> int:
     return bench.main(args.json, nodes=args.nodes, repeats=args.repeats)
 
 
+def _sim(argv: Sequence[str]) -> int:
+    from sim.scenarios import runner
+
+    return runner.main(argv)
+
+
+#: subcommands that parse their own arguments (everything after the name is passed on)
+DELEGATED = {"sim": _sim}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ebplan", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("sim", help="closed-loop thesis scenario: ebplan sim SCENARIO [--set k=v] [--out DIR] [--plot]",
+                   add_help=False)
 
     th = sub.add_parser("thesis", help="planner-level thesis experiments")
     th.add_argument("name", choices=sorted(THESIS), help="; ".join(f"{k}: {v}" for k, v in THESIS.items()))
@@ -75,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:
+        return DELEGATED[argv[0]](argv[1:])
     args = build_parser().parse_args(argv)
     return int(args.func(args))
 

@@ -58,7 +58,9 @@ def test_setpoints_stay_finite_and_v_bounded(terms: list[SinusoidTerm], a: float
         status = planner.step(budget)
         assert status in {s.value for s in StepStatus}
         out = planner.out
-        assert np.all(np.isfinite(out.q)) and np.all(np.isfinite(out.qd)) and np.all(np.isfinite(out.qdd))
+        assert np.all(np.isfinite(out.q))
+        assert np.all(np.isfinite(out.qd))
+        assert np.all(np.isfinite(out.qdd))
         assert planner.v_min <= planner.v <= planner.v_max
         if not (math.isfinite(budget) and budget >= 0):
             assert status == StepStatus.ERR_INVALID_BUDGET

@@ -68,4 +68,5 @@ def test_error_path_allocates_nothing(planner: Planner) -> None:
     _, one_temporary = traced_bytes(lambda: np.negative(q))
     assert planner.step(math.nan) == StepStatus.ERR_INVALID_BUDGET
     grown, peak = traced_bytes(lambda: planner.step(math.nan))
-    assert grown == 0 and peak < one_temporary
+    assert grown == 0
+    assert peak < one_temporary

@@ -79,11 +79,11 @@ def test_kernel_evaluates_the_same_interpolant_as_python() -> None:
 
 
 def test_bad_paths_raise_path_errors() -> None:
-    with pytest.raises(PathError, match="terms\\[0\\].component"):
+    with pytest.raises(PathError, match=r"terms\[0\]\.component"):
         SinusoidPath([0.0], [SinusoidTerm(3, 1.0, 1.0)])
-    with pytest.raises(PathError, match="path.knots"):
+    with pytest.raises(PathError, match=r"path\.knots"):
         SplinePath([[0.0], [1.0], [2.0]], knots=[0.0, 0.7, 0.5])
-    with pytest.raises(PathError, match="path.waypoints"):
+    with pytest.raises(PathError, match=r"path\.waypoints"):
         SplinePath([[0.0], [math.nan]])
-    with pytest.raises(PathError, match="path.a"):
+    with pytest.raises(PathError, match=r"path\.a"):
         FourierPath([0.0, 1.0], [[1.0]], [[1.0]], omega=1.0)

@@ -38,7 +38,7 @@ def naive_energy(path: SinusoidPath, lifted: LiftedSystem, v: float, integral: b
 def test_prediction_equals_a_plain_loop(rr_path: SinusoidPath, rr_lifted: LiftedSystem, energy_sum: str) -> None:
     planner = Planner(rr_path, rr_lifted, PlannerParams(mu=1.0, energy_sum=energy_sum), v0=60.0)  # type: ignore[arg-type]
     pred = planner.predict(60.0)
-    assert pred.J == pytest.approx(naive_energy(rr_path, rr_lifted, 60.0, energy_sum == "integral"), rel=1e-8)
+    assert pytest.approx(naive_energy(rr_path, rr_lifted, 60.0, energy_sum == "integral"), rel=1e-8) == pred.J
     assert pred.m == rr_lifted.time_to_reach(60.0)
 
 
@@ -70,7 +70,9 @@ def test_fixed_horizon_derivative_matches_finite_differences(
 
 
 @pytest.mark.parametrize("energy_sum", ["per-sample", "integral"])
-def test_total_derivative_averages_to_the_secant(rr_path: SinusoidPath, rr_lifted: LiftedSystem, energy_sum: str) -> None:
+def test_total_derivative_averages_to_the_secant(
+    rr_path: SinusoidPath, rr_lifted: LiftedSystem, energy_sum: str
+) -> None:
     # J(v) is only piecewise smooth: every |.| kink a sample crosses bends it, so the pointwise
     # derivative fluctuates around the secant slope (about ±15 % here); its mean over an
     # interval must be the secant, with the motion of the horizon end included.
@@ -86,7 +88,7 @@ def test_strided_energy_tracks_the_exact_sum(rr_path: SinusoidPath, rr_lifted: L
     exact = exact_planner.predict()
     strided = Planner(rr_path, rr_lifted, PlannerParams(mu=1.0, stride_nodes=1024), v0=40.0).predict()
     assert strided.m == exact.m
-    assert strided.J == pytest.approx(exact.J, rel=1e-3)
+    assert pytest.approx(exact.J, rel=1e-3) == strided.J
     secant = (exact_planner.predict(40.4).J - exact_planner.predict(39.6).J) / 0.8
     assert strided.dJ == pytest.approx(secant, rel=3e-2)
 
@@ -178,7 +180,8 @@ def test_bad_budget_gives_an_error_and_a_safe_setpoint(
     z_before = planner.z
     assert planner.step(budget) == StepStatus.ERR_INVALID_BUDGET
     assert planner.out.q == pytest.approx(last_q)
-    assert np.all(planner.out.qd == 0.0) and np.all(planner.out.qdd == 0.0)
+    assert np.all(planner.out.qd == 0.0)
+    assert np.all(planner.out.qdd == 0.0)
     assert np.all(planner.z == z_before)  # nothing advanced
     assert planner.step(2e5) >= 0  # and it resumes once the input is good
 
@@ -189,7 +192,8 @@ def test_corrupted_state_gives_an_error_and_a_safe_setpoint(rr_path: SinusoidPat
         planner.step(2e5)
     planner._state.z[1] = math.nan  # a corrupted state (e.g. a bad external write)
     assert planner.step(2e5) == StepStatus.ERR_INVALID_STATE
-    assert np.all(np.isfinite(planner.out.q)) and np.all(planner.out.qd == 0.0)
+    assert np.all(np.isfinite(planner.out.q))
+    assert np.all(planner.out.qd == 0.0)
     assert planner.reset(math.nan) == StepStatus.ERR_INVALID_STATE
     assert planner.reset(40.0, (0.0, math.inf, 0.0)) == StepStatus.ERR_INVALID_STATE
     assert planner.reset(40.0) == StepStatus.OK
@@ -206,10 +210,12 @@ def test_v_stays_within_its_bounds(rr_path: SinusoidPath, rr_lifted: LiftedSyste
     params = PlannerParams(mu=1.0, v_min=20.0, v_max=60.0)
     planner = Planner(rr_path, rr_lifted, params, v0=40.0)
     planner.step(0.0)  # no budget: as slow as allowed
-    assert planner.v == 20.0 and planner.out.flags & StepFlags.V_AT_MIN
+    assert planner.v == 20.0
+    assert planner.out.flags & StepFlags.V_AT_MIN
     planner.reset(40.0)
     planner.step(1e12)  # unlimited budget: as fast as allowed
-    assert planner.v == 60.0 and planner.out.flags & StepFlags.V_AT_MAX
+    assert planner.v == 60.0
+    assert planner.out.flags & StepFlags.V_AT_MAX
 
 
 @pytest.mark.parametrize(
