@@ -11,13 +11,25 @@ field's dotted name (:class:`ScenarioError`).
 
 from __future__ import annotations
 
-import copy
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path as FsPath
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from controller.config import (
+    ConfigError,
+    Frozen,
+    LiftedConfig,
+    PathConfig,
+    PlannerConfig,
+    SinusoidTermConfig,
+    deep_merge,
+    format_validation_error,
+    set_dotted,
+)
+from controller.config import parse_override as _parse_override
 
 __all__ = [
     "BudgetConfig",
@@ -39,74 +51,11 @@ __all__ = [
 ]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ConfigError):
     """A scenario that cannot be loaded or an override that does not validate (names the field)."""
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
-
-
-class SinusoidTermConfig(_Model):
-    """``amplitude · sin(omega_pi·π·s + phase)`` (``kind = "cos"``: cosine) on ``component``."""
-
-    component: int = Field(ge=0)
-    amplitude: float
-    omega_pi: float = Field(description="angular frequency in s, in multiples of π")
-    phase: float = 0.0
-    kind: Literal["sin", "cos"] = "sin"
-
-
-class PathConfig(_Model):
-    """The path ``f(s)``: ``sinusoid`` (offset + terms), ``fourier`` (Table 4.1 form) or ``line``."""
-
-    kind: Literal["sinusoid", "fourier", "line"]
-    space: Literal["joint", "task"] = "joint"
-    offset: list[float] = Field(default_factory=list)
-    terms: list[SinusoidTermConfig] = Field(default_factory=list)
-    a0: list[float] = Field(default_factory=list)
-    a: list[list[float]] = Field(default_factory=list)
-    b: list[list[float]] = Field(default_factory=list)
-    omega_pi: float = 0.0
-    start: list[float] = Field(default_factory=list)
-    end: list[float] = Field(default_factory=list)
-
-    @model_validator(mode="after")
-    def _check(self) -> PathConfig:
-        if self.kind == "sinusoid" and not self.offset:
-            raise ValueError("a sinusoid path needs `offset`")
-        if self.kind == "fourier" and (not self.a0 or self.omega_pi <= 0):
-            raise ValueError("a fourier path needs `a0`, `a`, `b` and `omega_pi` > 0")
-        if self.kind == "line" and (not self.start or len(self.start) != len(self.end)):
-            raise ValueError("a line path needs `start` and `end` of equal length")
-        return self
-
-    @property
-    def dim(self) -> int:
-        return len({"sinusoid": self.offset, "fourier": self.a0, "line": self.start}[self.kind])
-
-
-class LiftedConfig(_Model):
-    """The thesis's lifted system ``A_z = [[0,1,0],[0,0,1],[-a,-1,-2]]``, ``B_z = [0,0,a]``."""
-
-    a: float = Field(gt=0.0)
-    dt_s: float = Field(gt=0.0, description="control period [s]")
-    horizon_max: int = Field(ge=1, le=5_000_000, description="longest horizon tabulated [ticks]")
-
-
-class PlannerConfig(_Model):
-    """Maps onto :class:`controller.planner.PlannerParams` (same names) plus ``v0``."""
-
-    v0: float = Field(gt=0.0)
-    mu: float = Field(gt=0.0)
-    update: Literal["fixed-gain", "newton"] = "fixed-gain"
-    energy_sum: Literal["per-sample", "integral"] = "per-sample"
-    derivative: Literal["total", "fixed-horizon"] = "total"
-    armijo: bool = False
-    predict_every: int = Field(default=1, ge=1)
-    v_min: float | None = None
-    v_max: float = Field(default=1e9, gt=0.0)
-    stride_nodes: int = Field(default=0, ge=0)
+_Model = Frozen
 
 
 class Disturbance(_Model):
@@ -241,50 +190,17 @@ def builtin_scenarios() -> list[str]:
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``dotted.key=value`` → (key path, value): the value parsed as TOML, else a bare string."""
-    if "=" not in text:
-        raise ScenarioError(f"override {text!r}: expected dotted.key=value")
-    key, raw = text.split("=", 1)
-    key = key.strip()
-    parts = key.split(".")
-    if not key or any(not p for p in parts):
-        raise ScenarioError(f"override {text!r}: bad key {key!r}")
     try:
-        value = tomllib.loads(f"x = {raw.strip()}")["x"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()
-    return parts, value
-
-
-def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
+        return _parse_override(text)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _set_path(data: dict[str, Any], parts: Sequence[str], value: Any) -> None:
-    node = data
-    for i, p in enumerate(parts[:-1]):
-        nxt = node.get(p)
-        if nxt is None:
-            nxt = {}
-            node[p] = nxt
-        if not isinstance(nxt, dict):
-            raise ScenarioError(f"--set {'.'.join(parts)}: {'.'.join(parts[: i + 1])} is not a table")
-        node = nxt
-    node[parts[-1]] = value
-
-
-def _format_error(err: ValidationError, prefix: str) -> str:
-    lines = []
-    for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"])
-        lines.append(f"{prefix}{loc}: {e['msg']}" + (f" (got {e['input']!r})" if "input" in e and
-                                                     not isinstance(e["input"], dict) else ""))
-    return "; ".join(lines)
+    try:
+        set_dotted(data, parts, value)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
@@ -317,7 +233,7 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
         if variant not in variants:
             raise ScenarioError(f"variant: unknown variant {variant!r} of {data.get('name', path.stem)}; "
                                 f"available: {', '.join(sorted(variants)) or 'none'}")
-        data = _deep_merge(data, variants[variant])
+        data = deep_merge(data, variants[variant])
         data["name"] = f"{data.get('name', path.stem)}@{variant}"
     for parts, value in parsed:
         if parts != ["variant"]:
@@ -325,7 +241,7 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_format_error(exc, "")) from None
+        raise ScenarioError(format_validation_error(exc)) from None
 
 
 def variants_of(scenario: str | FsPath) -> list[str]:

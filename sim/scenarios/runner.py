@@ -32,16 +32,9 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.planner import (
-    FourierPath,
-    LiftedSystem,
-    LinePath,
     Path,
     Planner,
-    PlannerParams,
-    SinusoidPath,
-    SinusoidTerm,
     StepStatus,
-    thesis_system,
 )
 from sim.models import RobotModel, builtin, rr_planar_payload, tetis_friction, tetis_payload
 from sim.plants import BudgetMeter, ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
@@ -65,14 +58,7 @@ class Result:
 # ---------------------------------------------------------------------------------- building
 def build_path(cfg: ScenarioConfig) -> Path:
     """The planner path of the scenario."""
-    p = cfg.path
-    if p.kind == "sinusoid":
-        terms = [SinusoidTerm(t.component, t.amplitude, t.omega_pi * math.pi, t.phase, t.kind)
-                 for t in p.terms]
-        return SinusoidPath(p.offset, terms, space=p.space)
-    if p.kind == "fourier":
-        return FourierPath(p.a0, p.a, p.b, p.omega_pi * math.pi, space=p.space)
-    return LinePath(p.start, p.end, space=p.space)
+    return cfg.path.build()
 
 
 def build_plant_model(cfg: ScenarioConfig) -> RobotModel:
@@ -103,14 +89,8 @@ def _current_scale(cfg: ScenarioConfig, n: int) -> F64 | None:
 
 
 def _planner(cfg: ScenarioConfig, path: Path) -> Planner:
-    a_z, b_z = thesis_system(cfg.lifted.a)
-    lifted = LiftedSystem(a_z, b_z, cfg.lifted.dt_s, cfg.lifted.horizon_max)
-    pc = cfg.planner
-    params = PlannerParams(mu=pc.mu, update=pc.update, energy_sum=pc.energy_sum,
-                           derivative=pc.derivative, armijo=pc.armijo,
-                           predict_every=pc.predict_every, v_min=pc.v_min, v_max=pc.v_max,
-                           stride_nodes=pc.stride_nodes)
-    return Planner(path, lifted, params, v0=pc.v0)
+    return Planner(path, cfg.lifted.build(), cfg.planner.to_params(), v0=cfg.planner.v0,
+                   grid_n=cfg.path.grid_n)
 
 
 # ---------------------------------------------------------------------------------- running
