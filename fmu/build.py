@@ -87,6 +87,9 @@ UNIT_DEFS: dict[str, dict[str, int]] = {
     "m/s": {"m": 1, "s": -1},
     "m/s2": {"m": 1, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2},
+    "W": {"kg": 1, "m": 2, "s": -3},
     "EU": {},  # the planner's energy unit of the linearized (unit-mass) model
 }
 
@@ -206,17 +209,23 @@ def units_for(planner: Planner) -> Units:
 def model_description(planner: Planner, model_name: str, guid: str, budget0: float,
                       description: str) -> bytes:
     """The modelDescription.xml of the planner FMU."""
-    units = units_for(planner)
-    vars_ = variables(planner, budget0, units)
+    return model_xml(model_name, guid, description, variables(planner, budget0, units_for(planner)),
+                     step_size=float(planner._raw.dt), variable_step=False,
+                     source_files=("kernel.c", "ebplan_fmu.c"),
+                     tool=f"ebplan fmu build (kernel {_kernel.source_digest()})")
+
+
+def model_xml(model_name: str, guid: str, description: str, vars_: list[Var], step_size: float,
+              variable_step: bool, source_files: tuple[str, ...], tool: str) -> bytes:
+    """A Co-Simulation modelDescription.xml of scalar variables (outputs are initial unknowns)."""
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": model_name, "guid": guid, "description": description,
-        "generationTool": f"ebplan fmu build (kernel {_kernel.source_digest()})",
-        "variableNamingConvention": "structured", "numberOfEventIndicators": "0",
+        "generationTool": tool, "variableNamingConvention": "structured", "numberOfEventIndicators": "0",
     })
     cs = ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": model_name,
         "needsExecutionTool": "false",
-        "canHandleVariableCommunicationStepSize": "false",
+        "canHandleVariableCommunicationStepSize": "true" if variable_step else "false",
         "canInterpolateInputs": "false",
         "maxOutputDerivativeOrder": "0",
         "canRunAsynchronuously": "false",
@@ -227,7 +236,7 @@ def model_description(planner: Planner, model_name: str, guid: str, budget0: flo
         "providesDirectionalDerivative": "false",
     })
     files = ET.SubElement(cs, "SourceFiles")
-    for f in ("kernel.c", "ebplan_fmu.c"):
+    for f in source_files:
         ET.SubElement(files, "File", {"name": f})
     used = sorted({v.unit for v in vars_ if v.unit})
     ud = ET.SubElement(root, "UnitDefinitions")
@@ -240,7 +249,7 @@ def model_description(planner: Planner, model_name: str, guid: str, budget0: flo
     for name, desc in (("logStatusError", "errors"), ("logStatusWarning", "warnings (e.g. planner error status)"),
                        ("logInfo", "information (only with debug logging on)")):
         ET.SubElement(cats, "Category", {"name": name, "description": desc})
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stepSize": repr(float(planner._raw.dt))})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stepSize": repr(float(step_size))})
     mv = ET.SubElement(root, "ModelVariables")
     for v in vars_:
         attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
@@ -335,18 +344,19 @@ def platform_dir() -> str:
     raise FmuBuildError(f"building the binary is supported on linux64 only (this is {sys.platform})")
 
 
-def _compile(sources_dir: Path, out: Path) -> None:
+def compile_binary(sources_dir: Path, files: tuple[str, ...], out: Path) -> None:
+    """Compiles ``files`` of ``sources_dir`` into the shared library ``out`` (FMPy's FMI headers)."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise FmuBuildError("no C compiler found (set CC or install gcc)")
     cmd = [cc, *CFLAGS, *EXTRA_CFLAGS, f"-I{fmi_headers_dir()}", f"-I{sources_dir}",
-           str(sources_dir / "kernel.c"), str(sources_dir / "ebplan_fmu.c"), "-o", str(out), "-lm"]
+           *(str(sources_dir / f) for f in files), "-o", str(out), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise FmuBuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr}")
 
 
-def _guid(parts: Iterator[bytes]) -> str:
+def guid_of(parts: Iterator[bytes]) -> str:
     h = hashlib.sha256()
     for p in parts:
         h.update(hashlib.sha256(p).digest())
@@ -371,7 +381,7 @@ def build_fmu(planner: Planner, out_path: str | os.PathLike[str], model_name: st
     plat = platform_dir()
     res = resources(planner, budget0)
     kernel_c, kernel_h, wrapper = _kernel.SOURCE.read_bytes(), _kernel.HEADER.read_bytes(), WRAPPER.read_bytes()
-    guid = _guid(iter([model_name.encode(), kernel_c, kernel_h, wrapper, *(res[k] for k in sorted(res))]))
+    guid = guid_of(iter([model_name.encode(), kernel_c, kernel_h, wrapper, *(res[k] for k in sorted(res))]))
     xml = model_description(planner, model_name, guid, budget0, description)
     header = config_header(planner, guid, model_name).encode()
     out = Path(out_path)
@@ -382,7 +392,7 @@ def build_fmu(planner: Planner, out_path: str | os.PathLike[str], model_name: st
                            ("ebplan_fmu_config.h", header)):
             (src / name).write_bytes(data)
         so = Path(tmp) / f"{model_name}.so"
-        _compile(src, so)
+        compile_binary(src, ("kernel.c", "ebplan_fmu.c"), so)
         out.parent.mkdir(parents=True, exist_ok=True)
         part = out.with_name(out.name + f".{os.getpid()}.part")
         with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:

@@ -1,4 +1,4 @@
-"""``ebplan fmu build`` and ``ebplan cosim``: registered into the ``ebplan`` parser by
+"""``ebplan fmu build``, ``ebplan fmu plant`` and ``ebplan cosim``: registered into the ``ebplan`` parser by
 ``add_parsers(subparsers)`` (controller/cli.py)."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,26 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plant(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .build import planner_for
+    from .plant import build_plant_fmu
+
+    try:
+        name = _scenario_name(args.config)
+        planner = planner_for(name)
+        q0 = planner.path.values(np.array([0.0]), order=0)[0, 0]
+        unit = "m" if getattr(planner.path, "space", "joint") == "task" else "rad"
+        out = build_plant_fmu([float(x) for x in q0], args.output, model_name=args.model_name, unit=unit,
+                              step_size=float(planner.lifted.dt_s))
+    except FmuBuildError as exc:
+        sys.stderr.write(f"ebplan fmu plant: {exc}\n")
+        return 2
+    sys.stdout.write(f"wrote {out} ({out.stat().st_size} bytes)\n")
+    return 0
+
+
 def _cosim(args: argparse.Namespace) -> int:
     from .build import meter_for
     from .cosim import run_cosim
@@ -63,13 +83,16 @@ def _cosim(args: argparse.Namespace) -> int:
     def log(status: int, category: str, message: str) -> None:
         sys.stderr.write(f"[{category}] {message}\n")
 
-    summary = run_cosim(args.fmu, meter_for(name), out_dir=args.out, log=log)
+    meter = meter_for(name)
+    if args.budget is not None:
+        meter = replace(meter, budget0=args.budget)
+    summary = run_cosim(args.fmu, meter, out_dir=args.out, log=log, plant_path=args.plant)
     sys.stdout.write(json.dumps(asdict(summary), indent=2) + "\n")
     return 0 if summary.status >= 0 else 1
 
 
 def add_parsers(subparsers: Any) -> None:
-    """Registers ``fmu build`` and ``cosim`` on an ``argparse`` subparsers object."""
+    """Registers ``fmu build``, ``fmu plant`` and ``cosim`` on an ``argparse`` subparsers object."""
     fmu = subparsers.add_parser("fmu", help="native FMI 2.0 co-simulation FMU of the planner")
     fsub = fmu.add_subparsers(dest="fmu_command", required=True)
     b = fsub.add_parser("build", help="export a scenario's planner as an FMI 2.0 CS FMU")
@@ -85,8 +108,17 @@ def add_parsers(subparsers: Any) -> None:
     b.add_argument("--no-validate", dest="validate", action="store_false", help="skip fmpy validation")
     b.set_defaults(func=_build)
 
+    pl = fsub.add_parser("plant", help="build the n-joint computed-torque plant FMU of a scenario")
+    pl.add_argument("--config", required=True, metavar="SCENARIO",
+                    help=f"scenario name ({', '.join(sorted(SCENARIOS))})")
+    pl.add_argument("-o", "--output", default="plant.fmu")
+    pl.add_argument("--model-name", default="JointsPlant")
+    pl.set_defaults(func=_plant)
+
     c = subparsers.add_parser("cosim", help="co-simulate the planner FMU against the scenario's budget meter")
     c.add_argument("scenario", help=f"scenario name ({', '.join(sorted(SCENARIOS))})")
     c.add_argument("--fmu", required=True, help="the planner FMU (ebplan fmu build)")
     c.add_argument("--out", default=".", help="directory for trace.csv and summary.json (default .)")
+    c.add_argument("--plant", help="a plant FMU (ebplan fmu plant): the budget meter becomes the plant's energy")
+    c.add_argument("--budget", type=float, help="initial budget (default: the scenario's)")
     c.set_defaults(func=_cosim)

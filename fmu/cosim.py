@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 from .build import MeterSpec
 
@@ -33,8 +33,8 @@ class FmuError(RuntimeError):
 LogSink = Callable[[int, str, str], None]
 
 
-class PlannerFmu:
-    """One instance of a planner FMU (extracted to a temporary directory), ready to step.
+class Fmu2:
+    """One instance of an FMI 2.0 CS FMU (extracted to a temporary directory), initialized.
 
     Args:
         fmu_path: the ``.fmu`` file.
@@ -45,7 +45,7 @@ class PlannerFmu:
     """
 
     def __init__(self, fmu_path: str | Path, start_values: dict[str, float | int | bool] | None = None,
-                 log: LogSink | None = None, logging_on: bool = False, instance_name: str = "planner") -> None:
+                 log: LogSink | None = None, logging_on: bool = False, instance_name: str = "fmu") -> None:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
@@ -93,13 +93,6 @@ class PlannerFmu:
             raise
         self.t = 0.0
         self.ticks = 0
-        self._budget_vr = [self.vr("budget")]
-        self.out_names = ["s", "sd", "sdd", "v", "error", "predicted_energy", "energy_tick",
-                          *[f"q_d[{i + 1}]" for i in range(self.dim)],
-                          *[f"qd_d[{i + 1}]" for i in range(self.dim)],
-                          *[f"qdd_d[{i + 1}]" for i in range(self.dim)]]
-        self._out_vrs = [self.vr(n) for n in self.out_names]
-        self._int_vrs = [self.vr("status"), self.vr("flags")]
 
     # ---- plumbing ----------------------------------------------------------------------
     def vr(self, name: str) -> int:
@@ -131,29 +124,11 @@ class PlannerFmu:
             return int(self._slave.getInteger(vr)[0])
         return bool(self._slave.getBoolean(vr)[0])
 
-    # ---- stepping ----------------------------------------------------------------------
-    def set_budget(self, budget: float) -> None:
-        self._slave.setReal(self._budget_vr, [budget])
-
     def do_step(self) -> None:
-        """One control tick (communication step of exactly dt)."""
+        """One communication step of the default step size (dt)."""
         self._slave.doStep(currentCommunicationPoint=self.t, communicationStepSize=self.dt)
         self.ticks += 1
         self.t = self.ticks * self.dt
-
-    def step(self, budget: float) -> int:
-        """Sets the budget, steps one tick and returns the status output."""
-        self.set_budget(budget)
-        self.do_step()
-        return int(self._slave.getInteger(self._int_vrs[:1])[0])
-
-    def outputs(self) -> list[float]:
-        """The Real outputs in the order of ``out_names``."""
-        return [float(x) for x in self._slave.getReal(self._out_vrs)]
-
-    def status_flags(self) -> tuple[int, int]:
-        st, fl = self._slave.getInteger(self._int_vrs)
-        return int(st), int(fl)
 
     @property
     def raw(self) -> Any:
@@ -169,11 +144,44 @@ class PlannerFmu:
                 slave.freeInstance()
         shutil.rmtree(self._tmp, ignore_errors=True)
 
-    def __enter__(self) -> PlannerFmu:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
+
+
+class PlannerFmu(Fmu2):
+    """One instance of the planner FMU, ready to step (see :class:`Fmu2` for the arguments)."""
+
+    def __init__(self, fmu_path: str | Path, start_values: dict[str, float | int | bool] | None = None,
+                 log: LogSink | None = None, logging_on: bool = False, instance_name: str = "planner") -> None:
+        super().__init__(fmu_path, start_values, log, logging_on, instance_name)
+        self._budget_vr = [self.vr("budget")]
+        self.out_names = ["s", "sd", "sdd", "v", "error", "predicted_energy", "energy_tick",
+                          *[f"q_d[{i + 1}]" for i in range(self.dim)],
+                          *[f"qd_d[{i + 1}]" for i in range(self.dim)],
+                          *[f"qdd_d[{i + 1}]" for i in range(self.dim)]]
+        self._out_vrs = [self.vr(n) for n in self.out_names]
+        self._int_vrs = [self.vr("status"), self.vr("flags")]
+
+    # ---- stepping ----------------------------------------------------------------------
+    def set_budget(self, budget: float) -> None:
+        self._slave.setReal(self._budget_vr, [budget])
+
+    def step(self, budget: float) -> int:
+        """Sets the budget, steps one tick and returns the status output."""
+        self.set_budget(budget)
+        self.do_step()
+        return int(self._slave.getInteger(self._int_vrs[:1])[0])
+
+    def outputs(self) -> list[float]:
+        """The Real outputs in the order of ``out_names``."""
+        return [float(x) for x in self._slave.getReal(self._out_vrs)]
+
+    def status_flags(self) -> tuple[int, int]:
+        st, fl = self._slave.getInteger(self._int_vrs)
+        return int(st), int(fl)
 
 
 @dataclass(frozen=True)
@@ -197,43 +205,76 @@ class CosimSummary:
 
 def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None = None,
               start_values: dict[str, float | int | bool] | None = None, max_ticks: int | None = None,
-              log: LogSink | None = None) -> CosimSummary:
-    """Runs the planner FMU against the model budget meter until it finishes or fails.
+              log: LogSink | None = None, plant_path: str | Path | None = None) -> CosimSummary:
+    """Runs the planner FMU against a budget meter until it finishes or fails.
 
-    The loop of ``sim.thesis.rr_planar_planner``: step with ``max(budget, 0)``; stop on an error
-    status or FINISHED; else ``budget -= energy_tick`` and, once, ``budget *= 1 - drop_fraction``
-    when ``s >= drop_at_s``. Writes ``trace.csv`` and ``summary.json`` into ``out_dir`` if given.
+    Meter "model" (no ``plant_path``): the loop of ``sim.thesis.rr_planar_planner``: step with
+    ``max(budget, 0)``; stop on an error status or FINISHED; else ``budget -= energy_tick`` and,
+    once, ``budget *= 1 - drop_fraction`` when ``s >= drop_at_s``.
+
+    Meter "plant" (``plant_path``: a plant FMU with inputs q_d/qd_d/qdd_d and an ``energy``
+    output, e.g. :func:`fmu.plant.build_plant_fmu`): Gauss-Seidel, planner first; the planner's
+    setpoint goes to the plant, the plant steps dt, and the budget loses the plant's energy
+    increment over that step (same drop rule). Build the planner with ``energy_sum = integral``
+    so that the prediction and the meter count the same quantity (joules of the unit-mass model).
+
+    Writes ``trace.csv`` and ``summary.json`` into ``out_dir`` if given.
     """
     rows: list[Sequence[float]] = []
     budget = meter.budget0
     dropped = meter.drop_at_s is None
     v_before: float | None = None
-    with PlannerFmu(fmu_path, start_values=start_values, log=log) as fmu:
-        v0 = float(fmu.get("v"))
-        limit = max_ticks if max_ticks is not None else int(fmu.get("tick")) + 10_000_000
-        status = 0
-        energy = 0.0
-        s_idx, v_idx, e_idx = (fmu.out_names.index(n) for n in ("s", "v", "energy_tick"))
-        while fmu.ticks < limit:
-            status = fmu.step(max(budget, 0.0))
-            if status < 0 or status == FINISHED:
-                break
-            out = fmu.outputs()
-            budget -= out[e_idx]
-            energy += out[e_idx]
-            if not dropped and meter.drop_at_s is not None and out[s_idx] >= meter.drop_at_s:
-                v_before = out[v_idx]
-                budget *= 1.0 - meter.drop_fraction
-                dropped = True
-            st, fl = fmu.status_flags()
-            rows.append([fmu.t, *out, budget, st, fl])
-        header = ["t", *fmu.out_names, "budget", "status", "flags"]
-        summary = CosimSummary(
-            fmu=str(fmu_path), meter="model", ticks=fmu.ticks, dt_s=fmu.dt,
-            duration_s=float(rows[-1][0]) if rows else 0.0, status=int(status),
-            finished=status == FINISHED, v0=v0, v_before_drop=v_before,
-            v_final=float(rows[-1][fmu.out_names.index("v") + 1]) if rows else v0,
-            budget0=meter.budget0, budget_left=budget, energy_used=energy)
+    plant: Fmu2 | None = None
+    with PlannerFmu(fmu_path, start_values=start_values, log=log, instance_name="planner") as fmu:
+        try:
+            v0 = float(fmu.get("v"))
+            n = fmu.dim
+            set_names = [*(f"q_d[{i + 1}]" for i in range(n)), *(f"qd_d[{i + 1}]" for i in range(n)),
+                         *(f"qdd_d[{i + 1}]" for i in range(n))]
+            plant_names = [*(f"q[{i + 1}]" for i in range(n)), "energy"]
+            sp_idx = [fmu.out_names.index(nm) for nm in set_names]
+            if plant_path is not None:
+                plant = Fmu2(plant_path, log=log, instance_name="plant")
+                if plant.dim != n:
+                    raise FmuError(f"the plant has {plant.dim} joints, the planner {n}")
+                in_vrs = [plant.vr(nm) for nm in set_names]
+                out_vrs = [plant.vr(nm) for nm in plant_names]
+            limit = max_ticks if max_ticks is not None else 10_000_000
+            status = 0
+            energy = 0.0
+            s_idx, v_idx, e_idx = (fmu.out_names.index(nm) for nm in ("s", "v", "energy_tick"))
+            while fmu.ticks < limit:
+                status = fmu.step(max(budget, 0.0))
+                if status < 0 or status == FINISHED:
+                    break
+                out = fmu.outputs()
+                extra: list[float] = []
+                if plant is None:
+                    used = out[e_idx]
+                else:
+                    plant.raw.setReal(in_vrs, [out[i] for i in sp_idx])
+                    plant.raw.doStep(currentCommunicationPoint=fmu.t - fmu.dt, communicationStepSize=fmu.dt)
+                    extra = [float(x) for x in plant.raw.getReal(out_vrs)]
+                    used = extra[-1] - energy
+                budget -= used
+                energy += used
+                if not dropped and meter.drop_at_s is not None and out[s_idx] >= meter.drop_at_s:
+                    v_before = out[v_idx]
+                    budget *= 1.0 - meter.drop_fraction
+                    dropped = True
+                st, fl = fmu.status_flags()
+                rows.append([fmu.t, *out, *extra, budget, st, fl])
+            header = ["t", *fmu.out_names, *([f"plant.{nm}" for nm in plant_names] if plant else []),
+                      "budget", "status", "flags"]
+            summary = CosimSummary(
+                fmu=str(fmu_path), meter="model" if plant is None else f"plant:{plant_path}", ticks=fmu.ticks,
+                dt_s=fmu.dt, duration_s=float(rows[-1][0]) if rows else 0.0, status=int(status),
+                finished=status == FINISHED, v0=v0, v_before_drop=v_before,
+                v_final=float(rows[-1][v_idx + 1]) if rows else v0,
+                budget0=meter.budget0, budget_left=budget, energy_used=energy)
+        finally:
+            if plant is not None:
+                plant.close()
     if out_dir is not None:
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
