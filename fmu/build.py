@@ -70,9 +70,9 @@ class Var:
 class Units:
     """Units of the setpoints and of the energy (depend on the planner)."""
 
-    q: str
-    qd: str
-    qdd: str
+    q: str | None
+    qd: str | None
+    qdd: str | None
     energy: str
 
 
@@ -187,7 +187,8 @@ def variables(planner: Planner, budget0: float, units: Units) -> list[Var]:
         Var("finished", 54, "Boolean", "output", "discrete", "s reached 1: holding the end of the path",
             c_name="FINISHED"),
     ]
-    vectors = (("q_d", Q_BASE, "setpoint position f_{k}(s)", units.q),
+    space = " (task space, the path's units)" if units.q is None else ""
+    vectors = (("q_d", Q_BASE, "setpoint position f_{k}(s)" + space, units.q),
                ("qd_d", QD_BASE, "setpoint velocity f'_{k}(s) sd", units.qd),
                ("qdd_d", QDD_BASE, "setpoint acceleration f''_{k}(s) sd^2 + f'_{k}(s) sdd", units.qdd))
     for name, base, desc, unit in vectors:
@@ -200,10 +201,12 @@ def variables(planner: Planner, budget0: float, units: Units) -> list[Var]:
 
 
 def units_for(planner: Planner) -> Units:
-    space = getattr(planner.path, "space", "joint")
-    base = "m" if space == "task" else "rad"
+    """Joint space: rad. Task space: left undeclared (task entries mix lengths and angles, and the
+    scenario's length unit is the user's), the descriptions say so."""
     energy = "J" if int(planner._raw.energy_model) == 1 else "EU"
-    return Units(q=base, qd=f"{base}/s", qdd=f"{base}/s2", energy=energy)
+    if getattr(planner.path, "space", "joint") == "task":
+        return Units(q=None, qd=None, qdd=None, energy=energy)
+    return Units(q="rad", qd="rad/s", qdd="rad/s2", energy=energy)
 
 
 def model_description(planner: Planner, model_name: str, guid: str, budget0: float,
@@ -454,3 +457,28 @@ def meter_for(name: str) -> MeterSpec:
     if name not in SCENARIOS:
         raise FmuBuildError(f"unknown scenario {name!r}; known: {', '.join(sorted(SCENARIOS))}")
     return SCENARIOS[name][1]
+
+
+def from_scenario_file(scenario: str, variant: str | None = None,
+                       overrides: tuple[str, ...] = ()) -> tuple[Planner, MeterSpec, str]:
+    """Planner, model budget meter and description of a TOML scenario (``sim/scenarios``: a
+    built-in name or a ``.toml`` file), as ``ebplan sim`` configures it."""
+    from controller.config import ConfigError
+    from sim.scenarios.config import load_scenario
+
+    try:
+        cfg = load_scenario(scenario, overrides, variant=variant)
+    except (ConfigError, OSError) as exc:
+        raise FmuBuildError(str(exc)) from exc
+    planner = Planner(cfg.path.build(), cfg.lifted.build(), cfg.planner.to_params(), v0=cfg.planner.v0,
+                      grid_n=cfg.path.grid_n)
+    dist = list(cfg.budget.disturbances)
+    if len(dist) > 1:
+        raise FmuBuildError(f"{scenario}: the co-simulation meter supports one budget drop, got {len(dist)}")
+    drop = dist[0] if dist else None
+    if drop is not None and drop.at_s is None:
+        raise FmuBuildError(f"{scenario}: the co-simulation meter supports a budget drop at s, not at t")
+    at_s = None if drop is None or drop.at_s is None else float(drop.at_s)  # at_t was refused above
+    meter = MeterSpec(float(cfg.budget.initial), drop_at_s=at_s,
+                      drop_fraction=0.0 if drop is None else float(drop.drop_fraction))
+    return planner, meter, str(cfg.description)

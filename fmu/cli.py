@@ -7,19 +7,25 @@ import argparse
 import json
 import sys
 from dataclasses import asdict, replace
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .build import SCENARIOS, FmuBuildError
+from .build import SCENARIOS, FmuBuildError, MeterSpec
+
+if TYPE_CHECKING:
+    from controller.planner import Planner
 
 
-def _scenario_name(config: str) -> str:
-    if config in SCENARIOS:
-        return config
-    if Path(config).exists():
-        known = ", ".join(sorted(SCENARIOS))
-        raise FmuBuildError(f"{config}: scenario files are not supported yet; use one of {known}")
-    raise FmuBuildError(f"unknown scenario {config!r}; known: {', '.join(sorted(SCENARIOS))}")
+def _resolve(args: argparse.Namespace, config: str, overrides: dict[str, Any] | None = None) -> tuple[
+        Planner, MeterSpec, str]:
+    """A built-in FMU scenario (``planner_for``) or else a TOML scenario name/file (sim/scenarios)."""
+    from .build import from_scenario_file, meter_for, planner_for
+
+    if config in SCENARIOS and not (getattr(args, "variant", None) or getattr(args, "set", None)):
+        return planner_for(config, **(overrides or {})), meter_for(config), SCENARIOS[config][0]
+    if overrides and any(v is not None for v in overrides.values()):
+        raise FmuBuildError("--v0/--update/--mu/--energy-sum/--armijo apply to the built-in scenarios "
+                            f"({', '.join(sorted(SCENARIOS))}); for TOML scenarios use --set planner.KEY=VALUE")
+    return from_scenario_file(config, getattr(args, "variant", None), tuple(getattr(args, "set", None) or ()))
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -28,13 +34,12 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from .build import build_fmu, meter_for, planner_for
+    from .build import build_fmu
 
     try:
-        name = _scenario_name(args.config)
-        planner = planner_for(name, **_overrides(args))
-        out = build_fmu(planner, args.output, model_name=args.model_name, budget0=meter_for(name).budget0,
-                        description=f"ebplan planner, scenario {name}: {SCENARIOS[name][0]}")
+        planner, meter, desc = _resolve(args, args.config, _overrides(args))
+        out = build_fmu(planner, args.output, model_name=args.model_name, budget0=meter.budget0,
+                        description=f"ebplan planner, scenario {args.config}: {desc}")
     except FmuBuildError as exc:
         sys.stderr.write(f"ebplan fmu build: {exc}\n")
         return 2
@@ -54,12 +59,10 @@ def _build(args: argparse.Namespace) -> int:
 def _plant(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .build import planner_for
     from .plant import build_plant_fmu
 
     try:
-        name = _scenario_name(args.config)
-        planner = planner_for(name)
+        planner, _, _ = _resolve(args, args.config)
         q0 = planner.path.values(np.array([0.0]), order=0)[0, 0]
         unit = "m" if getattr(planner.path, "space", "joint") == "task" else "rad"
         out = build_plant_fmu([float(x) for x in q0], args.output, model_name=args.model_name, unit=unit,
@@ -72,23 +75,26 @@ def _plant(args: argparse.Namespace) -> int:
 
 
 def _cosim(args: argparse.Namespace) -> int:
-    from .build import meter_for
     from .cosim import run_cosim
 
     try:
-        name = _scenario_name(args.scenario)
+        _, meter, _ = _resolve(args, args.scenario)
     except FmuBuildError as exc:
         sys.stderr.write(f"ebplan cosim: {exc}\n")
         return 2
     def log(status: int, category: str, message: str) -> None:
         sys.stderr.write(f"[{category}] {message}\n")
 
-    meter = meter_for(name)
     if args.budget is not None:
         meter = replace(meter, budget0=args.budget)
     summary = run_cosim(args.fmu, meter, out_dir=args.out, log=log, plant_path=args.plant)
     sys.stdout.write(json.dumps(asdict(summary), indent=2) + "\n")
     return 0 if summary.status >= 0 else 1
+
+
+def _scenario_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--variant", help="TOML scenario variant")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="TOML scenario override (repeatable)")
 
 
 def add_parsers(subparsers: Any) -> None:
@@ -97,7 +103,8 @@ def add_parsers(subparsers: Any) -> None:
     fsub = fmu.add_subparsers(dest="fmu_command", required=True)
     b = fsub.add_parser("build", help="export a scenario's planner as an FMI 2.0 CS FMU")
     b.add_argument("--config", required=True, metavar="SCENARIO_OR_FILE",
-                   help=f"scenario name ({', '.join(sorted(SCENARIOS))})")
+                   help=f"built-in ({', '.join(sorted(SCENARIOS))}), else a sim/scenarios name or .toml file")
+    _scenario_options(b)
     b.add_argument("-o", "--output", default="planner.fmu", help="the .fmu to write (default planner.fmu)")
     b.add_argument("--model-name", default="EbplanPlanner", help="modelIdentifier (a C identifier)")
     b.add_argument("--v0", type=float, help="initial v (parameter v0's start value)")
@@ -109,14 +116,15 @@ def add_parsers(subparsers: Any) -> None:
     b.set_defaults(func=_build)
 
     pl = fsub.add_parser("plant", help="build the n-joint computed-torque plant FMU of a scenario")
-    pl.add_argument("--config", required=True, metavar="SCENARIO",
-                    help=f"scenario name ({', '.join(sorted(SCENARIOS))})")
+    pl.add_argument("--config", required=True, metavar="SCENARIO_OR_FILE", help="as for fmu build")
+    _scenario_options(pl)
     pl.add_argument("-o", "--output", default="plant.fmu")
     pl.add_argument("--model-name", default="JointsPlant")
     pl.set_defaults(func=_plant)
 
     c = subparsers.add_parser("cosim", help="co-simulate the planner FMU against the scenario's budget meter")
-    c.add_argument("scenario", help=f"scenario name ({', '.join(sorted(SCENARIOS))})")
+    c.add_argument("scenario", metavar="SCENARIO_OR_FILE", help="as for fmu build (its budget meter)")
+    _scenario_options(c)
     c.add_argument("--fmu", required=True, help="the planner FMU (ebplan fmu build)")
     c.add_argument("--out", default=".", help="directory for trace.csv and summary.json (default .)")
     c.add_argument("--plant", help="a plant FMU (ebplan fmu plant): the budget meter becomes the plant's energy")

@@ -99,3 +99,17 @@ def test_one_joint_agrees(one_joint_fmu: Path) -> None:
         ticks, rel, _ = lockstep(planner, fmu, 1.3e5, drop_at_s=None, max_ticks=5000)
     assert ticks == 5000
     assert rel <= RTOL
+
+
+def test_tetis_kinematic_scenario_agrees(tmp_path: Path) -> None:
+    from fmu.build import build_fmu, from_scenario_file
+
+    planner, meter, _ = from_scenario_file("tetis-kinematic")
+    fmu_path = build_fmu(planner, tmp_path / "tetis.fmu", budget0=meter.budget0)
+    reference, _, _ = from_scenario_file("tetis-kinematic")
+    with PlannerFmu(fmu_path) as fmu:
+        ticks, rel, _ = lockstep(reference, fmu, meter.budget0, drop_at_s=meter.drop_at_s,
+                                 drop_fraction=meter.drop_fraction)
+    assert reference.finished
+    assert ticks > 100
+    assert rel <= RTOL
