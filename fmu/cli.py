@@ -89,7 +89,7 @@ def _cosim(args: argparse.Namespace) -> int:
         meter = replace(meter, budget0=args.budget)
     summary = run_cosim(args.fmu, meter, out_dir=args.out, log=log, plant_path=args.plant)
     sys.stdout.write(json.dumps(asdict(summary), indent=2) + "\n")
-    return 0 if summary.status >= 0 else 1
+    return 0 if summary.status_code >= 0 else 1
 
 
 def _scenario_options(p: argparse.ArgumentParser) -> None:

@@ -21,6 +21,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
+from controller.planner import StepStatus
+
 from .build import MeterSpec
 
 FINISHED = 2
@@ -190,15 +192,16 @@ class CosimSummary:
 
     fmu: str
     meter: str
-    ticks: int
+    ticks: int  # control ticks executed (setpoints produced), as ``ebplan sim`` counts them
     dt_s: float
     duration_s: float
-    status: int
+    status: str  # StepStatus name of the last step
+    status_code: int
     finished: bool
     v0: float
     v_before_drop: float | None
     v_final: float
-    budget0: float
+    budget_initial: float
     budget_left: float
     energy_used: float
 
@@ -267,11 +270,11 @@ def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None
             header = ["t", *fmu.out_names, *([f"plant.{nm}" for nm in plant_names] if plant else []),
                       "budget", "status", "flags"]
             summary = CosimSummary(
-                fmu=str(fmu_path), meter="model" if plant is None else f"plant:{plant_path}", ticks=fmu.ticks,
-                dt_s=fmu.dt, duration_s=float(rows[-1][0]) if rows else 0.0, status=int(status),
-                finished=status == FINISHED, v0=v0, v_before_drop=v_before,
+                fmu=str(fmu_path), meter="model" if plant is None else f"plant:{plant_path}", ticks=len(rows),
+                dt_s=fmu.dt, duration_s=float(rows[-1][0]) if rows else 0.0, status=StepStatus(status).name,
+                status_code=int(status), finished=status == FINISHED, v0=v0, v_before_drop=v_before,
                 v_final=float(rows[-1][v_idx + 1]) if rows else v0,
-                budget0=meter.budget0, budget_left=budget, energy_used=energy)
+                budget_initial=meter.budget0, budget_left=budget, energy_used=energy)
         finally:
             if plant is not None:
                 plant.close()

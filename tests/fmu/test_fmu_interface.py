@@ -133,6 +133,8 @@ def test_cosim_reproduces_the_thesis_planner_run(rr_fmu: Path, tmp_path: Path) -
     assert summary.v_before_drop == ref.v_before_drop
     assert summary.v_final == ref.v_after_drop
     assert summary.budget_left == ref.budget_left
+    assert summary.ticks == len(ref.t)
+    assert summary.status == "FINISHED"
     assert summary.duration_s == pytest.approx(ref.duration_s)  # both stamp tick k at t_{k+1}
     data = json.loads((tmp_path / "summary.json").read_text())
     assert data["finished"] is True
