@@ -145,13 +145,14 @@ class PlannerConfig(Frozen):
     v_min: float | None = None
     v_max: float = Field(default=1e9, gt=0.0)
     stride_nodes: int = Field(default=0, ge=0)
+    freeze_ticks: int = Field(default=0, ge=0, description="hold v when fewer ticks remain (0: never)")
     energy_model: Literal["linearized", "dynamic"] = "linearized"
 
     def to_params(self) -> PlannerParams:
         return PlannerParams(mu=self.mu, update=self.update, energy_sum=self.energy_sum,
                              derivative=self.derivative, armijo=self.armijo,
                              predict_every=self.predict_every, v_min=self.v_min, v_max=self.v_max,
-                             stride_nodes=self.stride_nodes)
+                             stride_nodes=self.stride_nodes, freeze_ticks=self.freeze_ticks)
 
 
 # ------------------------------------------------------------------------------ service side
@@ -197,6 +198,9 @@ class BudgetSourceConfig(Frozen):
     reservoir_unit: Literal["joules", "percent"] = "joules"
     reservoir_capacity_j: float | None = Field(default=None, gt=0.0)
     reservoir_timeout_s: float = Field(default=2.0, gt=0.0, description="stale reservoir → stop")
+    overspend_tolerance: float = Field(default=0.02, ge=0.0, le=1.0, description=(
+        "fraction of the initial budget a meter may run below zero (measurement lag at the path "
+        "end) and still be read as 0 (exhausted); beyond it the planner sees the overspend and stops"))
 
     @model_validator(mode="after")
     def _capacity(self) -> BudgetSourceConfig:

@@ -60,6 +60,8 @@ class Params(ctypes.Structure):
         ("gamma", c_void_p),
         ("dyn", c_void_p),
         ("copper", c_void_p),
+        ("freeze_ticks", c_int32),
+        ("_pad3", c_int32),
     ]
 
 

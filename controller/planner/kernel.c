@@ -350,6 +350,13 @@ int32_t ebp_update(const ebp_params *p, const double z[3], double *v, double bud
     out->e = e;
     flags = out->flags;
     if (!isfinite(e)) { out->flags = flags; return EBP_ERR_NUMERIC; }
+    if (p->freeze_ticks > 0 && out->m < p->freeze_ticks) {
+        /* Terminal phase: J and dJ/dv both tend to 0, so e/dJ is ill-conditioned and the
+         * measured budget lags the motion by a tick or two; keep the pace to the end. */
+        out->flags = flags | EBP_FLAG_FROZEN;
+        out->mu = 0.0;
+        return 0;
+    }
     if (p->update_rule == EBP_UPDATE_NEWTON) {
         if (!(out->dJ > 0.0 && isfinite(out->dJ))) {
             out->flags = flags | EBP_FLAG_BAD_DERIVATIVE;
@@ -393,7 +400,7 @@ int32_t ebp_check_params(const ebp_params *p) {
     if (!p || p->dim < 1 || p->dim > EBP_MAX_DIM || p->grid_n < 2 || p->horizon_max < 1)
         return EBP_ERR_INVALID_PARAMS;
     if (!p->path || !p->phi || !p->gamma) return EBP_ERR_INVALID_PARAMS;
-    if (p->predict_every < 1 || p->stride_nodes < 0 || p->armijo_max_backtracks < 0)
+    if (p->predict_every < 1 || p->stride_nodes < 0 || p->armijo_max_backtracks < 0 || p->freeze_ticks < 0)
         return EBP_ERR_INVALID_PARAMS;
     if (!(p->dt > 0.0) || !(p->mu > 0.0) || !isfinite(p->mu)) return EBP_ERR_INVALID_PARAMS;
     if (!(p->v_min < p->v_max) || !isfinite(p->v_min) || !isfinite(p->v_max))

@@ -40,6 +40,7 @@ extern "C" {
 #define EBP_FLAG_V_AT_MIN 0x04          /* v clamped at v_min */
 #define EBP_FLAG_V_AT_MAX 0x08          /* v clamped at v_max */
 #define EBP_FLAG_BAD_DERIVATIVE 0x10    /* dJ/dv not positive/finite: v kept (newton) */
+#define EBP_FLAG_FROZEN 0x20            /* horizon shorter than freeze_ticks: v kept */
 
 /* ---- enumerations of the parameter block ---- */
 #define EBP_SUM_PER_SAMPLE 0 /* J = sum_j E_j (eq. 4.2 as printed; reproduces the thesis) */
@@ -80,6 +81,8 @@ typedef struct {
     const double *gamma;    /* [M+1][3] Gamma_j */
     const double *dyn;      /* dynamic model: [G][8][n]: m, m', c, c', g, g', b, b' at node g */
     const double *copper;   /* dynamic model: [n] R/(kt G)^2 per joint [W/(N m)^2], or NULL */
+    int32_t freeze_ticks;   /* hold v once the predicted horizon is shorter (0: never, thesis) */
+    int32_t _pad3;
 } ebp_params;
 
 typedef struct {

@@ -52,6 +52,7 @@ class StepFlags(IntFlag):
     V_AT_MIN = 0x04
     V_AT_MAX = 0x08
     BAD_DERIVATIVE = 0x10
+    FROZEN = 0x20
 
 
 _SUMS = {"per-sample": 0, "integral": 1}
@@ -76,6 +77,9 @@ class PlannerParams:
         predict_every: a prediction every N control ticks (thesis: 1 at 100 Hz, 10 at 50/5 Hz).
         stride_nodes: 0 = exact prediction over every sample; P > 0 = about P quadrature nodes
             over the horizon (the strided mode; see ``ebplan bench`` for its accuracy).
+        freeze_ticks: hold v once the predicted horizon is shorter than this many ticks (the
+            terminal phase, where e/(∂J/∂v) is ill-conditioned and a measured budget lags the
+            motion); 0 = never (the thesis).
     """
 
     mu: float
@@ -90,6 +94,7 @@ class PlannerParams:
     v_max: float = 1e9
     predict_every: int = 1
     stride_nodes: int = 0
+    freeze_ticks: int = 0
 
 
 @dataclass(frozen=True)
@@ -217,6 +222,8 @@ class Planner:
                  f"must be an integer >= 1, got {p.predict_every}")
         _require(isinstance(p.stride_nodes, int) and p.stride_nodes >= 0, "planner.stride_nodes",
                  f"must be an integer >= 0, got {p.stride_nodes}")
+        _require(isinstance(p.freeze_ticks, int) and p.freeze_ticks >= 0, "planner.freeze_ticks",
+                 f"must be an integer >= 0, got {p.freeze_ticks}")
         v_min = 1.001 * lifted.v_reach if p.v_min is None else p.v_min
         _require(math.isfinite(v_min) and v_min * lifted.dc_gain > 1.0, "planner.v_min",
                  f"must exceed 1/K_dc = {lifted.v_reach:.6g} so that s reaches 1, got {v_min}")
@@ -242,6 +249,7 @@ class Planner:
         raw.armijo = int(p.armijo)
         raw.armijo_max_backtracks = p.armijo_max_backtracks
         raw.predict_every = p.predict_every
+        raw.freeze_ticks = p.freeze_ticks
         raw.energy_model = 0
         raw.dt = lifted.dt_s
         raw.mu = p.mu

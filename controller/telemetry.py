@@ -1,0 +1,291 @@
+"""Zenoh telemetry: the only module of the project that imports zenoh.
+
+Key layout under ``<prefix>/<robot>`` (default ``ebplan/<robot>``):
+
+| key | payload (JSON, encoding ``application/json;<schema>``) |
+|---|---|
+| ``…/planner`` | ``ebplan.planner/v1``: t, s, sd, sdd, v, error, budget, predicted_energy, step_us, horizon, status |
+| ``…/joints``  | ``ebplan.joints/v1``: t, q, qd, current, command |
+| ``…/status``  | ``ebplan.status/v1``: t, state, faults, overruns, dropped, ticks, message |
+| ``…/alive``   | liveliness token while the service runs |
+| ``…/config``  | queryable: the effective configuration (``ebplan.config/v1``) |
+
+The control loop never touches Zenoh: :meth:`Telemetry.offer` appends a tuple to a bounded
+deque and returns at once; a full buffer drops the sample and counts it. A publisher thread
+drains the deque, encodes JSON and calls ``put`` with congestion control DROP (a stalled
+subscriber can then delay the thread by at most ``wait_before_drop``, never the loop).
+
+Sessions are opened in peer mode (or client/router) with multicast and gossip scouting off
+and explicit endpoints; by default the session listens on ``tcp/127.0.0.1:7447`` only.
+Security settings (TLS, user/password, ACL) pass through as a Zenoh config fragment.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+logger = logging.getLogger(__name__)
+
+PLANNER, JOINTS, STATUS = 0, 1, 2
+STREAMS = ("planner", "joints", "status")
+SCHEMAS = ("ebplan.planner/v1", "ebplan.joints/v1", "ebplan.status/v1")
+PLANNER_FIELDS = ("t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us",
+                  "horizon", "status")
+JOINTS_FIELDS = ("t", "q", "qd", "current", "command")
+STATUS_FIELDS = ("t", "state", "faults", "overruns", "dropped", "ticks", "message")
+FIELDS = (PLANNER_FIELDS, JOINTS_FIELDS, STATUS_FIELDS)
+
+
+class TelemetryError(RuntimeError):
+    """Zenoh could not be configured or opened (the message names the setting)."""
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """Plain settings of a Zenoh session (the pydantic config maps onto this).
+
+    ``extra`` is a Zenoh configuration fragment merged last (TLS, usrpwd, ACL, transport).
+    """
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    for key, value in extra.items():
+        if isinstance(value, Mapping) and isinstance(base.get(key), dict):
+            _merge(base[key], value)
+        else:
+            base[key] = value
+    return base
+
+
+def session_config(settings: ZenohSettings) -> zenoh.Config:
+    """A Zenoh config with scouting off and only the given endpoints."""
+    cfg: dict[str, Any] = {
+        "mode": settings.mode,
+        "listen": {"endpoints": list(settings.listen)},
+        "connect": {"endpoints": list(settings.connect)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
+    }
+    _merge(cfg, settings.extra)
+    try:
+        return zenoh.Config.from_json5(json.dumps(cfg))
+    except zenoh.ZError as exc:
+        raise TelemetryError(f"telemetry.zenoh: invalid Zenoh configuration: {exc}") from exc
+
+
+def open_session(settings: ZenohSettings) -> zenoh.Session:
+    """Opens a session; raises TelemetryError naming the endpoints on failure."""
+    try:
+        return zenoh.open(session_config(settings))
+    except zenoh.ZError as exc:
+        raise TelemetryError(
+            f"telemetry: cannot open a Zenoh {settings.mode} session (listen {list(settings.listen)}, "
+            f"connect {list(settings.connect)}): {exc}"
+        ) from exc
+
+
+def _jsonable(x: object) -> object:
+    if hasattr(x, "tolist"):
+        return x.tolist()
+    return x
+
+
+class Telemetry:
+    """Non-blocking telemetry publisher.
+
+    Args:
+        settings: Zenoh session settings.
+        prefix: key prefix, e.g. ``ebplan/tetis``.
+        config_json: the effective configuration served by the ``…/config`` queryable.
+        capacity: samples buffered between the loop and the publisher thread.
+    """
+
+    def __init__(self, settings: ZenohSettings, prefix: str, config_json: str, capacity: int = 1024) -> None:
+        self.settings = settings
+        self.prefix = prefix.rstrip("/")
+        self.config_json = config_json
+        self._queue: collections.deque[tuple[int, tuple[object, ...]]] = collections.deque()
+        self._capacity = capacity
+        self.offered = 0
+        self.dropped = 0
+        self.published = 0
+        self.put_errors = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._session: zenoh.Session | None = None
+        self._publishers: list[zenoh.Publisher] = []
+        self._token: zenoh.LivelinessToken | None = None
+        self._queryable: zenoh.Queryable[None] | None = None
+        self._subscribers: list[zenoh.Subscriber[None]] = []
+
+    # -- lifecycle (not from the control loop) ----------------------------------------------
+    def start(self) -> None:
+        """Opens the session, declares publishers, token and queryable, starts the thread."""
+        self._session = open_session(self.settings)
+        for stream, schema in zip(STREAMS, SCHEMAS, strict=True):
+            self._publishers.append(self._session.declare_publisher(
+                f"{self.prefix}/{stream}",
+                encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(schema),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA,
+                express=False,
+            ))
+        self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
+        self._queryable = self._session.declare_queryable(f"{self.prefix}/config", self._on_query)
+        self._thread = threading.Thread(target=self._run, name="ebplan-telemetry", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Flushes what is buffered (bounded by ``timeout_s``), undeclares and closes."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self._session is not None:
+            try:
+                if self._token is not None:
+                    self._token.undeclare()  # type: ignore[no-untyped-call]
+                self._session.close()  # type: ignore[no-untyped-call]
+            except zenoh.ZError as exc:  # closing twice or a dead transport: nothing to lose
+                logger.debug("zenoh close: %s", exc)
+        self._session = None
+
+    def subscribe_json(self, key: str, on_value: Callable[[dict[str, Any]], None]) -> None:
+        """Calls ``on_value(payload)`` (in a Zenoh thread) for each JSON sample on ``key``.
+
+        A payload that is not a JSON object is passed as ``{}`` so the consumer sees it as bad.
+        """
+        if self._session is None:
+            raise TelemetryError("telemetry: subscribe_json before start()")
+
+        def callback(sample: zenoh.Sample) -> None:
+            try:
+                value = json.loads(sample.payload.to_string())
+            except ValueError:
+                value = {}
+            on_value(value if isinstance(value, dict) else {})
+
+        self._subscribers.append(self._session.declare_subscriber(key, callback))
+
+    # -- the control loop's side -------------------------------------------------------------
+    def offer(self, stream: int, values: tuple[object, ...]) -> bool:
+        """Queues one sample; never blocks. Returns False (and counts) when the buffer is full."""
+        self.offered += 1
+        if len(self._queue) >= self._capacity:
+            self.dropped += 1
+            return False
+        self._queue.append((stream, values))
+        if stream == STATUS:
+            self._wake.set()
+        return True
+
+    # -- publisher thread --------------------------------------------------------------------
+    def _on_query(self, query: zenoh.Query) -> None:
+        query.reply(f"{self.prefix}/config", self.config_json,
+                    encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("ebplan.config/v1"))
+
+    def _run(self) -> None:
+        while True:
+            self._wake.wait(0.005)
+            self._wake.clear()
+            self._drain()
+            if self._stop.is_set():
+                self._drain()
+                return
+
+    def _drain(self) -> None:
+        q = self._queue
+        while q:
+            stream, values = q.popleft()
+            payload = json.dumps({k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)})
+            try:
+                self._publishers[stream].put(payload)
+                self.published += 1
+            except zenoh.ZError as exc:
+                self.put_errors += 1
+                logger.debug("telemetry put failed: %s", exc)
+
+
+# ---- subscribers: ebplan monitor / record ---------------------------------------------------
+
+def subscribe(settings: ZenohSettings, prefix: str,
+              on_sample: Callable[[str, dict[str, Any]], None]) -> tuple[zenoh.Session, zenoh.Subscriber[None]]:
+    """Subscribes to ``<prefix>/**``; ``on_sample(stream, payload)`` runs in a Zenoh thread."""
+    session = open_session(settings)
+    root = prefix.rstrip("/")
+
+    def callback(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            payload = json.loads(sample.payload.to_string())
+        except ValueError:
+            return
+        on_sample(key[len(root) + 1:] if key.startswith(root + "/") else key, payload)
+
+    return session, session.declare_subscriber(f"{root}/**", callback)
+
+
+def query_config(settings: ZenohSettings, prefix: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
+    """The effective configuration of a running service, or None if none answers."""
+    session = open_session(settings)
+    try:
+        for reply in session.get(f"{prefix.rstrip('/')}/config", timeout=timeout_s):
+            if reply.ok is not None:
+                result: dict[str, Any] = json.loads(reply.ok.payload.to_string())
+                return result
+        return None
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+def wait_alive(settings: ZenohSettings, prefix: str, timeout_s: float) -> bool:
+    """True when the service's liveliness token is seen within ``timeout_s``."""
+    session = open_session(settings)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(True for _ in session.liveliness().get(f"{prefix.rstrip('/')}/alive", timeout=0.5)):
+                return True
+            time.sleep(0.05)
+        return False
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+def iter_jsonl(path: str) -> Iterator[dict[str, Any]]:
+    """Reads a recording written by ``ebplan record`` (one JSON object per line)."""
+    with open(path) as fh:
+        for line in fh:
+            line = line.strip()
+            if line:
+                yield json.loads(line)
+
+
+def free_port_pair() -> Sequence[int]:  # pragma: no cover - helper for tests and demos
+    """Two free TCP ports on 127.0.0.1 (Zenoh has no API returning its listening locator)."""
+    import socket
+
+    ports = []
+    socks = []
+    for _ in range(2):
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+        ports.append(s.getsockname()[1])
+    for s in socks:
+        s.close()
+    return ports
