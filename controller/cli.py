@@ -1,9 +1,17 @@
 """The ``ebplan`` command line.
 
 Subcommands:
+  run           the controller service (default config: the embedded demo)
+  monitor       live view of a running service's telemetry
+  record        record a running service's telemetry to JSON lines
+  plot FILE     figures of a recording or a trace.csv
+  calibrate     Remark 5: run a reference trajectory once and report the energy ratio
   sim SCENARIO  closed-loop thesis scenario (planner + controller + simulated robot + meter)
   thesis NAME   run a planner-level thesis experiment with its printed parameters
   bench         cost of one prediction (exact and strided) beside a plain Python loop
+  fmu build     export a scenario's planner as a native FMI 2.0 co-simulation FMU
+  fmu plant     build the joint plant FMU of a scenario
+  cosim         co-simulate a planner FMU (FMPy) against a budget meter or a plant FMU
 """
 
 from __future__ import annotations
@@ -55,6 +63,129 @@ def _bench(args: argparse.Namespace) -> int:
     return bench.main(args.json, nodes=args.nodes, repeats=args.repeats)
 
 
+def _quiet_libraries() -> None:
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for name in ("canopen", "can"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+def _load_service_config(args: argparse.Namespace) -> object:
+    from controller.config import ConfigError, load_service_config
+
+    try:
+        return load_service_config(args.config, args.set or ())
+    except ConfigError as exc:
+        sys.stderr.write(f"ebplan: configuration error: {exc}\n")
+        return None
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from controller.service import ControllerService, ServiceError
+
+    cfg = _load_service_config(args)
+    if cfg is None:
+        return 2
+    _quiet_libraries()
+    import asyncio
+
+    try:
+        service = ControllerService(cfg)  # type: ignore[arg-type]
+    except (ServiceError, ValueError) as exc:
+        sys.stderr.write(f"ebplan run: {exc}\n")
+        return 2
+    result = asyncio.run(service.run())
+    if args.out:
+        result.write(Path(args.out))
+    s = result.summary
+    print(f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
+          f"{s['duration_s']:.2f} s, budget left {s['budget_left_fraction'] * 100:.3f} % at the path end, "
+          f"v = {s['v_final']:.4g}, max tracking error {s['max_tracking_error']:.4f} rad, "
+          f"{s['overruns']} overruns, lateness p50/p99 {s['lateness_p50_ms']:.2f}/{s['lateness_p99_ms']:.1f} ms")
+    if result.completed or result.reason.startswith("stop requested"):
+        return 0
+    return 1
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    if args.service:
+        return _calibrate_service(args)
+    from sim.scenarios.config import ScenarioError, load_scenario
+    from sim.scenarios.runner import run_scenario
+
+    try:
+        cfg = load_scenario(args.scenario, args.set or ())
+        ref = cfg.model_copy(update={
+            "budget": cfg.budget.model_copy(update={"meter": "model", "calibrate": False, "disturbances": []}),
+            "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
+        })
+    except ScenarioError as exc:
+        sys.stderr.write(f"ebplan calibrate: {exc}\n")
+        return 2
+    totals = run_scenario(ref).summary["meter_totals"]
+    model = totals["model"]
+    print(f"reference run of {cfg.name} at v = {cfg.planner.v0:g} (held), Remark 5 / eq. 3.22:")
+    print(f"{'meter':18} {'energy':>14} {'meter / model':>14} {'model / meter':>14}")
+    for meter, value in totals.items():
+        print(f"{meter:18} {value:>14.6g} {value / model:>14.6g} {model / value if value else float('nan'):>14.6g}")
+    print("sim scenarios take budget.calibration_ratio = meter / model; the service's "
+          "budget.calibration_ratio = model / meter (planner units per measured unit)")
+    return 0
+
+
+def _calibrate_service(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from controller.service import ControllerService
+
+    cfg = _load_service_config(args)
+    if cfg is None:
+        return 2
+    _quiet_libraries()
+    ref = cfg.model_copy(update={  # type: ignore[attr-defined]
+        "budget": cfg.budget.model_copy(update={"source": "model", "initial": 1e12}),  # type: ignore[attr-defined]
+        "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),  # type: ignore[attr-defined]
+    })
+    service = ControllerService(ref)
+    result = asyncio.run(service.run())
+    measured = float(result.trace[-1, result.columns.index("energy_a_rad")]) if result.ticks else float("nan")
+    model = service.budget.model_used
+    print(f"reference run at v = {ref.planner.v0:g} held: {result.summary['duration_s']:.2f} s, "
+          f"model energy {model:.6g}, eq. 5.1 estimate {measured:.6g} A·rad")
+    print(f"budget.calibration_ratio = {model / measured:.6g}  (planner units per A·rad)")
+    return 0 if result.completed else 1
+
+
+def _monitor(args: argparse.Namespace) -> int:
+    from controller.recording import monitor
+
+    monitor(args.prefix, args.connect, args.duration, mode=args.mode)
+    return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from controller.recording import record
+
+    n = record(args.prefix, Path(args.out), args.connect, args.duration, mode=args.mode)
+    print(f"recorded {n} samples to {args.out}")
+    return 0 if n else 1
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from controller.recording import plot
+
+    for p in plot(Path(args.file), Path(args.out or Path(args.file).parent)):
+        print(p)
+    return 0
+
+
 def _sim(argv: Sequence[str]) -> int:
     from sim.scenarios import runner
 
@@ -68,6 +199,36 @@ DELEGATED = {"sim": _sim}
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ebplan", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="the controller service (default config: the embedded demo)")
+    run.add_argument("--config", help="service TOML (default: deploy/config.toml, the embedded demo)")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field (TOML value)")
+    run.add_argument("--out", help="write trace.csv and summary.json here")
+    run.set_defaults(func=_run)
+
+    cal = sub.add_parser("calibrate", help="Remark 5: energy ratio from a reference run at v0 held")
+    cal.add_argument("scenario", nargs="?", default="rr-planar", help="sim scenario name or .toml")
+    cal.add_argument("--service", action="store_true", help="calibrate the service config instead")
+    cal.add_argument("--config", help="service TOML (with --service)")
+    cal.add_argument("--set", action="append", metavar="KEY=VALUE")
+    cal.set_defaults(func=_calibrate)
+
+    for name, fn, helptext in (("monitor", _monitor, "live view of a running service"),
+                               ("record", _record, "record telemetry to JSON lines")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--prefix", default="ebplan/tetis", help="key prefix <prefix>/<robot_id>")
+        p.add_argument("--connect", action="append", default=None,
+                       help="Zenoh endpoint of the service (default tcp/127.0.0.1:7447)")
+        p.add_argument("--mode", default="peer", choices=["peer", "client"])
+        p.add_argument("--duration", type=float, help="stop after this many seconds")
+        if name == "record":
+            p.add_argument("--out", required=True, help="JSON-lines file to write")
+        p.set_defaults(func=fn)
+
+    pl = sub.add_parser("plot", help="figures of a recording (.jsonl) or a trace.csv")
+    pl.add_argument("file")
+    pl.add_argument("--out", help="directory for the PNGs (default: beside the file)")
+    pl.set_defaults(func=_plot)
     sub.add_parser("sim", help="closed-loop thesis scenario: ebplan sim SCENARIO [--set k=v] [--out DIR] [--plot]",
                    add_help=False)
 
@@ -84,6 +245,10 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--nodes", type=int, default=1024, help="quadrature nodes of the strided mode")
     be.add_argument("--repeats", type=int, default=300)
     be.set_defaults(func=_bench)
+
+    from fmu.cli import add_parsers as add_fmu_parsers
+
+    add_fmu_parsers(sub)
     return parser
 
 
@@ -92,6 +257,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv and argv[0] in DELEGATED:
         return DELEGATED[argv[0]](argv[1:])
     args = build_parser().parse_args(argv)
+    if getattr(args, "connect", "absent") is None:
+        args.connect = ["tcp/127.0.0.1:7447"]
     return int(args.func(args))
 
 

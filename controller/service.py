@@ -130,6 +130,7 @@ class ControllerService:
         self.dt = cfg.lifted.dt_s
         self._stop_requested = asyncio.Event()
         self.budget_at_path_end = math.nan  #: planner-unit budget left when s reached 1
+        self.axes_disabled = False  #: the shutdown ramp and disable completed
         self.overruns = 0
         self.late_s: list[float] = []  #: lateness of each tick's start vs its deadline [s]
         self.step_s: list[float] = []  #: planner.step() wall time per tick [s]
@@ -295,6 +296,7 @@ class ControllerService:
         t0 = loop.time()
         k = 0
         decimation = self.cfg.telemetry.decimation
+        self._status_every = max(1, round(1.0 / dt))  # a status sample every second
         finished_at: float | None = None
         deadline_end = t0 + self.cfg.loops.max_duration_s
         while True:
@@ -331,6 +333,8 @@ class ControllerService:
             self._record(t, status, self.budget.planner_budget(mono), fb)
             if telemetry is not None and k % decimation == 0:
                 self._offer(telemetry, t, status, fb)
+            if telemetry is not None and k % self._status_every == 0:
+                self._publish_status(telemetry, "finished" if finished_at is not None else "running", "")
             if self.notifier.watchdog_due(mono):
                 self.notifier.watchdog()
             if status == StepStatus.FINISHED:
@@ -375,6 +379,7 @@ class ControllerService:
                         self.notifier.watchdog()
                     await asyncio.sleep(self.dt)
             await axes.disable()
+            self.axes_disabled = True
         except (DriveError, RuntimeError) as exc:
             logger.warning("disable after stop: %s", exc)
         finally:
@@ -438,6 +443,7 @@ class ControllerService:
             "max_tracking_error": float(err),
             "mechanical_work_j": float(getattr(getattr(self, "sim_plant", None), "work_j", math.nan)),
             "ticks": self._row,
+            "axes_disabled": self.axes_disabled,
             "overruns": self.overruns,
             "lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
             "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),

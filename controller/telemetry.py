@@ -239,9 +239,13 @@ def subscribe(settings: ZenohSettings, prefix: str,
     return session, session.declare_subscriber(f"{root}/**", callback)
 
 
-def query_config(settings: ZenohSettings, prefix: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
-    """The effective configuration of a running service, or None if none answers."""
-    session = open_session(settings)
+def query_config(settings: ZenohSettings | zenoh.Session, prefix: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
+    """The effective configuration of a running service, or None if none answers.
+
+    Pass an open session to reuse its links (a fresh session needs a moment to connect).
+    """
+    own = not isinstance(settings, zenoh.Session)
+    session = open_session(settings) if own else settings  # type: ignore[arg-type]
     try:
         for reply in session.get(f"{prefix.rstrip('/')}/config", timeout=timeout_s):
             if reply.ok is not None:
@@ -249,7 +253,8 @@ def query_config(settings: ZenohSettings, prefix: str, timeout_s: float = 2.0) -
                 return result
         return None
     finally:
-        session.close()  # type: ignore[no-untyped-call]
+        if own:
+            session.close()  # type: ignore[no-untyped-call]
 
 
 def wait_alive(settings: ZenohSettings, prefix: str, timeout_s: float) -> bool:

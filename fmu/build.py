@@ -295,7 +295,7 @@ def config_header(planner: Planner, guid: str, model_name: str) -> str:
 
 
 _INT_FIELDS = ("dim", "grid_n", "horizon_max", "stride_nodes", "energy_sum", "update_rule", "derivative",
-               "armijo", "armijo_max_backtracks", "predict_every", "energy_model", "regeneration")
+               "armijo", "armijo_max_backtracks", "predict_every", "energy_model", "regeneration", "freeze_ticks")
 _DBL_FIELDS = ("dt", "mu", "armijo_delta", "armijo_sigma", "v_min", "v_max", "regen_efficiency")
 
 

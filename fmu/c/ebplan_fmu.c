@@ -142,7 +142,7 @@ static int set_key(fmu_instance *c, ebp_params *p, const char *key, const char *
 #define DBL_KEY(NAME) if (strcmp(key, #NAME) == 0) { p->NAME = d; return 0; }
     INT_KEY(dim) INT_KEY(grid_n) INT_KEY(horizon_max) INT_KEY(stride_nodes) INT_KEY(energy_sum)
     INT_KEY(update_rule) INT_KEY(derivative) INT_KEY(armijo) INT_KEY(armijo_max_backtracks)
-    INT_KEY(predict_every) INT_KEY(energy_model) INT_KEY(regeneration)
+    INT_KEY(predict_every) INT_KEY(energy_model) INT_KEY(regeneration) INT_KEY(freeze_ticks)
     DBL_KEY(dt) DBL_KEY(mu) DBL_KEY(armijo_delta) DBL_KEY(armijo_sigma) DBL_KEY(v_min)
     DBL_KEY(v_max) DBL_KEY(regen_efficiency)
 #undef INT_KEY

@@ -674,10 +674,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--nodes", type=int, nargs="+", default=[1])
     p.add_argument("--gear", type=float, default=1.0)
     p.add_argument("--encoder-lines", type=int, default=500)
+    p.add_argument("--robot", choices=["one-joint", "rr-planar", "tetis"],
+                   help="move a simulated robot (sim.plants.velocity_robot) instead of the first-order plant")
+    p.add_argument("--q0", type=float, nargs="+", help="robot start configuration [rad] (default zeros)")
+    p.add_argument("--payload-kg", type=float, default=0.0, help="unmodelled end-effector payload")
+    p.add_argument("--kt", type=float, nargs="+", help="motor torque constants [N m/A] (robot plant)")
     a = p.parse_args(argv)
     bus = open_bus(BusSpec(interface=a.interface, channel=a.channel, port=a.port))
     axes = [SimAxisConfig(n, a.gear, a.encoder_lines) for n in a.nodes]
-    with SimEpos2Set(bus, axes):
+    plant: PlantCallback | None = None
+    if a.robot:
+        from sim.models import builtin
+        from sim.plants.velocity_robot import VelocityDrivenRobot
+
+        robot = builtin(a.robot)
+        if a.payload_kg:
+            robot = robot.with_payload(a.payload_kg, (0.0, 0.0, 0.0))
+        kt = a.kt or [0.0242, 0.0242, 0.0187, 0.0187][: robot.nq]
+        plant = VelocityDrivenRobot(robot, [a.gear] * robot.nq, kt, 0.01, a.q0 or [0.0] * robot.nq)
+    with SimEpos2Set(bus, axes, plant=plant):
         sys.stdout.write("ready\n")
         sys.stdout.flush()
         sys.stdin.read()  # until the parent closes our stdin
