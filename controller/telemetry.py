@@ -245,7 +245,7 @@ def query_config(settings: ZenohSettings | zenoh.Session, prefix: str, timeout_s
     Pass an open session to reuse its links (a fresh session needs a moment to connect).
     """
     own = not isinstance(settings, zenoh.Session)
-    session = open_session(settings) if own else settings  # type: ignore[arg-type]
+    session: zenoh.Session = settings if isinstance(settings, zenoh.Session) else open_session(settings)
     try:
         for reply in session.get(f"{prefix.rstrip('/')}/config", timeout=timeout_s):
             if reply.ok is not None:

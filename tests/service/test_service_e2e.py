@@ -114,7 +114,9 @@ class Telemetry:
         self.session.close()  # type: ignore[no-untyped-call]
 
 
-def start_service(tmp_path: Path, hub_port: int, zenoh_port: int, *extra: str) -> tuple[subprocess.Popen[str], NotifySocket]:
+def start_service(
+    tmp_path: Path, hub_port: int, zenoh_port: int, *extra: str
+) -> tuple[subprocess.Popen[str], NotifySocket]:
     notify = NotifySocket(tmp_path / "notify.sock")
     env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify.sock"), WATCHDOG_USEC="1000000")
     env.pop("WATCHDOG_PID", None)
@@ -152,7 +154,8 @@ def test_path_completes_with_the_budget_used_and_telemetry_and_notify(tmp_path: 
     states = [p["state"] for p in tele.stream("status")]
     assert "running" in states
     assert states[-1] == "stopping"
-    assert config is not None and config["telemetry"]["robot_id"] == "e2e"
+    assert config is not None
+    assert config["telemetry"]["robot_id"] == "e2e"
     # systemd: READY, a watchdog from the control loop, STOPPING
     msgs = notify.messages
     assert any(m.startswith("READY=1") for m in msgs)
