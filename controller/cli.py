@@ -9,6 +9,7 @@ Subcommands:
   sim SCENARIO  closed-loop thesis scenario (planner + controller + simulated robot + meter)
   thesis NAME   run a planner-level thesis experiment with its printed parameters
   bench         cost of one prediction (exact and strided) beside a plain Python loop
+  bench-loop    the service's control-loop lateness vs a bare sleep loop, 50 and 200 Hz
   fmu build     export a scenario's planner as a native FMI 2.0 co-simulation FMU
   fmu plant     build the joint plant FMU of a scenario
   cosim         co-simulate a planner FMU (FMPy) against a budget meter or a plant FMU
@@ -55,6 +56,12 @@ def _thesis(args: argparse.Namespace) -> int:
                 json.dump(result, fh, indent=2)
         return 0
     return 2
+
+
+def _bench_loop(args: argparse.Namespace) -> int:
+    from controller import loopbench
+
+    return loopbench.main(args.json)
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -245,6 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--nodes", type=int, default=1024, help="quadrature nodes of the strided mode")
     be.add_argument("--repeats", type=int, default=300)
     be.set_defaults(func=_bench)
+
+    bl = sub.add_parser("bench-loop", help="service loop lateness vs a bare sleep loop at 50 and 200 Hz")
+    bl.add_argument("--json", help="write the records to this file")
+    bl.set_defaults(func=_bench_loop)
 
     from fmu.cli import add_parsers as add_fmu_parsers
 
