@@ -166,6 +166,8 @@ class ScenarioConfig(_Model):
     budget: BudgetConfig
     drive: DriveConfig = DriveConfig()
     run: RunConfig = RunConfig()
+    energy_tables_friction: bool = Field(default=False, description=(
+        'planner.energy_model = "dynamic": tabulate the plant\'s Coulomb friction too (modelled)'))
     reported: dict[str, str | float | list[float]] = Field(default_factory=dict)
 
     @model_validator(mode="after")

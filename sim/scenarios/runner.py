@@ -88,7 +88,24 @@ def _current_scale(cfg: ScenarioConfig, n: int) -> F64 | None:
     return scale
 
 
+def energy_model_robot(cfg: ScenarioConfig) -> RobotModel:
+    """The robot the ``dynamic`` energy model tabulates: the nominal model (the payload stays
+    unmodelled), with the plant's Coulomb friction when ``energy_tables_friction``."""
+    nominal = builtin(cfg.plant.robot)
+    if cfg.energy_tables_friction and cfg.plant.coulomb_fraction and cfg.plant.robot == "tetis":
+        return tetis_friction(cfg.plant.coulomb_fraction, base=nominal, coulomb_velocity=cfg.plant.coulomb_velocity)
+    return nominal
+
+
 def _planner(cfg: ScenarioConfig, path: Path) -> Planner:
+    if cfg.planner.energy_model == "dynamic":
+        from sim.energy import dynamic_tables
+
+        if path.space != "joint":
+            raise ScenarioError('planner.energy_model: "dynamic" needs a joint-space path')
+        tab = path.tabulate(cfg.path.grid_n)
+        tables = dynamic_tables(energy_model_robot(cfg), tab, source=path)
+        return Planner(tab, cfg.lifted.build(), cfg.planner.to_params(), v0=cfg.planner.v0, dynamic=tables)
     return Planner(path, cfg.lifted.build(), cfg.planner.to_params(), v0=cfg.planner.v0,
                    grid_n=cfg.path.grid_n)
 
