@@ -1,0 +1,178 @@
+"""Telemetry over real Zenoh sessions on 127.0.0.1: samples, the config queryable, the bounded
+buffer, and security settings passed through the config (TLS with generated certificates,
+user/password)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from controller.telemetry import (
+    JOINTS,
+    PLANNER,
+    STATUS,
+    Telemetry,
+    TelemetryError,
+    ZenohSettings,
+    query_config,
+    subscribe,
+)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(pred: Any, timeout: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def collect(settings: ZenohSettings, prefix: str) -> tuple[Any, Any, list[tuple[str, dict[str, Any]]]]:
+    got: list[tuple[str, dict[str, Any]]] = []
+    session, sub = subscribe(settings, prefix, lambda stream, payload: got.append((stream, payload)))
+    return session, sub, got
+
+
+def test_samples_arrive_and_the_config_is_served() -> None:
+    port = free_port()
+    tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{port}",)), "ebplan/t1", json.dumps({"robot": "x"}))
+    tele.start()
+    client = ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",))
+    session, sub, got = collect(client, "ebplan/t1")
+    try:
+        assert wait_for(lambda: query_config(session, "ebplan/t1", timeout_s=0.3) is not None)
+        assert query_config(session, "ebplan/t1") == {"robot": "x"}
+        for k in range(20):
+            tele.offer(PLANNER, (k * 0.02, 0.1, 0.2, 0.0, 42.0, -1.0, 100.0, 101.0, 12.0, 900, 1))
+            tele.offer(JOINTS, (k * 0.02, [0.0, 1.0], [0.0, 0.0], [0.1, 0.2], [0.0, 0.0]))
+        tele.offer(STATUS, (0.4, "running", [], 0, 0, 20, ""))
+        assert wait_for(lambda: sum(s == "planner" for s, _ in got) == 20)
+        planner = [p for s, p in got if s == "planner"]
+        assert planner[0]["v"] == 42.0
+        assert set(planner[0]) == {"t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us",
+                                   "horizon", "status"}
+        assert wait_for(lambda: any(s == "status" for s, _ in got))
+    finally:
+        sub.undeclare()
+        session.close()
+        tele.stop()
+
+
+def test_a_full_buffer_drops_and_counts_without_blocking() -> None:
+    tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{free_port()}",)), "ebplan/t2", "{}", capacity=8)
+    # not started: nothing drains the buffer
+    t0 = time.perf_counter()
+    results = [tele.offer(PLANNER, (0.0,)) for _ in range(1000)]
+    elapsed = time.perf_counter() - t0
+    assert results.count(True) == 8
+    assert tele.dropped == 992
+    assert elapsed < 0.5
+
+
+def test_default_session_listens_on_loopback_only() -> None:
+    settings = ZenohSettings()
+    assert settings.listen == ("tcp/127.0.0.1:7447",)
+    assert all("127.0.0.1" in e for e in settings.listen)
+
+
+def test_bad_zenoh_fragment_is_a_clear_error() -> None:
+    with pytest.raises(TelemetryError, match="telemetry"):
+        Telemetry(ZenohSettings(listen=("tcp/127.0.0.1:1",), extra={"mode": "bogus"}), "ebplan/x", "{}").start()
+
+
+def make_ca_and_cert(d: Path, name: str) -> tuple[Path, Path, Path]:
+    """A CA and a server certificate for 127.0.0.1 / localhost (openssl, EC P-256)."""
+    ca_key, ca = d / f"{name}-ca.key", d / f"{name}-ca.pem"
+    key, csr, crt, ext = d / f"{name}.key", d / f"{name}.csr", d / f"{name}.pem", d / f"{name}.ext"
+    run = lambda *a: subprocess.run(["openssl", *a], check=True, capture_output=True)  # noqa: E731
+    run("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(ca_key))
+    run("req", "-x509", "-new", "-key", str(ca_key), "-subj", f"/CN={name}-ca", "-days", "2", "-out", str(ca))
+    run("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(key))
+    run("req", "-new", "-key", str(key), "-subj", "/CN=localhost", "-out", str(csr))
+    ext.write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial", "-days", "2",
+        "-extfile", str(ext), "-out", str(crt))
+    return ca, crt, key
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
+def test_tls_settings_pass_through_and_a_foreign_ca_is_refused(tmp_path: Path) -> None:
+    ca, crt, key = make_ca_and_cert(tmp_path, "ebplan")
+    other_ca, _, _ = make_ca_and_cert(tmp_path, "other")
+    port = free_port()
+    server_tls = {"transport": {"link": {"tls": {"listen_certificate": str(crt), "listen_private_key": str(key)}}}}
+    tele = Telemetry(ZenohSettings(listen=(f"tls/localhost:{port}",), extra=server_tls), "ebplan/tls", '{"ok": 1}')
+    tele.start()
+
+    def client(root: Path) -> ZenohSettings:
+        return ZenohSettings(listen=(), connect=(f"tls/localhost:{port}",),
+                             extra={"transport": {"link": {"tls": {"root_ca_certificate": str(root)}}}})
+
+    good, good_sub, got = collect(client(ca), "ebplan/tls")
+    bad, bad_sub, got_bad = collect(client(other_ca), "ebplan/tls")
+    plain, plain_sub, got_plain = collect(ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",)), "ebplan/tls")
+    try:
+        assert wait_for(lambda: query_config(good, "ebplan/tls", timeout_s=0.3) is not None)
+        for _ in range(5):
+            tele.offer(STATUS, (0.0, "running", [], 0, 0, 0, ""))
+        assert wait_for(lambda: len(got) >= 5)
+        time.sleep(0.3)
+        assert got_bad == []  # the certificate does not chain to the CA this client trusts
+        assert got_plain == []  # and plain TCP does not speak TLS
+    finally:
+        for sub, sess in ((good_sub, good), (bad_sub, bad), (plain_sub, plain)):
+            sub.undeclare()
+            sess.close()
+        tele.stop()
+
+
+def test_user_password_settings_pass_through(tmp_path: Path) -> None:
+    users = tmp_path / "users.txt"
+    users.write_text("ebplan:s3cret\n")
+    port = free_port()
+    auth = {"transport": {"auth": {"usrpwd": {"user": "ebplan", "password": "s3cret", "dictionary_file": str(users)}}}}
+    tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{port}",), extra=auth), "ebplan/pw", '{"ok": 1}')
+    tele.start()
+
+    def client(password: str) -> ZenohSettings:
+        return ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",),
+                             extra={"transport": {"auth": {"usrpwd": {"user": "ebplan", "password": password}}}})
+
+    good, good_sub, got = collect(client("s3cret"), "ebplan/pw")
+    bad, bad_sub, got_bad = collect(client("wrong"), "ebplan/pw")
+    try:
+        assert wait_for(lambda: query_config(good, "ebplan/pw", timeout_s=0.3) is not None)
+        for _ in range(5):
+            tele.offer(STATUS, (0.0, "running", [], 0, 0, 0, ""))
+        assert wait_for(lambda: len(got) >= 5)
+        time.sleep(0.3)
+        assert got_bad == []
+    finally:
+        for sub, sess in ((good_sub, good), (bad_sub, bad)):
+            sub.undeclare()
+            sess.close()
+        tele.stop()
+
+
+def test_zenoh_is_imported_only_by_the_telemetry_module() -> None:
+    root = Path(__file__).resolve().parents[3]
+    offenders = [str(p.relative_to(root)) for pkg in ("controller", "drivers", "sim", "fmu")
+                 for p in (root / pkg).rglob("*.py")
+                 if p.name != "telemetry.py" and ("import zenoh" in p.read_text() or "from zenoh" in p.read_text())]
+    assert offenders == []
+    assert zenoh is not None
