@@ -1,0 +1,84 @@
+"""The service's control tick (budget → planner step → command) allocates no numpy array, and
+stops commanding motion on bad budget readings."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+import tracemalloc
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.config import load_service_config
+from controller.planner import StepStatus
+from controller.service import BudgetSource, ControllerService
+
+
+def traced_peak(fn: Callable[[], object], calls: int = 1000) -> tuple[int, int]:
+    for _ in range(20):
+        fn()
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        before, _ = tracemalloc.get_traced_memory()
+        for _ in itertools.repeat(None, calls):
+            fn()
+        after, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return after - before, peak - before
+
+
+@pytest.fixture(scope="module")
+def service() -> ControllerService:
+    cfg = load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false", "budget.source=\"model\""])
+    return ControllerService(cfg)
+
+
+@pytest.mark.alloc
+def test_plan_and_command_allocates_less_than_one_temporary(service: ControllerService) -> None:
+    now = time.monotonic()
+    cmd = service._cmd
+    _, one_temporary = traced_peak(lambda: np.negative(cmd))
+    grown, peak = traced_peak(lambda: service.plan_and_command(now))
+    assert grown == 0
+    assert peak < one_temporary
+
+
+def test_bad_budget_reading_zeroes_the_command() -> None:
+    service = ControllerService(load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false"]))
+    service.budget._reservoir = math.nan
+    kind = service.budget.kind
+    try:
+        service.budget.kind = "reservoir"  # a stale or NaN reservoir reading
+        assert service.plan_and_command(time.monotonic()) == StepStatus.ERR_INVALID_BUDGET
+        assert np.all(service._cmd == 0.0)
+    finally:
+        service.budget.kind = kind
+
+
+@settings(max_examples=60, deadline=None)
+@given(reading=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=5), st.none()))
+def test_reservoir_readings_never_raise_and_bad_ones_read_nan(reading: object) -> None:
+    cfg = load_service_config(None, ["telemetry.enabled=false", "budget.source=\"reservoir\"", "budget.initial=10"])
+    source = BudgetSource(cfg)
+    source.on_reservoir({"joules": reading})
+    value = source.remaining_measured(time.monotonic())
+    if isinstance(reading, float) and math.isfinite(reading):
+        assert value == reading
+    elif not isinstance(reading, float):
+        assert math.isnan(value)
+
+
+def test_a_stale_reservoir_reads_nan() -> None:
+    cfg = load_service_config(None, ["telemetry.enabled=false", "budget.source=\"reservoir\"", "budget.initial=10",
+                                     "budget.reservoir_timeout_s=0.1", "budget.calibration_ratio=1.0"])
+    source = BudgetSource(cfg)
+    source.on_reservoir({"joules": 5.0})
+    assert source.planner_budget(time.monotonic()) == 5.0
+    assert math.isnan(source.planner_budget(time.monotonic() + 1.0))
