@@ -158,9 +158,10 @@ def test_path_completes_with_the_budget_used_and_telemetry_and_notify(tmp_path: 
     assert config["telemetry"]["robot_id"] == "e2e"
     # systemd: READY, a watchdog from the control loop, STOPPING
     msgs = notify.messages
-    assert any(m.startswith("READY=1") for m in msgs)
-    assert sum(m == "WATCHDOG=1" for m in msgs) >= 5
-    assert msgs[-1] == "STOPPING=1"
+    ready = next(i for i, m in enumerate(msgs) if m.startswith("READY=1"))
+    assert sum(m == "WATCHDOG=1" for m in msgs[ready:]) >= 5
+    # STOPPING=1 comes after READY; the ramp to zero may still send WATCHDOG=1 after it
+    assert msgs.index("STOPPING=1") > ready
 
 
 def test_sigterm_mid_path_stops_the_axes_and_exits_zero(tmp_path: Path, drives: int) -> None:
