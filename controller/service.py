@@ -179,6 +179,8 @@ class ControllerService:
                         + [f"u{i}" for i in range(n)] + [f"i{i}" for i in range(n)])
         self._trace = np.full((max_ticks, len(self.columns)), np.nan)
         self._row = 0
+        self._last_budget = math.nan  #: the budget the last tick gave the planner
+        self._last_step_s = 0.0
 
     # -- the control tick --------------------------------------------------------------------
     def plan_and_command(self, now: float) -> int:
@@ -186,6 +188,7 @@ class ControllerService:
         # once the path is done the budget is only recorded: braking to rest costs energy the
         # planner's family (which ends at speed) does not predict, and must not fault the stop
         budget = 0.0 if self.planner.finished else self.budget.planner_budget(now)
+        self._last_budget = budget
         t0 = time.perf_counter()
         status = self.planner.step(budget)
         self._last_step_s = time.perf_counter() - t0
@@ -330,7 +333,7 @@ class ControllerService:
             if self.budget.kind == "currents":
                 self.budget.measured_used = fb.energy_a_rad
             t = k * dt
-            self._record(t, status, self.budget.planner_budget(mono), fb)
+            self._record(t, status, self._last_budget, fb)
             if telemetry is not None and k % decimation == 0:
                 self._offer(telemetry, t, status, fb)
             if telemetry is not None and k % self._status_every == 0:
@@ -350,8 +353,7 @@ class ControllerService:
         from controller.telemetry import JOINTS, PLANNER
 
         out = self.planner.out.raw
-        telemetry.offer(PLANNER, (t, out.s, out.sd, out.sdd, out.v, out.pred.e,
-                                  self.budget.planner_budget(time.monotonic()), out.pred.J,
+        telemetry.offer(PLANNER, (t, out.s, out.sd, out.sdd, out.v, out.pred.e, self._last_budget, out.pred.J,
                                   self._last_step_s * 1e6, out.pred.m, status))
         telemetry.offer(JOINTS, (t, fb.q_rad.tolist(), fb.qd_rad_s.tolist(), fb.current_a.tolist(),
                                  self._cmd.tolist()))
