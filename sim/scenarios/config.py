@@ -168,6 +168,9 @@ class ScenarioConfig(_Model):
     run: RunConfig = RunConfig()
     energy_tables_friction: bool = Field(default=False, description=(
         'planner.energy_model = "dynamic": tabulate the plant\'s Coulomb friction too (modelled)'))
+    energy_tables_payload: bool = Field(default=False, description=(
+        'planner.energy_model = "dynamic": tabulate the plant\'s payload too (the energy model knows '
+        'it; the controller\'s computed torque still uses the nominal robot)'))
     reported: dict[str, str | float | list[float]] = Field(default_factory=dict)
 
     @model_validator(mode="after")

@@ -61,20 +61,24 @@ def build_path(cfg: ScenarioConfig) -> Path:
     return cfg.path.build()
 
 
+def _with_payload(cfg: ScenarioConfig) -> RobotModel:
+    """The nominal built-in robot with the scenario's payload (mass / inertia) added."""
+    pc = cfg.plant
+    if pc.robot == "rr-planar":
+        return rr_planar_payload(pc.payload_kg, pc.payload_inertia_zz) if (
+            pc.payload_kg or pc.payload_inertia_zz) else builtin("rr-planar")
+    if pc.robot == "tetis":
+        return tetis_payload(pc.payload_kg) if pc.payload_kg else builtin("tetis")
+    robot = builtin(pc.robot)
+    return robot.with_payload(pc.payload_kg, (0.0, 0.0, 0.0)) if pc.payload_kg else robot
+
+
 def build_plant_model(cfg: ScenarioConfig) -> RobotModel:
     """The *true* robot: the nominal built-in with the scenario's unmodelled payload / friction."""
     pc = cfg.plant
-    if pc.robot == "rr-planar":
-        robot = rr_planar_payload(pc.payload_kg, pc.payload_inertia_zz) if (
-            pc.payload_kg or pc.payload_inertia_zz) else builtin("rr-planar")
-    elif pc.robot == "tetis":
-        robot = tetis_payload(pc.payload_kg) if pc.payload_kg else builtin("tetis")
-        if pc.coulomb_fraction:
-            robot = tetis_friction(pc.coulomb_fraction, base=robot, coulomb_velocity=pc.coulomb_velocity)
-    else:
-        robot = builtin(pc.robot)
-        if pc.payload_kg:
-            robot = robot.with_payload(pc.payload_kg, (0.0, 0.0, 0.0))
+    robot = _with_payload(cfg)
+    if pc.robot == "tetis" and pc.coulomb_fraction:
+        robot = tetis_friction(pc.coulomb_fraction, base=robot, coulomb_velocity=pc.coulomb_velocity)
     return robot
 
 
@@ -89,12 +93,14 @@ def _current_scale(cfg: ScenarioConfig, n: int) -> F64 | None:
 
 
 def energy_model_robot(cfg: ScenarioConfig) -> RobotModel:
-    """The robot the ``dynamic`` energy model tabulates: the nominal model (the payload stays
-    unmodelled), with the plant's Coulomb friction when ``energy_tables_friction``."""
-    nominal = builtin(cfg.plant.robot)
-    if cfg.energy_tables_friction and cfg.plant.coulomb_fraction and cfg.plant.robot == "tetis":
-        return tetis_friction(cfg.plant.coulomb_fraction, base=nominal, coulomb_velocity=cfg.plant.coulomb_velocity)
-    return nominal
+    """The robot the ``dynamic`` energy model tabulates: the nominal model, plus the plant's payload
+    when ``energy_tables_payload`` and its Coulomb friction when ``energy_tables_friction`` (the
+    controller's computed torque always uses the nominal model)."""
+    pc = cfg.plant
+    robot = _with_payload(cfg) if cfg.energy_tables_payload else builtin(pc.robot)
+    if cfg.energy_tables_friction and pc.coulomb_fraction and pc.robot == "tetis":
+        return tetis_friction(pc.coulomb_fraction, base=robot, coulomb_velocity=pc.coulomb_velocity)
+    return robot
 
 
 def _planner(cfg: ScenarioConfig, path: Path) -> Planner:
