@@ -171,12 +171,12 @@ def next_controlword(state: State, target: State) -> Controlword | None:
         return None
     if state in (State.FAULT, State.FAULT_REACTION_ACTIVE, State.NOT_READY_TO_SWITCH_ON):
         return None
+    if state is State.QUICK_STOP_ACTIVE:  # only transitions 12 (disable voltage) and 16 (enable) leave it
+        return Controlword.ENABLE_OPERATION if target is State.OPERATION_ENABLED else Controlword.DISABLE_VOLTAGE
     if target is State.SWITCH_ON_DISABLED:
         return Controlword.DISABLE_VOLTAGE
     if target is State.READY_TO_SWITCH_ON:
         return Controlword.SHUTDOWN
-    if state is State.QUICK_STOP_ACTIVE:
-        return Controlword.ENABLE_OPERATION if target is State.OPERATION_ENABLED else Controlword.DISABLE_VOLTAGE
     if state in (State.SWITCH_ON_DISABLED, State.UNKNOWN):
         return Controlword.SHUTDOWN
     if target is State.SWITCHED_ON:

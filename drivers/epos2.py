@@ -473,24 +473,28 @@ class Epos2Axes:
     async def disable(self) -> None:
         """Ramp every axis to standstill, then shutdown and disable voltage; disarm 0x1016.
 
-        After this the host may stop ticking without faulting the drives.
+        After this the host may stop ticking without faulting the drives. After a fault (the axes
+        were commanded to quick stop) no axis is re-enabled on the way; axes in FAULT stay there
+        (power stage off) while the others are disabled.
         """
         self._require_started()
         self._enabled = False
+        stopping = self._stopping
         deadline = time.monotonic() + self.config.disable_ramp_timeout_s
         while True:
             t0, states = await self._sync_and_wait()
             with self._rx_lock:
                 vel = list(self._rx.velocity_rpm)
             cws = [
-                int(Controlword.ENABLE_OPERATION) if s is State.OPERATION_ENABLED else int(Controlword.QUICK_STOP)
+                int(Controlword.ENABLE_OPERATION) if s is State.OPERATION_ENABLED and not stopping
+                else int(Controlword.QUICK_STOP)
                 for s in states
             ]
             await self._finish_cycle(t0, cws)
             if all(abs(v) < 1 for v in vel) or time.monotonic() > deadline:
                 break
-        await self._drive_to(State.READY_TO_SWITCH_ON, "shutdown")
-        await self._drive_to(State.SWITCH_ON_DISABLED, "disable voltage")
+        await self._drive_to(State.READY_TO_SWITCH_ON, "shutdown", leave_faulted=True)
+        await self._drive_to(State.SWITCH_ON_DISABLED, "disable voltage", leave_faulted=True)
         for axis in range(self.n_axes):
             await self.write_object(axis, od.CONSUMER_HEARTBEAT_1, 0)
         self._consumer_armed = False
@@ -527,11 +531,18 @@ class Epos2Axes:
             self._rx.emcy.clear()
         self._faulted = [False] * self.n_axes
 
-    async def _drive_to(self, target: State, what: str) -> None:
-        """Cycle until every axis is in ``target``, one CiA 402 step per SYNC period."""
+    async def _drive_to(self, target: State, what: str, *, leave_faulted: bool = False) -> None:
+        """Cycle until every axis is in ``target``, one CiA 402 step per SYNC period.
+
+        A faulted axis raises :class:`DriveFaultError`, or with ``leave_faulted`` counts as done
+        (its controlword never has the fault-reset bit).
+        """
         deadline = time.monotonic() + self.config.state_timeout_s
         while True:
             t0, states = await self._sync_and_wait()
+            if leave_faulted:
+                faulty = (State.FAULT, State.FAULT_REACTION_ACTIVE)
+                states = [target if s in faulty else s for s in states]
             for k, s in enumerate(states):
                 if s in (State.FAULT, State.FAULT_REACTION_ACTIVE):
                     code, reg = self._last_emcy(k)

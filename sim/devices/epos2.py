@@ -22,6 +22,10 @@ current loop, no node guarding, no bus-off (inject the EMCY instead).
 Run standalone (e.g. behind :mod:`sim.devices.socketcand_hub`)::
 
     python -m sim.devices.epos2 --interface socketcand --port 29536 --nodes 1 2 3 4
+
+``--report FILE`` writes :meth:`SimEpos2Set.report` (CiA 402 state, EMCY codes, demand,
+heartbeat-fault latency per drive) as JSON every ``--report-period-s``; a stdin line
+``fault NODE CODE`` injects an EMCY (e.g. ``fault 2 0x7500``). The process ends when stdin closes.
 """
 
 from __future__ import annotations
@@ -628,6 +632,15 @@ class SimEpos2Set:
         with self.lock:
             self._by_id[node_id].fault(code, register, persistent=persistent)
 
+    def report(self) -> dict[str, object]:
+        """A snapshot of every drive (for tests in another process: ``--report FILE``)."""
+        with self.lock:
+            return {"t": time.monotonic(), "errors": len(self.errors), "drives": [{
+                "node_id": d.node_id, "state": d.state.name, "nmt": d.nmt_state, "error_code": d.error_code,
+                "demand_rpm": d.demand_rpm, "velocity_rpm": d.velocity_rpm, "emcy": [c for _, c in d.emcy_log],
+                "heartbeat_fault_latency_s": d.heartbeat_fault_latency_s, "malformed_frames": d.malformed_frames,
+            } for d in self.drives]}
+
     def clear_fault_cause(self, node_id: int) -> None:
         """Remove the cause of a persistent injected fault so a fault reset succeeds."""
         with self.lock:
@@ -679,6 +692,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--q0", type=float, nargs="+", help="robot start configuration [rad] (default zeros)")
     p.add_argument("--payload-kg", type=float, default=0.0, help="unmodelled end-effector payload")
     p.add_argument("--kt", type=float, nargs="+", help="motor torque constants [N m/A] (robot plant)")
+    p.add_argument("--report", help="write SimEpos2Set.report() as JSON to this file every --report-period-s")
+    p.add_argument("--report-period-s", type=float, default=0.02)
     a = p.parse_args(argv)
     bus = open_bus(BusSpec(interface=a.interface, channel=a.channel, port=a.port))
     axes = [SimAxisConfig(n, a.gear, a.encoder_lines) for n in a.nodes]
@@ -692,11 +707,39 @@ def main(argv: Sequence[str] | None = None) -> int:
             robot = robot.with_payload(a.payload_kg, (0.0, 0.0, 0.0))
         kt = a.kt or [0.0242, 0.0242, 0.0187, 0.0187][: robot.nq]
         plant = VelocityDrivenRobot(robot, [a.gear] * robot.nq, kt, 0.01, a.q0 or [0.0] * robot.nq)
-    with SimEpos2Set(bus, axes, plant=plant):
+    with SimEpos2Set(bus, axes, plant=plant) as drives:
+        done = threading.Event()
+        reporter = None
+        if a.report:
+            reporter = threading.Thread(target=_report_loop, args=(drives, a.report, a.report_period_s, done),
+                                        daemon=True)
+            reporter.start()
         sys.stdout.write("ready\n")
         sys.stdout.flush()
-        sys.stdin.read()  # until the parent closes our stdin
+        # until the parent closes our stdin; a line "fault NODE CODE [REGISTER]" injects an EMCY
+        for line in sys.stdin:
+            words = line.split()
+            if len(words) >= 3 and words[0] == "fault":
+                reg = int(words[3], 0) if len(words) > 3 else 0x01
+                drives.inject_fault(int(words[1], 0), int(words[2], 0), reg)
+                sys.stdout.write(f"fault {words[1]} {words[2]} injected\n")
+                sys.stdout.flush()
+        done.set()
+        if reporter is not None:
+            reporter.join(1.0)
     return 0
+
+
+def _report_loop(drives: SimEpos2Set, path: str, period_s: float, done: threading.Event) -> None:
+    """Writes ``drives.report()`` to ``path`` atomically every ``period_s`` until ``done``."""
+    import json
+    import os
+
+    tmp = f"{path}.tmp"
+    while not done.wait(period_s):
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(drives.report(), f)
+        os.replace(tmp, path)
 
 
 if __name__ == "__main__":
