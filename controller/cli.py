@@ -203,6 +203,15 @@ def _sim(argv: Sequence[str]) -> int:
 DELEGATED = {"sim": _sim}
 
 
+def _energy_table(argv: Sequence[str]) -> int:
+    from sim.scenarios import energy_table
+
+    return energy_table.main(argv)
+
+
+DELEGATED["energy-table"] = _energy_table
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ebplan", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -238,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=_plot)
     sub.add_parser("sim", help="closed-loop thesis scenario: ebplan sim SCENARIO [--set k=v] [--out DIR] [--plot]",
                    add_help=False)
+    sub.add_parser("energy-table", help="issue 4 table: dynamic energy model vs linearized + calibration "
+                   "[--jobs N] [--quick] [--cost-only]", add_help=False)
 
     th = sub.add_parser("thesis", help="planner-level thesis experiments")
     th.add_argument("name", choices=sorted(THESIS), help="; ".join(f"{k}: {v}" for k, v in THESIS.items()))

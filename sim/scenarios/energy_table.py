@@ -1,0 +1,236 @@
+"""Issue 4 "Must show": the budget in joules with the ``dynamic`` energy model, against the
+linearized model plus a one-speed calibration, and the prediction cost of the two models.
+
+``ebplan energy-table [--jobs N] [--quick]`` (or ``python -m sim.scenarios.energy_table``) prints
+a markdown table for the joint-space scenarios rr-planar, tetis-joint and tetis-friction
+(friction modelled and not modelled: two rows). Every run has the disturbances removed and uses
+``update = newton, mu = 1, armijo = true, energy_sum = integral``; the budget meter is the plant's
+mechanical work ``Σ|q̇|ᵀ|τ|Δt`` [J] with no calibration ratio unless stated:
+
+* reference: the scenario's ``v0`` held (fixed-gain, ``mu = 1e-300``) → the plant work ``W_ref``,
+  the duration ``T_ref`` and the linearized (integral) model energy ``E_ref`` of the same run;
+* dynamic: ``planner.energy_model = "dynamic"``, budgets ``k·W_ref`` joules, the payload not in the
+  energy model (the nominal robot) and in it (``energy_tables_payload = true``); on Tetis also
+  started at ``v0 = 50`` (see below);
+* linearized: ``calibration_ratio = W_ref / E_ref`` (Remark 5 at the reference speed), replayed at
+  the budgets ``W_ref`` and ``1.5·W_ref``.
+
+Each run is bounded by ``run.max_time_s = 3·T_ref``; a run that does not reach the end is reported
+"did not finish (crawl)" with the budget it had left. The controller's computed torque always uses
+the nominal robot (the payload is unmodelled for the controller in every row).
+
+Tetis: the Table 4.1 path is gravity dominated; its work is flat in ``v`` (within 0.3 %) from
+``v = 1.5`` to ``20`` and the exact ``∂J/∂v`` is noise around zero there, so the Newton update keeps
+``v`` (bad derivative) from the scenario's ``v0 = 5`` and a budget above ``W_ref`` stays unused;
+the rows started at ``v0 = 50`` are in the region where ``J(v)`` increases.
+
+:func:`prediction_cost` times one exact prediction (energy + ∂J/∂v) at a 1e4-sample horizon with
+both models on the rr-planar path and robot, interleaved in the same run (ctypes kernel call, as
+``ebplan bench``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import math
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sim.scenarios.config import ScenarioConfig, load_scenario
+
+__all__ = ["Case", "Row", "main", "prediction_cost", "run_table"]
+
+BASE = ('budget.disturbances=[]', 'planner.update="newton"', "planner.mu=1.0", "planner.armijo=true",
+        'planner.energy_sum="integral"', 'budget.meter="plant-work"', "budget.calibration_ratio=1.0",
+        "budget.calibrate=false")
+REFERENCE = ('planner.update="fixed-gain"', "planner.mu=1e-300", "budget.initial=1e12")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One row group: a scenario and whether the energy model tabulates the plant's friction."""
+
+    label: str
+    scenario: str
+    friction_modelled: bool
+    budgets: tuple[float, ...]          # multiples of W_ref for the dynamic model
+    extra_v0: tuple[float, ...] = ()    # further starting v0 for the dynamic runs
+
+
+CASES = (
+    Case("rr-planar", "rr-planar", False, (0.8, 1.0, 1.25)),
+    Case("tetis-joint", "tetis-joint", False, (1.0, 1.1, 1.25), (50.0,)),
+    Case("tetis-friction, friction modelled", "tetis-friction", True, (1.0, 1.1, 1.25), (50.0,)),
+    Case("tetis-friction, friction not modelled", "tetis-friction", False, (1.0, 1.1, 1.25), (50.0,)),
+)
+
+
+@dataclass
+class Row:
+    case: str
+    model: str
+    payload_modelled: bool | None
+    v0: float
+    budget_j: float
+    factor: float
+    finished: bool
+    left_pct: float
+    duration_s: float
+    v_final: float
+    max_error: float
+    note: str = ""
+
+
+def _run(scenario: str, overrides: Sequence[str]) -> dict[str, Any]:
+    from sim.scenarios.runner import run_scenario
+
+    cfg = load_scenario(scenario, [*BASE, *overrides])
+    sm = run_scenario(cfg).summary
+    return {"finished": bool(sm["finished"]), "left": float(sm["budget_left"]),
+            "initial": float(sm["budget_initial"]), "duration": float(sm["duration_s"]),
+            "v_final": float(sm["v_final"]), "err": float(sm["max_tracking_error"]),
+            "totals": dict(sm["meter_totals"])}
+
+
+def _reference(case: Case) -> dict[str, Any]:
+    return _run(case.scenario, REFERENCE)
+
+
+def _jobs(case: Case, ref: dict[str, Any], quick: bool) -> list[tuple[dict[str, Any], list[str]]]:
+    w, t_ref = ref["totals"]["plant-work"], ref["duration"]
+    cfg: ScenarioConfig = load_scenario(case.scenario)
+    bound = [f"run.max_time_s={3.0 * t_ref:.6g}", f"energy_tables_friction={str(case.friction_modelled).lower()}"]
+    out: list[tuple[dict[str, Any], list[str]]] = []
+    budgets = case.budgets[:2] if quick else case.budgets
+    for v0 in (cfg.planner.v0, *case.extra_v0):
+        for k in budgets:
+            for payload in ((True,) if quick else (False, True)):
+                meta = {"case": case.label, "model": "dynamic", "payload": payload, "v0": v0, "k": k,
+                        "budget": k * w}
+                out.append((meta, [*bound, 'planner.energy_model="dynamic"', f"planner.v0={v0}",
+                                   f"budget.initial={k * w!r}", f"energy_tables_payload={str(payload).lower()}"]))
+    ratio = w / ref["totals"]["model"]
+    for k in (1.0, 1.5):
+        meta = {"case": case.label, "model": f"linearized, ratio {ratio:.4g} J/unit", "payload": None,
+                "v0": cfg.planner.v0, "k": k, "budget": k * w}
+        # the sim budget is in model units (budget -= reading / ratio): W joules = W / ratio units
+        out.append((meta, [*bound, f"budget.initial={k * w / ratio!r}", f"budget.calibration_ratio={ratio!r}"]))
+    return out
+
+
+def _one(args: tuple[str, dict[str, Any], list[str]]) -> Row:
+    scenario, meta, overrides = args
+    r = _run(scenario, overrides)
+    return Row(case=meta["case"], model=meta["model"], payload_modelled=meta["payload"], v0=meta["v0"],
+               budget_j=meta["budget"], factor=meta["k"], finished=r["finished"],
+               left_pct=100.0 * r["left"] / r["initial"], duration_s=r["duration"], v_final=r["v_final"],
+               max_error=r["err"])
+
+
+def run_table(cases: Sequence[Case] = CASES, jobs: int = 2, quick: bool = False
+              ) -> tuple[list[dict[str, Any]], list[Row]]:
+    """Reference runs, then every table run (in ``jobs`` processes); returns (references, rows)."""
+    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+    try:
+        refs = list(pool.map(_reference, cases)) if pool else [_reference(c) for c in cases]
+        work: list[tuple[str, dict[str, Any], list[str]]] = []
+        for case, ref in zip(cases, refs, strict=True):
+            work.extend((case.scenario, meta, ov) for meta, ov in _jobs(case, ref, quick))
+        rows = list(pool.map(_one, work)) if pool else [_one(w) for w in work]
+    finally:
+        if pool:
+            pool.shutdown()
+    return refs, rows
+
+
+def format_table(cases: Sequence[Case], refs: Sequence[dict[str, Any]], rows: Sequence[Row]) -> str:
+    lines = ["| case | W_ref [J] (v0 held) | T_ref [s] |", "|---|---:|---:|"]
+    for c, ref in zip(cases, refs, strict=True):
+        lines.append(f"| {c.label} | {ref['totals']['plant-work']:.6g} | {ref['duration']:.2f} |")
+    lines += ["", "| case | energy model | payload in model | v0 | budget [J] | × W_ref | result | "
+              "budget left [% of initial] | duration [s] | v final | max error [rad] |",
+              "|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|"]
+    for r in rows:
+        pay = "—" if r.payload_modelled is None else ("yes" if r.payload_modelled else "no")
+        result = "finished" if r.finished else "did not finish (crawl)"
+        ok = " ✓" if r.finished and abs(r.left_pct) <= 0.5 else ""
+        lines.append(f"| {r.case} | {r.model} | {pay} | {r.v0:g} | {r.budget_j:.6g} | {r.factor:g} | {result} | "
+                     f"{r.left_pct:+.3f}{ok} | {r.duration_s:.2f} | {r.v_final:.4g} | {r.max_error:.3g} |")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------- prediction cost
+def prediction_cost(horizon: int = 10_000, repeats: int = 200) -> dict[str, float]:
+    """Median µs of one exact prediction (energy + ∂J/∂v) with the dynamic and the linearized
+    model, both ``energy_sum = integral``, on the rr-planar path (rr-planar robot tables), at the
+    ``v`` whose horizon from rest is ``horizon`` samples; the calls are interleaved."""
+    from controller.bench import v_for_horizon
+    from controller.planner import Planner, _kernel
+    from sim.energy import dynamic_tables
+    from sim.models import builtin
+    from sim.scenarios.runner import build_path
+
+    cfg = load_scenario("rr-planar")
+    lifted = cfg.lifted.build()
+    v = v_for_horizon(lifted, horizon)
+    path = build_path(cfg)
+    tab = path.tabulate(cfg.path.grid_n)
+    params = cfg.planner.model_copy(update={"energy_sum": "integral", "update": "newton", "mu": 1.0,
+                                            "stride_nodes": 0}).to_params()
+    dyn = Planner(tab, lifted, params, v0=v, dynamic=dynamic_tables(builtin("rr-planar"), tab, source=path))
+    lin = Planner(tab, lifted, params, v0=v)
+    lib = _kernel.library()
+    z = (ctypes.c_double * 3)(0.0, 0.0, 0.0)
+    preds = {"dynamic": _kernel.Prediction(), "linearized": _kernel.Prediction()}
+    planners = {"dynamic": dyn, "linearized": lin}
+    times: dict[str, list[float]] = {k: [] for k in planners}
+    fn = lib.ebp_predict
+    pz = ctypes.addressof(z)
+    for _ in range(repeats):
+        for name, pl in planners.items():
+            pp, po = pl._pp, ctypes.addressof(preds[name])
+            t0 = time.perf_counter()
+            fn(pp, pz, v, horizon, po)
+            times[name].append(time.perf_counter() - t0)
+    med = {k: 1e6 * float(np.median(t)) for k, t in times.items()}
+    return {"horizon_samples": float(preds["dynamic"].m), "v": v, "dynamic_us": med["dynamic"],
+            "linearized_us": med["linearized"], "ratio": med["dynamic"] / med["linearized"],
+            "dynamic_J": float(preds["dynamic"].J), "dynamic_dJ": float(preds["dynamic"].dJ),
+            "linearized_J": float(preds["linearized"].J)}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ebplan energy-table [--jobs N] [--quick] [--cost-only]``: prints the markdown table."""
+    ap = argparse.ArgumentParser(prog="ebplan energy-table", description=__doc__.split("\n\n")[0] if __doc__ else None)
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--quick", action="store_true", help="two budgets, payload modelled only")
+    ap.add_argument("--cost-only", action="store_true", help="only the prediction cost")
+    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    t0 = time.perf_counter()
+    cost = prediction_cost()
+    out = sys.stdout
+    out.write(f"prediction cost (exact, energy + dJ/dv, rr-planar path and robot, {cost['horizon_samples']:.0f} "
+              f"samples, median, interleaved): dynamic {cost['dynamic_us']:.1f} µs, linearized "
+              f"{cost['linearized_us']:.1f} µs, ratio {cost['ratio']:.2f}x\n\n")
+    if not args.cost_only:
+        refs, rows = run_table(CASES, jobs=max(1, args.jobs), quick=args.quick)
+        out.write(format_table(CASES, refs, rows) + "\n")
+        ok = [r for r in rows if r.model == "dynamic" and r.payload_modelled]
+        n_ok = sum(1 for r in ok if r.finished and abs(r.left_pct) <= 0.5)
+        out.write(f"\ndynamic, payload modelled: {n_ok}/{len(ok)} runs within 0.5 % "
+                  "(✓ marks every run within 0.5 %)\n")
+    out.write(f"wall time {time.perf_counter() - t0:.1f} s\n")
+    if not math.isfinite(cost["ratio"]):
+        return 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
