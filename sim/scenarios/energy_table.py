@@ -166,6 +166,24 @@ def format_table(cases: Sequence[Case], refs: Sequence[dict[str, Any]], rows: Se
     return "\n".join(lines)
 
 
+NOTES = """
+Notes (measured, see the module docstring of sim/scenarios/energy_table.py):
+- linearized rows: the sim budget is in model units; budget.initial = k·W_ref / ratio, the meter
+  reading is divided by the ratio, so "budget left %" is the same fraction in joules.
+- payload not in the energy model: its gravity work is missing from the prediction; the planner
+  runs into the path's gravity floor (rr-planar: crawl at v_min; Tetis at v0 = 50: −10 … −16 %).
+- Tetis from v0 = 5: J(v) is flat (gravity floor, ±0.3 % over v = 1.5 … 20) and the exact total
+  ∂J/∂v is ±0.06 J noise around ~0.005 (fixed-horizon slope +2.8 cancelled by the horizon-end term
+  −2.8), so newton reports a bad derivative and keeps v: budgets above W_ref stay unused.
+- Tetis at v ≈ 60 (the path in 2 s): with v held the plant work exceeds the model of the executed
+  ticks by 2.3 % (payload modelled) / 2.9 % (no payload: nominal = plant), independent of Kp
+  (5e3 … 2e5 at Kd = 2000): the PD's reaction to the per-tick setpoint (Kd = 2000 on a few mrad/s)
+  is real work a path-following model does not see; the planner absorbs most of it, −1 … −3 % stay.
+- tetis-friction with friction modelled at 1.0·W_ref: the modelled floor (16.18 J) is above the
+  plant's 16.10 J (Coulomb work largely cancels over the closed path in Σ|q̇||τ|), so it crawls.
+"""
+
+
 # ------------------------------------------------------------------------- prediction cost
 def prediction_cost(horizon: int = 10_000, repeats: int = 200) -> dict[str, float]:
     """Median µs of one exact prediction (energy + ∂J/∂v) with the dynamic and the linearized
@@ -226,6 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_ok = sum(1 for r in ok if r.finished and abs(r.left_pct) <= 0.5)
         out.write(f"\ndynamic, payload modelled: {n_ok}/{len(ok)} runs within 0.5 % "
                   "(✓ marks every run within 0.5 %)\n")
+        out.write(NOTES)
     out.write(f"wall time {time.perf_counter() - t0:.1f} s\n")
     if not math.isfinite(cost["ratio"]):
         return 1
