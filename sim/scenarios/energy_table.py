@@ -177,8 +177,10 @@ Notes (measured, see the module docstring of sim/scenarios/energy_table.py):
   −2.8), so newton reports a bad derivative and keeps v: budgets above W_ref stay unused.
 - Tetis at v ≈ 60 (the path in 2 s): with v held the plant work exceeds the model of the executed
   ticks by 2.3 % (payload modelled) / 2.9 % (no payload: nominal = plant), independent of Kp
-  (5e3 … 2e5 at Kd = 2000): the PD's reaction to the per-tick setpoint (Kd = 2000 on a few mrad/s)
-  is real work a path-following model does not see; the planner absorbs most of it, −1 … −3 % stay.
+  (5e3 … 2e5 at Kd = 2000), while the exact path-following work of the same lifted trajectory at
+  Δt/10 is 15.687 J against the model's 15.674 J (quadrature 0.08 %) and the plant's 16.134 J: the
+  excess is the controller's (the PD reacting to the per-tick extrapolated setpoint), real work a
+  path-following model does not see; the planner absorbs most of it, −1 … −3 % stay.
 - tetis-friction with friction modelled at 1.0·W_ref: the modelled floor (16.18 J) is above the
   plant's 16.10 J (Coulomb work largely cancels over the closed path in Σ|q̇||τ|), so it crawls.
 """
