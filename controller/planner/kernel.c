@@ -359,9 +359,25 @@ int32_t ebp_update(const ebp_params *p, const double z[3], double *v, double bud
     }
     if (p->update_rule == EBP_UPDATE_NEWTON) {
         if (!(out->dJ > 0.0 && isfinite(out->dJ))) {
-            out->flags = flags | EBP_FLAG_BAD_DERIVATIVE;
-            out->mu = 0.0;
-            return 0;
+            /* The pointwise derivative is unusable where J(v) is nearly flat (e.g. gravity work
+             * that does not depend on speed): every |.| kink a sample crosses bends J, and the
+             * noise then swamps the true slope. Fall back to the central secant over
+             * v(1 +- 1 %), which averages the kinks out. */
+            ebp_prediction up, down;
+            const double dv = 0.01 * fabs(v0) + 1e-12;
+            double dJ;
+            ebp_predict(p, z, v0 + dv, out->m, &up);
+            ebp_predict(p, z, v0 - dv, out->m, &down);
+            evaluations += 2;
+            dJ = (up.J - down.J) / (2.0 * dv);
+            flags |= EBP_FLAG_SECANT;
+            if (!(dJ > 0.0 && isfinite(dJ))) {
+                out->flags = flags | EBP_FLAG_BAD_DERIVATIVE;
+                out->evaluations = evaluations;
+                out->mu = 0.0;
+                return 0;
+            }
+            out->dJ = dJ;
         }
         step = e / out->dJ;
     } else {

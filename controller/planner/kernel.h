@@ -41,6 +41,7 @@ extern "C" {
 #define EBP_FLAG_V_AT_MAX 0x08          /* v clamped at v_max */
 #define EBP_FLAG_BAD_DERIVATIVE 0x10    /* dJ/dv not positive/finite: v kept (newton) */
 #define EBP_FLAG_FROZEN 0x20            /* horizon shorter than freeze_ticks: v kept */
+#define EBP_FLAG_SECANT 0x40            /* newton used the secant: the pointwise dJ/dv was unusable */
 
 /* ---- enumerations of the parameter block ---- */
 #define EBP_SUM_PER_SAMPLE 0 /* J = sum_j E_j (eq. 4.2 as printed; reproduces the thesis) */

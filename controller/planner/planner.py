@@ -53,6 +53,7 @@ class StepFlags(IntFlag):
     V_AT_MAX = 0x08
     BAD_DERIVATIVE = 0x10
     FROZEN = 0x20
+    SECANT = 0x40
 
 
 _SUMS = {"per-sample": 0, "integral": 1}
