@@ -20,8 +20,9 @@ Each run is bounded by ``run.max_time_s = 3·T_ref``; a run that does not reach 
 the nominal robot (the payload is unmodelled for the controller in every row).
 
 Tetis: the Table 4.1 path is gravity dominated; its work is flat in ``v`` (within 0.3 %) from
-``v = 1.5`` to ``20`` and the exact ``∂J/∂v`` is noise around zero there, so the Newton update keeps
-``v`` (bad derivative) from the scenario's ``v0 = 5`` and a budget above ``W_ref`` stays unused;
+``v = 1.5`` to ``20`` and the exact ``∂J/∂v`` is noise around zero there; the Newton update then
+falls back to the central secant over ``v(1 ± 1 %)`` (kernel flag SECANT), which finds the slope
+(before that fallback, ``v`` was kept and budgets above ``W_ref`` stayed unused: +9 % / +20 %);
 the rows started at ``v0 = 50`` are in the region where ``J(v)`` increases.
 
 :func:`prediction_cost` times one exact prediction (energy + ∂J/∂v) at a 1e4-sample horizon with
@@ -174,7 +175,7 @@ Notes (measured, see the module docstring of sim/scenarios/energy_table.py):
   runs into the path's gravity floor (rr-planar: crawl at v_min; Tetis at v0 = 50: −10 … −16 %).
 - Tetis from v0 = 5: J(v) is flat (gravity floor, ±0.3 % over v = 1.5 … 20) and the exact total
   ∂J/∂v is ±0.06 J noise around ~0.005 (fixed-horizon slope +2.8 cancelled by the horizon-end term
-  −2.8), so newton reports a bad derivative and keeps v: budgets above W_ref stay unused.
+  −2.8); newton falls back to the central secant over v(1 ± 1 %) there (kernel flag SECANT).
 - Tetis at v ≈ 60 (the path in 2 s): with v held the plant work exceeds the model of the executed
   ticks by 2.3 % (payload modelled) / 2.9 % (no payload: nominal = plant), independent of Kp
   (5e3 … 2e5 at Kd = 2000), while the exact path-following work of the same lifted trajectory at
