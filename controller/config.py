@@ -371,6 +371,10 @@ def load_service_config(path: str | FsPath | None = None, overrides: Sequence[st
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from None
     for text in overrides:
         parts, value = parse_override(text)
         set_dotted(data, parts, value)

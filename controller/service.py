@@ -80,6 +80,11 @@ class BudgetSource:
         self._reservoir = value
         self._reservoir_t = time.monotonic()
 
+    @property
+    def has_reading(self) -> bool:
+        """The reservoir sent at least one reading (valid or not)."""
+        return self._reservoir_t > -math.inf
+
     def remaining_measured(self, now: float) -> float:
         """Remaining budget in the source's own units (NaN when the source is stale)."""
         if self.kind == "model":
@@ -271,6 +276,8 @@ class ControllerService:
             if gap > cfg.control.start_tolerance_rad:
                 raise ServiceError(f"the robot is {gap:.3f} rad from the path start {self.q_start.tolist()} "
                                    f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad})")
+            if self.budget.kind == "reservoir":
+                await self._await_reservoir(axes)
             self.notifier.ready(f"running path, budget {self.budget.remaining_measured(time.monotonic()):.4g}")
             self._publish_status(telemetry, "running", "")
             completed, reason = await self._loop(axes, telemetry)
@@ -290,6 +297,19 @@ class ControllerService:
                 telemetry.stop()
             self.notifier.close()
         return self._result(completed, reason)
+
+    async def _await_reservoir(self, axes: Any) -> None:
+        """A first battery reading, within ``reservoir_timeout_s`` (axes held at zero meanwhile:
+        the ticks keep the host heartbeat alive); none → :class:`ServiceError`."""
+        b = self.cfg.budget
+        deadline = time.monotonic() + b.reservoir_timeout_s
+        while not self.budget.has_reading:
+            if time.monotonic() > deadline:
+                raise ServiceError(f"budget.source = \"reservoir\": no reading on "
+                                   f"{self.cfg.telemetry.key_prefix}/{b.reservoir_key} within "
+                                   f"budget.reservoir_timeout_s = {b.reservoir_timeout_s} s")
+            axes.tick(self._cmd)
+            await asyncio.sleep(self.dt)
 
     async def _loop(self, axes: Any, telemetry: Any) -> tuple[bool, str]:
         from drivers.errors import DriveError

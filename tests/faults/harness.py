@@ -181,7 +181,8 @@ class Rig:
         ok = wait_for(lambda: (self.watcher is not None and self.watcher.s() > s_min) or self.proc is None
                       or self.proc.poll() is not None, timeout)
         assert ok, f"s did not reach {s_min}"
-        assert self.proc.poll() is None, f"the service ended before s reached {s_min}"
+        if self.proc.poll() is not None:
+            raise AssertionError(f"the service ended before s reached {s_min}: {self.finish(5)[1]}")
 
     def finish(self, timeout: float = 60.0) -> tuple[int, str]:
         assert self.proc is not None

@@ -1,0 +1,166 @@
+"""A configuration with each kind of bad value is rejected with the field named (exit 2, nothing
+started); random TOML into the loader raises ConfigError and nothing else."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from controller.config import ConfigError, load_service_config
+from tests.faults.harness import CONFIG, ROOT
+
+SHIPPED = ROOT / "deploy" / "config.toml"
+
+# (override, the field the message must name): every kind of bad value
+BAD = [
+    ("planner.mu=-1", "planner.mu"),
+    ("planner.mu=0", "planner.mu"),
+    ("planner.v0=nan", "planner.v0"),
+    ("planner.v0=inf", "planner.v0"),
+    ("planner.v0=-inf", "planner.v0"),
+    ('planner.v0="fast"', "planner.v0"),
+    ("planner.v0=[1, 2]", "planner.v0"),
+    ('planner.update="sgd"', "planner.update"),
+    ("planner.predict_every=0", "planner.predict_every"),
+    ("planner.predict_every=1.5", "planner.predict_every"),
+    ("planner.unknown_key=1", "planner.unknown_key"),
+    ('planner.energy_sum="per-sample"', "planner.energy_sum"),  # the dynamic model needs "integral"
+    ("lifted.dt_s=0", "lifted.dt_s"),
+    ("lifted.dt_s=-0.02", "lifted.dt_s"),
+    ("lifted.dt_s=100", "lifted.dt_s"),
+    ("lifted.horizon_max=0", "lifted.horizon_max"),
+    ("budget.initial=-1", "budget.initial"),
+    ("budget.initial=nan", "budget.initial"),
+    ("budget.calibration_ratio=0", "budget.calibration_ratio"),
+    ('budget.source="solar"', "budget.source"),
+    ("budget.overspend_tolerance=2", "budget.overspend_tolerance"),
+    ("budget.reservoir_timeout_s=0", "budget.reservoir_timeout_s"),
+    ('budget.reservoir_unit="volts"', "budget.reservoir_unit"),
+    ("control.k_per_s=-4", "control.k_per_s"),
+    ("control.max_joint_velocity_rad_s=0", "control.max_joint_velocity_rad_s"),
+    ("control.max_joint_velocity_rad_s=inf", "control.max_joint_velocity_rad_s"),
+    ("drives.port=0", "drives.port"),
+    ("drives.port=70000", "drives.port"),
+    ("drives.bitrate=5", "drives.bitrate"),
+    ('drives.interface="pcan"', "drives.interface"),
+    ("drives.consumer_heartbeat_ms=1", "drives.consumer_heartbeat_ms"),
+    ("drives.axes=[]", "path"),  # a 2-component... 4-component joint path needs 4 axes
+    ("drives.axes=[{node_id=0}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.node_id"),
+    ("drives.axes=[{node_id=200}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.node_id"),
+    ("drives.axes=[{node_id=1, gear_ratio=-100}, {node_id=2}, {node_id=3}, {node_id=4}]",
+     "drives.axes.0.gear_ratio"),
+    ("drives.axes=[{node_id=1, max_velocity_rpm=90000}, {node_id=2}, {node_id=3}, {node_id=4}]",
+     "drives.axes.0.max_velocity_rpm"),
+    ('path.kind="zigzag"', "path.kind"),
+    ("path.grid_n=1", "path.grid_n"),
+    ("path.offset=[0.0, 1.0]", "path"),
+    ('path.space="polar"', "path.space"),
+    ("loops.max_duration_s=0", "loops.max_duration_s"),
+    ("loops.ramp_down_s=-1", "loops.ramp_down_s"),
+    ("telemetry.capacity=0", "telemetry.capacity"),
+    ("telemetry.decimation=0", "telemetry.decimation"),
+    ('telemetry.mode="broker"', "telemetry.mode"),
+    ('telemetry.listen="tcp/0.0.0.0:7447"', "telemetry.listen"),  # a string, not a list
+    ("sim.payload_kg=-0.2", "sim.payload_kg"),
+    ('robot.model="ur5"', "robot.model"),
+    ("nonsense.key=1", "nonsense"),
+]
+
+
+@pytest.mark.parametrize(("override", "field"), BAD)
+def test_each_kind_of_bad_value_is_rejected_naming_the_field(override: str, field: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_service_config(SHIPPED, [override])
+    assert field in str(err.value), str(err.value)
+
+
+def test_the_shipped_and_the_e2e_configs_are_valid() -> None:
+    load_service_config(SHIPPED)
+    load_service_config(CONFIG)
+
+
+def test_bad_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load_service_config(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[planner\nmu = 1")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_service_config(bad)
+    bad.write_bytes(b"\xff\xfe[planner]")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_service_config(bad)
+    bad.unlink()
+    bad.mkdir()  # a directory is not a file
+    with pytest.raises(ConfigError):
+        load_service_config(bad)
+    with pytest.raises(ConfigError, match="expected dotted.key=value"):
+        load_service_config(SHIPPED, ["planner.mu"])
+    with pytest.raises(ConfigError, match="not a table"):
+        load_service_config(SHIPPED, ["planner.mu.x=1"])
+
+
+@pytest.mark.integration
+def test_a_bad_config_exits_2_naming_the_field_and_starts_nothing(tmp_path: Path) -> None:
+    out_dir = tmp_path / "out"
+    t = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(SHIPPED), "--out",
+                           str(out_dir), "--set", "drives.consumer_heartbeat_ms=0", "--set", "telemetry.listen=[]"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "drives.consumer_heartbeat_ms" in proc.stderr
+    assert not out_dir.exists()  # nothing ran, nothing written
+    assert "READY" not in proc.stdout + proc.stderr
+    assert time.monotonic() - t < 30
+
+
+# ------------------------------------------------------------------------------ TOML fuzz
+_KEYS = st.sampled_from(["robot", "path", "lifted", "planner", "control", "budget", "drives", "sim", "loops",
+                         "telemetry", "mu", "v0", "dt_s", "axes", "node_id", "kind", "x"])
+_SCALARS = st.one_of(st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),
+                     st.text(max_size=8), st.booleans())
+_VALUES = st.recursive(_SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                         st.dictionaries(_KEYS, inner, max_size=4)), max_leaves=12)
+
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if v != v else ("inf" if v == float("inf") else "-inf" if v == float("-inf") else repr(v))
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return '"' + v.encode("unicode_escape").decode("ascii").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    assert isinstance(v, dict)
+    return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(tables=st.dictionaries(_KEYS, st.dictionaries(_KEYS, _VALUES, max_size=5), max_size=6),
+       junk=st.one_of(st.just(""), st.text(max_size=30)))
+def test_random_toml_only_config_errors(tmp_path: Path, tables: dict[str, dict[str, object]], junk: str) -> None:
+    text = "".join(f"[{t}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in body.items())
+                   for t, body in tables.items()) + junk
+    path = tmp_path / "fuzz.toml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    try:
+        load_service_config(path)
+    except ConfigError:
+        pass
+
+
+@settings(max_examples=150, deadline=None)
+@given(key=st.lists(_KEYS, min_size=1, max_size=3), value=_VALUES)
+def test_random_overrides_only_config_errors(key: list[str], value: object) -> None:
+    try:
+        load_service_config(SHIPPED, [f"{'.'.join(key)}={_toml_value(value)}"])
+    except ConfigError:
+        pass
