@@ -3,6 +3,7 @@ started); random TOML into the loader raises ConfigError and nothing else."""
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import time
@@ -99,7 +100,7 @@ def test_bad_files(tmp_path: Path) -> None:
     bad.mkdir()  # a directory is not a file
     with pytest.raises(ConfigError):
         load_service_config(bad)
-    with pytest.raises(ConfigError, match="expected dotted.key=value"):
+    with pytest.raises(ConfigError, match=r"expected dotted\.key=value"):
         load_service_config(SHIPPED, ["planner.mu"])
     with pytest.raises(ConfigError, match="not a table"):
         load_service_config(SHIPPED, ["planner.mu.x=1"])
@@ -151,16 +152,12 @@ def test_random_toml_only_config_errors(tmp_path: Path, tables: dict[str, dict[s
                    for t, body in tables.items()) + junk
     path = tmp_path / "fuzz.toml"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    try:
+    with contextlib.suppress(ConfigError):
         load_service_config(path)
-    except ConfigError:
-        pass
 
 
 @settings(max_examples=150, deadline=None)
 @given(key=st.lists(_KEYS, min_size=1, max_size=3), value=_VALUES)
 def test_random_overrides_only_config_errors(key: list[str], value: object) -> None:
-    try:
+    with contextlib.suppress(ConfigError):
         load_service_config(SHIPPED, [f"{'.'.join(key)}={_toml_value(value)}"])
-    except ConfigError:
-        pass
