@@ -255,6 +255,8 @@ class Epos2Axes:
         self._energy = EnergyEstimator(n)
         self._faulted = [False] * n  # latched until fault_reset()
         self._stopping = False  # all axes commanded to quick stop until enable()
+        self._tpdo_seen = [0] * n  # TxPDO1 count at the last tick, per axis
+        self._tpdo_t = [math.inf] * n  # when it last advanced (inf: not ticking yet)
         self._enabled = False
         self._started = False
         self._consumer_armed = False
@@ -468,6 +470,7 @@ class Epos2Axes:
             self._consumer_armed = True
         self._stopping = False
         await self._drive_to(State.OPERATION_ENABLED, "enable")
+        self._tpdo_t = [math.inf] * self.n_axes  # re-armed by the first tick
         self._enabled = True
 
     async def disable(self) -> None:
@@ -672,6 +675,16 @@ class Epos2Axes:
                 code, reg = self._last_emcy(k)
                 return DriveFaultError(k, cfg.axes[k].node_id, code, reg)
         now = time.monotonic()
+        counts = self._rx.tpdo1_count
+        for k in range(self.n_axes):  # frozen feedback: TxPDO1 (answers every SYNC) stopped coming
+            if counts[k] != self._tpdo_seen[k] or self._tpdo_t[k] == math.inf:
+                self._tpdo_seen[k] = counts[k]
+                self._tpdo_t[k] = now
+            elif now - self._tpdo_t[k] > cfg.drive_heartbeat_timeout_s and not self._faulted[k]:
+                self._faulted[k] = True
+                return DriveLostError(
+                    f"axis {k} (node {cfg.axes[k].node_id}): no TPDO feedback for {now - self._tpdo_t[k]:.3f} s "
+                    "(feedback frozen)", k)
         if now - hb_t > cfg.drive_heartbeat_timeout_s:
             with self._rx_lock:
                 ages = [now - t for t in self._rx.heartbeat_t]

@@ -25,7 +25,8 @@ Run standalone (e.g. behind :mod:`sim.devices.socketcand_hub`)::
 
 ``--report FILE`` writes :meth:`SimEpos2Set.report` (CiA 402 state, EMCY codes, demand,
 heartbeat-fault latency per drive) as JSON every ``--report-period-s``; a stdin line
-``fault NODE CODE`` injects an EMCY (e.g. ``fault 2 0x7500``). The process ends when stdin closes.
+``fault NODE CODE`` injects an EMCY (e.g. ``fault 2 0x7500``), ``freeze NODE`` stops that drive's
+TPDOs, ``silence NODE`` its TPDOs and heartbeat. The process ends when stdin closes.
 """
 
 from __future__ import annotations
@@ -251,6 +252,7 @@ class SimEpos2:
         self._hb_last = 0.0
         self._hb_armed = False
         self._persistent_fault = False
+        self.tpdo_frozen = False  #: fault injection: TPDOs no longer sent (feedback frozen)
 
     # ------------------------------------------------------------------ state
     def _reset_application(self) -> None:
@@ -498,6 +500,8 @@ class SimEpos2:
         for pdo, data in pending:
             self._apply_rpdo(pdo, data)
         self._sync_counter += 1
+        if self.tpdo_frozen:
+            return
         for pdo in self._tpdos:
             if 1 <= pdo.trans <= 240 and self._sync_counter % pdo.trans == 0:
                 payload = b"".join(self.node.get_data(i, s) for i, s, _ in pdo.entries)
@@ -641,6 +645,15 @@ class SimEpos2Set:
                 "heartbeat_fault_latency_s": d.heartbeat_fault_latency_s, "malformed_frames": d.malformed_frames,
             } for d in self.drives]}
 
+    def freeze_feedback(self, node_id: int, *, heartbeat_too: bool = False) -> None:
+        """Drive ``node_id`` stops sending TPDOs (and, with ``heartbeat_too``, its heartbeat);
+        it still obeys the RPDOs it receives."""
+        with self.lock:
+            d = self._by_id[node_id]
+            d.tpdo_frozen = True
+            if heartbeat_too:
+                d.node.nmt.stop_heartbeat()
+
     def clear_fault_cause(self, node_id: int) -> None:
         """Remove the cause of a persistent injected fault so a fault reset succeeds."""
         with self.lock:
@@ -723,6 +736,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 reg = int(words[3], 0) if len(words) > 3 else 0x01
                 drives.inject_fault(int(words[1], 0), int(words[2], 0), reg)
                 sys.stdout.write(f"fault {words[1]} {words[2]} injected\n")
+                sys.stdout.flush()
+            elif len(words) == 2 and words[0] in ("freeze", "silence"):
+                drives.freeze_feedback(int(words[1], 0), heartbeat_too=words[0] == "silence")
+                sys.stdout.write(f"{words[0]} {words[1]} injected\n")
                 sys.stdout.flush()
         done.set()
         if reporter is not None:

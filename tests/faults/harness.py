@@ -162,6 +162,14 @@ class Rig:
         self.sim.stdin.flush()
         assert "injected" in self.sim.stdout.readline()
 
+    def command(self, line: str) -> None:
+        """``freeze NODE`` / ``silence NODE`` (see :mod:`sim.devices.epos2`)."""
+        assert self.sim.stdin is not None
+        assert self.sim.stdout is not None
+        self.sim.stdin.write(line + "\n")
+        self.sim.stdin.flush()
+        assert "injected" in self.sim.stdout.readline()
+
     # -- the service -------------------------------------------------------------------------
     def start(self, *extra: str, watch: bool = True) -> subprocess.Popen[str]:
         self.notify = NotifySocket(self.tmp / "notify.sock")

@@ -72,3 +72,22 @@ def test_emcy_on_one_axis_mid_path_stops_every_axis_and_names_it(rig: Rig) -> No
     # the others were quick-stopped by the driver and then disabled (not re-enabled on the way)
     assert all(states[n] == "SWITCH_ON_DISABLED" for n in (1, 3, 4)), states
     assert summary["axes_disabled"]
+
+
+@pytest.mark.parametrize("how", ["silence", "freeze"])
+def test_one_drive_silent_or_its_feedback_frozen_stops_every_axis(rig: Rig, how: str) -> None:
+    """``silence``: node 3's heartbeat and TPDOs stop; ``freeze``: only its TPDOs (the service
+    would otherwise control on stale positions)."""
+    rig.start()
+    rig.wait_s(0.2)
+    rig.command(f"{how} 3")
+    t = time.monotonic()
+    code, out = rig.finish(30)
+    assert code == 1, out
+    assert time.monotonic() - t < 10
+    assert "node 3" in out, out
+    summary = rig.summary()
+    assert "drive fault" in summary["reason"] or "no " in summary["reason"], summary["reason"]
+    assert wait_for(rig.at_rest, 3.0), rig.drives()
+    states = {d["node_id"]: d["state"] for d in rig.drives()}
+    assert all(s != "OPERATION_ENABLED" for s in states.values()), states
