@@ -71,10 +71,10 @@ class BudgetSource:
     def on_reservoir(self, payload: dict[str, Any]) -> None:
         """Zenoh thread: a new battery reading (``{"joules": x}`` or ``{"percent": p}``)."""
         try:
-            if self._unit == "percent":
-                value = float(payload["percent"]) * self._capacity / 100.0
-            else:
-                value = float(payload["joules"])
+            raw = payload["percent" if self._unit == "percent" else "joules"]
+            if isinstance(raw, bool) or not isinstance(raw, int | float):
+                raise TypeError("not a JSON number")  # e.g. the string "0": malformed, not zero
+            value = float(raw) * self._capacity / 100.0 if self._unit == "percent" else float(raw)
         except (KeyError, TypeError, ValueError):
             value = math.nan  # malformed reading: the planner rejects it and the robot stops
         self._reservoir = value
