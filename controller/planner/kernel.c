@@ -270,9 +270,21 @@ static double strided_energy(const ebp_params *p, const double z[3], double v, i
     if (s_at(p, 0, z, v) >= 1.0) {
         hi = 0;
     } else {
+        /* coarse search by the r-step recursion: rows of Phi_j r samples apart are scattered
+         * over the whole table (megabytes at long horizons), the recursion touches none */
+        const double *Pr = p->phi + (size_t)r * 9, *Gr = p->gamma + (size_t)r * 3;
+        double zc[3], gc[3] = {0.0, 0.0, 0.0};
+        zc[0] = z[0]; zc[1] = z[1]; zc[2] = z[2];
         for (c = r;; c += r) {
-            if (c > M) c = M;
-            if (s_at(p, c, z, v) >= 1.0) { hi = c; break; }
+            double s;
+            if (c >= M) {
+                c = M;
+                s = s_at(p, M, z, v);
+            } else {
+                advance(Pr, Gr, v, zc, gc);
+                s = zc[0];
+            }
+            if (s >= 1.0) { hi = c; break; }
             lo = c;
             if (c == M) break;
         }
