@@ -3,11 +3,8 @@ stops commanding motion on bad budget readings."""
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
-import tracemalloc
-from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -17,21 +14,7 @@ from hypothesis import strategies as st
 from controller.config import load_service_config
 from controller.planner import StepStatus
 from controller.service import BudgetSource, ControllerService
-
-
-def traced_peak(fn: Callable[[], object], calls: int = 1000) -> tuple[int, int]:
-    for _ in range(20):
-        fn()
-    tracemalloc.start()
-    try:
-        tracemalloc.reset_peak()
-        before, _ = tracemalloc.get_traced_memory()
-        for _ in itertools.repeat(None, calls):
-            fn()
-        after, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    return after - before, peak - before
+from tests.unit.planner.test_alloc import traced_bytes
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +27,8 @@ def service() -> ControllerService:
 def test_plan_and_command_allocates_less_than_one_temporary(service: ControllerService) -> None:
     now = time.monotonic()
     cmd = service._cmd
-    _, one_temporary = traced_peak(lambda: np.negative(cmd))
-    grown, peak = traced_peak(lambda: service.plan_and_command(now))
+    _, one_temporary = traced_bytes(lambda: np.negative(cmd))
+    grown, peak = traced_bytes(lambda: service.plan_and_command(now))
     assert grown == 0
     assert peak < one_temporary
 
