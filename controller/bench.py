@@ -25,11 +25,10 @@ from controller.planner import (
     LiftedSystem,
     Planner,
     PlannerParams,
-    SinusoidPath,
-    SinusoidTerm,
     _kernel,
 )
 from controller.planner.lifted import thesis_system
+from sim.thesis import rr_planar_path
 
 HORIZONS = (1_000, 10_000, 100_000)
 
@@ -44,11 +43,6 @@ class BenchRecord:
     energy_rel_diff: float
     nodes: int
     with_armijo_update_median_us: float
-
-
-def rr_path() -> SinusoidPath:
-    w = 20 * math.pi
-    return SinusoidPath([0.0, 0.0], [SinusoidTerm(0, 1.0, w), SinusoidTerm(1, 1.0, w, kind="cos")])
 
 
 def v_for_horizon(lifted: LiftedSystem, horizon: int) -> float:
@@ -94,7 +88,7 @@ def _time(fn: Callable[[], object], repeats: int) -> npt.NDArray[np.float64]:
 
 def run(nodes: int = 1024, repeats: int = 300, naive_repeats: int = 3) -> list[BenchRecord]:
     a_z, b_z = thesis_system(3e-4)
-    path = rr_path()
+    path = rr_planar_path()
     records: list[BenchRecord] = []
     lib = _kernel.library()
     for horizon in HORIZONS:

@@ -362,19 +362,24 @@ def default_service_config_path() -> FsPath:
     return FsPath(__file__).resolve().parent.parent / "deploy" / "config.toml"
 
 
-def load_service_config(path: str | FsPath | None = None, overrides: Sequence[str] = ()) -> ServiceConfig:
-    """Reads a TOML file (default: the shipped demo), applies ``--set`` overrides, validates."""
-    p = FsPath(path) if path is not None else default_service_config_path()
-    if not p.is_file():
-        raise ConfigError(f"configuration file {str(p)!r} not found")
+def read_toml_file(p: FsPath) -> dict[str, Any]:
+    """The TOML table of file ``p``; every way it can fail is a ConfigError naming the file."""
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{p}: not UTF-8 text: {exc}") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc}") from None
+
+
+def load_service_config(path: str | FsPath | None = None, overrides: Sequence[str] = ()) -> ServiceConfig:
+    """Reads a TOML file (default: the shipped demo), applies ``--set`` overrides, validates."""
+    p = FsPath(path) if path is not None else default_service_config_path()
+    if not p.is_file():
+        raise ConfigError(f"configuration file {str(p)!r} not found")
+    data = read_toml_file(p)
     for text in overrides:
         parts, value = parse_override(text)
         set_dotted(data, parts, value)

@@ -389,7 +389,6 @@ class ControllerService:
         """Ramp to zero over ``loops.ramp_down_s``, disable, close; never raises."""
         from drivers.errors import DriveError
 
-        loop = asyncio.get_running_loop()
         steps = max(1, int(self.cfg.loops.ramp_down_s / self.dt))
         start = self._cmd.copy()
         try:
@@ -407,7 +406,6 @@ class ControllerService:
         finally:
             with contextlib.suppress(Exception):
                 await axes.close()
-            _ = loop
 
     def _start_telemetry(self) -> Any:
         tcfg = self.cfg.telemetry

@@ -27,6 +27,7 @@ from controller.config import (
     SinusoidTermConfig,
     deep_merge,
     format_validation_error,
+    read_toml_file,
     set_dotted,
 )
 from controller.config import parse_override as _parse_override
@@ -224,9 +225,9 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
     if not path.is_file():
         raise ScenarioError(f"scenario file {str(path)!r} not found")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+        data = read_toml_file(path)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     variants = data.pop("variants", {})
     if not isinstance(variants, dict):
         raise ScenarioError(f"{path}: `variants` must be a table of tables")
