@@ -35,6 +35,7 @@ from controller.planner import (
     SplinePath,
     thesis_system,
 )
+from controller.planner.correction import ModelCorrection
 from controller.planner.lifted import system_from_poles
 
 
@@ -147,6 +148,25 @@ class PlannerConfig(Frozen):
     stride_nodes: int = Field(default=0, ge=0)
     freeze_ticks: int = Field(default=0, ge=0, description="hold v when fewer ticks remain (0: never)")
     energy_model: Literal["linearized", "dynamic"] = "linearized"
+    model_correction: Literal["none", "online"] = Field(default="none", description=(
+        "online: scale the prediction by the measured/model energy ratio of the executed ticks "
+        "(controller.planner.correction); none: the thesis"))
+    correction_prior: float = Field(default=0.02, gt=0.0, description=(
+        "weight of the prior κ = 1, as a fraction of the initial budget"))
+    correction_limits: tuple[float, float] = Field(default=(0.5, 2.0), description="[κ_min, κ_max]")
+
+    @model_validator(mode="after")
+    def _correction_limits(self) -> PlannerConfig:
+        lo, hi = self.correction_limits
+        if not 0.0 < lo <= 1.0 <= hi:
+            raise ValueError(f"correction_limits: need 0 < min <= 1 <= max, got {list(self.correction_limits)}")
+        return self
+
+    def correction(self, initial_budget: float) -> ModelCorrection | None:
+        """The online model correction of a run with this initial budget (planner units), or None."""
+        if self.model_correction == "none":
+            return None
+        return ModelCorrection(initial_budget, self.correction_prior, self.correction_limits)
 
     def to_params(self) -> PlannerParams:
         return PlannerParams(mu=self.mu, update=self.update, energy_sum=self.energy_sum,
@@ -302,6 +322,10 @@ class ServiceConfig(Frozen):
             raise ValueError(f"sim.kt_nm_per_a: need {n} entries (one per axis)")
         if self.planner.energy_model == "dynamic" and self.planner.energy_sum != "integral":
             raise ValueError('planner.energy_sum: the dynamic model needs "integral"')
+        if self.planner.model_correction == "online" and self.budget.source == "reservoir":
+            raise ValueError('planner.model_correction: "online" needs a metered consumption '
+                             '(budget.source = "currents"); a reservoir reading mixes consumption '
+                             'with budget changes')
         return self
 
 

@@ -169,6 +169,10 @@ class ControllerService:
                                dynamic=dynamic)
         self.q_start = joint_path.values([0.0], order=0)[0, 0].copy()
         self.budget = BudgetSource(cfg)
+        # planner.model_correction = "online": κ from the source's measured consumption
+        self.correction = cfg.planner.correction(self.budget.ratio * self.budget.initial)
+        self._used_seen = 0.0  #: planner-unit consumption the correction has seen
+        self._model_tick = 0.0  #: the model energy of the last executed tick
         if cfg.budget.source == "reservoir" and not cfg.telemetry.enabled:
             raise ServiceError("budget.source = \"reservoir\" needs telemetry.enabled (the Zenoh session)")
         # hot-loop buffers
@@ -193,6 +197,12 @@ class ControllerService:
         # once the path is done the budget is only recorded: braking to rest costs energy the
         # planner's family (which ends at speed) does not predict, and must not fault the stop
         budget = 0.0 if self.planner.finished else self.budget.planner_budget(now)
+        if self.correction is not None:
+            b = self.budget
+            used = b.ratio * (b.measured_used if b.kind == "currents" else b.model_used)
+            self.correction.observe(self._model_tick, used - self._used_seen)
+            self._used_seen = used
+            budget = self.correction.planner_budget(budget)
         self._last_budget = budget
         t0 = time.perf_counter()
         status = self.planner.step(budget)
@@ -201,6 +211,7 @@ class ControllerService:
         if status < 0:
             self._cmd.fill(0.0)
             return status
+        self._model_tick = out.energy_tick
         if self.budget.kind == "model":
             self.budget.model_used += out.energy_tick
         np.subtract(out.q, self._q, out=self._err)

@@ -4,6 +4,7 @@ No I/O, no clock, no asyncio/can/zenoh: time and measurements are arguments. The
 in one C kernel (``kernel.c``) shared with the native FMU.
 """
 
+from .correction import ModelCorrection
 from .errors import KernelBuildError, PathError, PlannerError, PlannerParameterError
 from .lifted import LiftedSystem, system_from_poles, thesis_system
 from .paths import (
@@ -31,6 +32,7 @@ __all__ = [
     "KernelBuildError",
     "LiftedSystem",
     "LinePath",
+    "ModelCorrection",
     "Path",
     "PathError",
     "Planner",

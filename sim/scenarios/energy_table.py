@@ -13,7 +13,10 @@ mechanical work ``Σ|q̇|ᵀ|τ|Δt`` [J] with no calibration ratio unless state
   energy model (the nominal robot) and in it (``energy_tables_payload = true``); on Tetis also
   started at ``v0 = 50`` (see below);
 * linearized: ``calibration_ratio = W_ref / E_ref`` (Remark 5 at the reference speed), replayed at
-  the budgets ``W_ref`` and ``1.5·W_ref``.
+  the budgets ``W_ref`` and ``1.5·W_ref``;
+* every row with ``planner.model_correction`` ``none`` (the planner's model as it is) and
+  ``online`` (κ = measured/model energy of the executed ticks, re-estimated every tick: no
+  reference run; see controller/planner/correction.py).
 
 Each run is bounded by ``run.max_time_s = 3·T_ref``; a run that does not reach the end is reported
 "did not finish (crawl)" with the budget it had left. The controller's computed torque always uses
@@ -66,11 +69,12 @@ class Case:
 
 
 CASES = (
-    Case("rr-planar", "rr-planar", False, (0.8, 1.0, 1.25)),
-    Case("tetis-joint", "tetis-joint", False, (1.0, 1.1, 1.25), (50.0,)),
-    Case("tetis-friction, friction modelled", "tetis-friction", True, (1.0, 1.1, 1.25), (50.0,)),
-    Case("tetis-friction, friction not modelled", "tetis-friction", False, (1.0, 1.1, 1.25), (50.0,)),
+    Case("rr-planar", "rr-planar", False, (0.8, 1.0, 1.25, 1.5)),
+    Case("tetis-joint", "tetis-joint", False, (1.0, 1.1, 1.25, 1.5), (50.0,)),
+    Case("tetis-friction, friction modelled", "tetis-friction", True, (1.0, 1.1, 1.25, 1.5), (50.0,)),
+    Case("tetis-friction, friction not modelled", "tetis-friction", False, (1.0, 1.1, 1.25, 1.5), (50.0,)),
 )
+CORRECTIONS = ("none", "online")
 
 
 @dataclass
@@ -78,6 +82,7 @@ class Row:
     case: str
     model: str
     payload_modelled: bool | None
+    correction: str
     v0: float
     budget_j: float
     factor: float
@@ -113,23 +118,28 @@ def _jobs(case: Case, ref: dict[str, Any], quick: bool) -> list[tuple[dict[str, 
     for v0 in (cfg.planner.v0, *case.extra_v0):
         for k in budgets:
             for payload in ((True,) if quick else (False, True)):
-                meta = {"case": case.label, "model": "dynamic", "payload": payload, "v0": v0, "k": k,
-                        "budget": k * w}
-                out.append((meta, [*bound, 'planner.energy_model="dynamic"', f"planner.v0={v0}",
-                                   f"budget.initial={k * w!r}", f"energy_tables_payload={str(payload).lower()}"]))
+                for corr in CORRECTIONS:
+                    meta = {"case": case.label, "model": "dynamic", "payload": payload, "v0": v0, "k": k,
+                            "budget": k * w, "correction": corr}
+                    out.append((meta, [*bound, 'planner.energy_model="dynamic"', f"planner.v0={v0}",
+                                       f"budget.initial={k * w!r}", f"energy_tables_payload={str(payload).lower()}",
+                                       f'planner.model_correction="{corr}"']))
     ratio = w / ref["totals"]["model"]
     for k in (1.0, 1.5):
-        meta = {"case": case.label, "model": f"linearized, ratio {ratio:.4g} J/unit", "payload": None,
-                "v0": cfg.planner.v0, "k": k, "budget": k * w}
-        # the sim budget is in model units (budget -= reading / ratio): W joules = W / ratio units
-        out.append((meta, [*bound, f"budget.initial={k * w / ratio!r}", f"budget.calibration_ratio={ratio!r}"]))
+        for corr in CORRECTIONS:
+            meta = {"case": case.label, "model": f"linearized, ratio {ratio:.4g} J/unit", "payload": None,
+                    "v0": cfg.planner.v0, "k": k, "budget": k * w, "correction": corr}
+            # the sim budget is in model units (budget -= reading / ratio): W joules = W / ratio units
+            out.append((meta, [*bound, f"budget.initial={k * w / ratio!r}", f"budget.calibration_ratio={ratio!r}",
+                               f'planner.model_correction="{corr}"']))
     return out
 
 
 def _one(args: tuple[str, dict[str, Any], list[str]]) -> Row:
     scenario, meta, overrides = args
     r = _run(scenario, overrides)
-    return Row(case=meta["case"], model=meta["model"], payload_modelled=meta["payload"], v0=meta["v0"],
+    return Row(case=meta["case"], model=meta["model"], payload_modelled=meta["payload"],
+               correction=meta["correction"], v0=meta["v0"],
                budget_j=meta["budget"], factor=meta["k"], finished=r["finished"],
                left_pct=100.0 * r["left"] / r["initial"], duration_s=r["duration"], v_final=r["v_final"],
                max_error=r["err"])
@@ -155,14 +165,15 @@ def format_table(cases: Sequence[Case], refs: Sequence[dict[str, Any]], rows: Se
     lines = ["| case | W_ref [J] (v0 held) | T_ref [s] |", "|---|---:|---:|"]
     for c, ref in zip(cases, refs, strict=True):
         lines.append(f"| {c.label} | {ref['totals']['plant-work']:.6g} | {ref['duration']:.2f} |")
-    lines += ["", "| case | energy model | payload in model | v0 | budget [J] | × W_ref | result | "
+    lines += ["", "| case | energy model | payload in model | correction | v0 | budget [J] | × W_ref | result | "
               "budget left [% of initial] | duration [s] | v final | max error [rad] |",
-              "|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|"]
+              "|---|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|"]
     for r in rows:
         pay = "—" if r.payload_modelled is None else ("yes" if r.payload_modelled else "no")
         result = "finished" if r.finished else "did not finish (crawl)"
         ok = " ✓" if r.finished and abs(r.left_pct) <= 0.5 else ""
-        lines.append(f"| {r.case} | {r.model} | {pay} | {r.v0:g} | {r.budget_j:.6g} | {r.factor:g} | {result} | "
+        lines.append(f"| {r.case} | {r.model} | {pay} | {r.correction} | {r.v0:g} | {r.budget_j:.6g} | "
+                     f"{r.factor:g} | {result} | "
                      f"{r.left_pct:+.3f}{ok} | {r.duration_s:.2f} | {r.v_final:.4g} | {r.max_error:.3g} |")
     return "\n".join(lines)
 
@@ -243,10 +254,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.cost_only:
         refs, rows = run_table(CASES, jobs=max(1, args.jobs), quick=args.quick)
         out.write(format_table(CASES, refs, rows) + "\n")
-        ok = [r for r in rows if r.model == "dynamic" and r.payload_modelled]
-        n_ok = sum(1 for r in ok if r.finished and abs(r.left_pct) <= 0.5)
-        out.write(f"\ndynamic, payload modelled: {n_ok}/{len(ok)} runs within 0.5 % "
-                  "(✓ marks every run within 0.5 %)\n")
+        for corr in CORRECTIONS:
+            ok = [r for r in rows if r.model == "dynamic" and r.payload_modelled and r.correction == corr]
+            n_ok = sum(1 for r in ok if r.finished and abs(r.left_pct) <= 0.5)
+            out.write(f"\ndynamic, payload modelled, correction {corr}: {n_ok}/{len(ok)} runs within 0.5 %")
+        out.write("\n(✓ marks every run within 0.5 %)\n")
         out.write(NOTES)
     out.write(f"wall time {time.perf_counter() - t0:.1f} s\n")
     if not math.isfinite(cost["ratio"]):

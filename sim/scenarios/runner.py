@@ -10,6 +10,8 @@ Per control tick k (period Δt):
  2. the controller turns it and the measured plant state into a torque (joint plant) or a
     joint velocity command (kinematic plant), held over the tick;
  3. the plant advances Δt; the meter reads the tick, ``budget -= reading / calibration_ratio``;
+    with ``planner.model_correction = "online"`` the planner is given ``budget / κ``, κ the
+    measured-over-model energy of the executed ticks (controller.planner.correction);
  4. disturbances fire (``s`` first reaching ``at_s`` or ``t`` reaching ``at_t``: that fraction of
     the remaining budget is removed);
  5. one trace row is recorded (state after the tick, setpoint of the tick).
@@ -189,6 +191,7 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
 
     budget0 = cfg.budget.initial
     budget = budget0
+    correction = cfg.planner.correction(budget0)
     fired = [False] * len(cfg.budget.disturbances)
     v_at_drop: list[float] = []
     drop_ticks: list[int] = []
@@ -206,7 +209,7 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
     max_ticks = math.ceil(cfg.run.max_time_s / dt)
     next_report = 0.0
     for _ in range(max_ticks):
-        status = planner.step(max(budget, 0.0))
+        status = planner.step(max(budget if correction is None else correction.planner_budget(budget), 0.0))
         if status < 0 or status == StepStatus.FINISHED:
             break
         out = planner.out
@@ -236,6 +239,8 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
         totals["plant-work"] += tick.work_j
         totals["currents"] += tick.current_energy
         budget -= reading / ratio
+        if correction is not None:
+            correction.observe(out.energy_tick, reading / ratio)
         for i, d in enumerate(cfg.budget.disturbances):
             if not fired[i] and ((d.at_s is not None and out.s >= d.at_s) or
                                  (d.at_t is not None and t >= d.at_t)):
@@ -294,6 +299,9 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
             cols.append(nm)
     summary = _summary(cfg, trace, budget0, budget, status, predictions, last_pred, v_at_drop,
                        drop_ticks, totals, ratio, calibration, kinematic, pos_idx, dim)
+    summary["model_correction"] = None if correction is None else {
+        "kappa": correction.kappa, "model_energy": correction.model_energy,
+        "measured_energy": correction.measured_energy}
     return Result(config=cfg, trace=trace, summary=summary, columns=cols)
 
 

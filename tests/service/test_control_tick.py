@@ -65,3 +65,43 @@ def test_a_stale_reservoir_reads_nan() -> None:
     source.on_reservoir({"joules": 5.0})
     assert source.planner_budget(time.monotonic()) == 5.0
     assert math.isnan(source.planner_budget(time.monotonic() + 1.0))
+
+
+def _online_service() -> ControllerService:
+    return ControllerService(load_service_config(None, [
+        "telemetry.enabled=false", "sim.enabled=false", 'budget.source="currents"',
+        'planner.model_correction="online"']))
+
+
+@pytest.mark.alloc
+def test_the_tick_with_the_online_correction_allocates_less_than_one_temporary() -> None:
+    service = _online_service()
+    now = time.monotonic()
+    cmd = service._cmd
+    _, one_temporary = traced_bytes(lambda: np.negative(cmd))
+    grown, peak = traced_bytes(lambda: service.plan_and_command(now))
+    assert grown == 0
+    assert peak < one_temporary
+
+
+def test_the_online_correction_learns_the_metered_excess_and_scales_the_planner_budget() -> None:
+    service = _online_service()
+    b = service.budget
+    assert service.correction is not None
+    now = time.monotonic()
+    for _ in range(300):  # the drives meter 10 % more than the model of the executed ticks
+        service.plan_and_command(now)
+        b.measured_used += 1.10 * service.planner.out.energy_tick / b.ratio
+    corr = service.correction
+    assert corr.model_energy > 0.0
+    assert corr.kappa > 1.0
+    # the last tick gave the planner the metered remaining budget divided by κ
+    service.plan_and_command(now)
+    assert service._last_budget == pytest.approx(b.planner_budget(now) / corr.kappa, rel=1e-12)
+
+
+def test_the_online_correction_refuses_a_reservoir_source() -> None:
+    from controller.config import ConfigError
+
+    with pytest.raises(ConfigError, match="planner.model_correction"):
+        load_service_config(None, ['budget.source="reservoir"', 'planner.model_correction="online"'])
