@@ -20,6 +20,11 @@ be expressed by the client's encoder and are not supported.
 Run it::
 
     python -m sim.devices.socketcand_hub --port 0     # prints "listening 127.0.0.1 PORT"
+
+Fault injection (tests): a stdin line ``mute`` makes the hub drop every frame while keeping every
+connection open (a bus gone silent: no frame reaches anyone, sends still succeed), ``unmute``
+relays again; the hub answers ``muted`` / ``unmuted`` on stdout once the change is in effect.
+The hub ends on SIGTERM/SIGINT, not when stdin closes.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import asyncio
 import contextlib
 import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -51,6 +57,7 @@ class HubStats:
     relayed: int = 0  #: frames received from a client
     dropped: int = 0  #: frame copies dropped for a client too far behind
     malformed: int = 0  #: messages not understood
+    muted: int = 0  #: frames received while muted, relayed to nobody
     clients: int = 0  #: currently connected clients
 
 
@@ -59,6 +66,7 @@ class SocketcandHub:
     """socketcand rawmode relay; use :meth:`start` / :meth:`stop` in an event loop."""
 
     stats: HubStats = field(default_factory=HubStats)
+    muted: bool = False  #: drop every frame (connections stay open); set from the event loop thread
     _clients: set[_Client] = field(default_factory=set)
     _server: asyncio.Server | None = None
 
@@ -127,6 +135,9 @@ class SocketcandHub:
             self.stats.malformed += 1
 
     def _relay(self, sender: _Client, msg: list[str]) -> None:
+        if self.muted:
+            self.stats.muted += 1
+            return
         try:
             can_id = int(msg[1], 16)
             dlc = int(msg[2], 16)
@@ -159,8 +170,29 @@ async def _main(port: int) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
+    threading.Thread(target=_control, args=(hub, loop), name="hub-control", daemon=True).start()
     await stop.wait()
     await hub.stop()
+
+
+def _control(hub: SocketcandHub, loop: asyncio.AbstractEventLoop) -> None:
+    """stdin ``mute`` / ``unmute``: applied on the event loop thread, then acknowledged."""
+    for line in sys.stdin:
+        cmd = line.strip()
+        if cmd not in ("mute", "unmute"):
+            sys.stdout.write(f"unknown command {cmd!r}\n")
+            sys.stdout.flush()
+            continue
+        applied = threading.Event()
+
+        def apply(muted: bool = cmd == "mute", applied: threading.Event = applied) -> None:
+            hub.muted = muted
+            applied.set()
+
+        loop.call_soon_threadsafe(apply)
+        applied.wait(5.0)
+        sys.stdout.write(f"{cmd}d\n" if applied.is_set() else f"{cmd} not applied\n")
+        sys.stdout.flush()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
