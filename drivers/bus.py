@@ -4,11 +4,15 @@
 
 - ``socketcan`` on ``can0`` / ``vcan0`` (Linux kernel SocketCAN),
 - ``virtual`` (python-can's in-process bus; every bus on the same channel name sees the others),
-- ``socketcand`` (the rawmode TCP protocol; see :mod:`sim.devices.socketcand_hub`).
+- ``socketcand`` (the rawmode TCP protocol; see :mod:`sim.devices.socketcand_hub`), through
+  :class:`SocketcandBus`: python-can's client, except that the server closing the connection is
+  an error (python-can's client reads the end of stream as "no frame" and spins on it, so a
+  vanished server would look like a silent bus to the receive thread forever).
 
-Every bus is opened with ``ignore_config=True`` so that ``~/.canrc`` or ``CAN_*`` environment
-variables cannot change it, and python-can's configuration auto-detection
-(``detect_available_configs``, which binds UDP 0.0.0.0:42000) is never called.
+Every bus is opened with ``ignore_config=True`` (socketcand: constructed directly, which reads
+no configuration either) so that ``~/.canrc`` or ``CAN_*`` environment variables cannot change
+it, and python-can's configuration auto-detection (``detect_available_configs``, which binds
+UDP 0.0.0.0:42000) is never called.
 
 :func:`check_bus_load` refuses a configuration whose frames per SYNC period do not fit the
 bitrate with margin (worst-case bit stuffing, standard 11-bit identifiers).
@@ -17,11 +21,13 @@ bitrate with margin (worst-case bit stuffing, standard 11-bit identifiers).
 from __future__ import annotations
 
 import math
+import select
 import socket
 from dataclasses import dataclass
 from typing import Literal
 
 import can
+from can.interfaces.socketcand import SocketCanDaemonBus
 
 from drivers.errors import BusError, BusLoadError, DriveConfigError
 
@@ -42,6 +48,35 @@ class BusSpec:
     receive_own_messages: bool = False
 
 
+class SocketcandBus(SocketCanDaemonBus):
+    """python-can's socketcand client; the server closing the connection raises ``can.CanError``.
+
+    The upstream ``_recv_internal`` returns "no frame" when ``recv`` reads the end of the stream,
+    so its receive thread would spin on a closed socket and never report it. Here, whenever it
+    returns no frame, a non-blocking peek tells a timeout (nothing to read) from the end of the
+    stream (readable, zero bytes); the latter raises, which stops python-can's ``Notifier``
+    thread with that error (canopen re-raises it on the next send).
+    """
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg, filtered = super()._recv_internal(timeout)
+        if msg is None and self._closed_by_server():
+            raise can.CanError(f"connection closed by the socketcand server ({self.channel_info})")
+        return msg, filtered
+
+    def _closed_by_server(self) -> bool:
+        sock: socket.socket = getattr(self, "_SocketCanDaemonBus__socket")  # noqa: B009 (upstream private)
+        try:
+            readable, _, _ = select.select([sock], [], [], 0)
+            if not readable:
+                return False
+            return sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except BlockingIOError:
+            return False
+        except (OSError, ValueError):  # reset, or already closed (fileno -1)
+            return True
+
+
 def open_bus(spec: BusSpec) -> can.BusABC:
     """Open the bus described by ``spec``; :class:`BusError` if python-can cannot."""
     try:
@@ -60,14 +95,9 @@ def open_bus(spec: BusSpec) -> can.BusABC:
                 ignore_config=True,
             )
         if spec.interface == "socketcand":
-            return can.Bus(
-                interface="socketcand",
-                channel=spec.channel,
-                host=spec.host,
-                port=spec.port,
-                tcp_tune=True,
-                ignore_config=True,
-            )
+            # Constructed directly (not through can.Bus): no configuration file or environment
+            # variable is read either way.
+            return SocketcandBus(channel=spec.channel, host=spec.host, port=spec.port, tcp_tune=True)
     except (can.CanError, OSError, TimeoutError, ValueError) as exc:
         raise BusError(f"cannot open {spec.interface} bus {spec.channel!r}: {exc}") from exc
     raise DriveConfigError(f"unknown CAN interface {spec.interface!r}")
