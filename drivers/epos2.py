@@ -33,6 +33,15 @@ raises :class:`~drivers.errors.DriveFaultError` (or :class:`~drivers.errors.Driv
 naming the axis and the EMCY code; later ticks keep the axes stopped and ignore the commanded
 velocities until :meth:`Epos2Axes.fault_reset` and :meth:`Epos2Axes.enable`.
 
+The bus itself can go: a frame that cannot be sent (socket closed or reset, python-can's receive
+thread stopped by an error) raises :class:`~drivers.errors.BusError` naming the cause and latches
+:attr:`Epos2Axes.bus_lost`; a drive about to be declared lost while no frame at all came from
+any drive for half ``drive_heartbeat_timeout_s`` raises :class:`~drivers.errors.DriveLostError`
+"CAN bus silent" (the bus, not that drive). Either way nothing more can be commanded or
+confirmed: :meth:`Epos2Axes.disable` raises at once instead of waiting out its timeouts,
+:meth:`Epos2Axes.close` skips the SDO disarm and only releases the bus, and the drives stop on
+their own through the consumer heartbeat (0x1016: host silent → EMCY 0x8130, quick stop, FAULT).
+
 Units at this API: joint position [rad], joint velocity [rad/s], motor current [A], energy
 estimate of eq. 5.1 [A·rad] (see :mod:`drivers.energy`). Axis numbers are indices into
 ``config.axes``.
@@ -179,6 +188,7 @@ class _Rx:
     malformed: int = 0
     unknown: int = 0
     error_frames: int = 0
+    last_frame_t: float = 0.0  #: monotonic time of the last well-formed frame from any drive
 
 
 class _FrameCounter(can.Listener):
@@ -255,6 +265,7 @@ class Epos2Axes:
         self._energy = EnergyEstimator(n)
         self._faulted = [False] * n  # latched until fault_reset()
         self._stopping = False  # all axes commanded to quick stop until enable()
+        self._bus_lost: str | None = None  # why a frame could not be sent (latched)
         self._tpdo_seen = [0] * n  # TxPDO1 count at the last tick, per axis
         self._tpdo_t = [math.inf] * n  # when it last advanced (inf: not ticking yet)
         self._enabled = False
@@ -287,6 +298,16 @@ class Epos2Axes:
     def stopping(self) -> bool:
         """True after a fault: ticks command quick stop and ignore velocities."""
         return self._stopping
+
+    @property
+    def bus_lost(self) -> str | None:
+        """Why the bus was lost (the first frame that could not be sent), or None."""
+        return self._bus_lost
+
+    def _bus_quiet_s(self, now: float) -> float:
+        """Seconds since the last frame from *any* of the drives (TPDO, heartbeat, EMCY)."""
+        with self._rx_lock:
+            return now - self._rx.last_frame_t
 
     def states(self) -> tuple[State, ...]:
         """CiA 402 state of every axis from the latest statusword."""
@@ -341,6 +362,7 @@ class Epos2Axes:
             for axis in range(self.n_axes):
                 self._rx.heartbeat_t[axis] = max(self._rx.heartbeat_t[axis], now)
                 self._rx.operational_seen[axis] = False
+            self._rx.last_frame_t = max(self._rx.last_frame_t, now)
         for ac in self.config.axes:
             self._send(od.NMT_COB, bytes([od.NMT_START, ac.node_id]))
         self._started = True
@@ -423,8 +445,8 @@ class Epos2Axes:
                     f"axis {axis} (node {node.id}): SDO write {entry} got no answer: {exc}",
                     axis,
                 ) from exc
-            except can.CanError as exc:
-                raise BusError(f"axis {axis}: cannot send SDO: {exc}") from exc
+            except (can.CanError, OSError) as exc:
+                raise BusError(f"axis {axis}: cannot send SDO: {_cause(exc)}") from exc
 
     def _sdo_read(self, axis: int, entry: od.Entry) -> int:
         node = self._nodes[axis]
@@ -440,8 +462,8 @@ class Epos2Axes:
                     f"axis {axis} (node {node.id}): SDO read {entry} got no answer: {exc}",
                     axis,
                 ) from exc
-            except can.CanError as exc:
-                raise BusError(f"axis {axis}: cannot send SDO: {exc}") from exc
+            except (can.CanError, OSError) as exc:
+                raise BusError(f"axis {axis}: cannot send SDO: {_cause(exc)}") from exc
         if len(data) != entry.size:
             raise DriveConfigError(
                 f"axis {axis} (node {node.id}): {entry} returned {len(data)} bytes, expected {entry.size}"
@@ -485,6 +507,7 @@ class Epos2Axes:
         stopping = self._stopping
         deadline = time.monotonic() + self.config.disable_ramp_timeout_s
         while True:
+            self._require_bus("disable")
             t0, states = await self._sync_and_wait()
             with self._rx_lock:
                 vel = list(self._rx.velocity_rpm)
@@ -534,6 +557,18 @@ class Epos2Axes:
             self._rx.emcy.clear()
         self._faulted = [False] * self.n_axes
 
+    def _require_bus(self, what: str) -> None:
+        """Raise when nothing can be commanded or confirmed any more: the bus is lost
+        (:class:`BusError`) or no drive has been heard from for ``drive_heartbeat_timeout_s``
+        (:class:`DriveLostError`). The drives then stop on their consumer heartbeat."""
+        hb = f"the drives stop on their consumer heartbeat ({self.config.consumer_heartbeat_ms} ms)"
+        if self._bus_lost is not None:
+            raise BusError(f"{what}: CAN bus lost ({self._bus_lost}); {hb}")
+        quiet = self._bus_quiet_s(time.monotonic())
+        if quiet > self.config.drive_heartbeat_timeout_s:
+            raise DriveLostError(f"{what}: CAN bus silent, no frame from any drive for {quiet:.3f} s; "
+                                 f"standstill cannot be confirmed; {hb}")
+
     async def _drive_to(self, target: State, what: str, *, leave_faulted: bool = False) -> None:
         """Cycle until every axis is in ``target``, one CiA 402 step per SYNC period.
 
@@ -542,6 +577,8 @@ class Epos2Axes:
         """
         deadline = time.monotonic() + self.config.state_timeout_s
         while True:
+            if leave_faulted:  # disable(): the bus may go during the sequence
+                self._require_bus(what)
             t0, states = await self._sync_and_wait()
             if leave_faulted:
                 faulty = (State.FAULT, State.FAULT_REACTION_ACTIVE)
@@ -675,17 +712,32 @@ class Epos2Axes:
                 code, reg = self._last_emcy(k)
                 return DriveFaultError(k, cfg.axes[k].node_id, code, reg)
         now = time.monotonic()
+        timeout = cfg.drive_heartbeat_timeout_s
         counts = self._rx.tpdo1_count
-        for k in range(self.n_axes):  # frozen feedback: TxPDO1 (answers every SYNC) stopped coming
+        lost = now - hb_t > timeout
+        for k in range(self.n_axes):  # TxPDO1 answers every SYNC: when did each last advance
             if counts[k] != self._tpdo_seen[k] or self._tpdo_t[k] == math.inf:
                 self._tpdo_seen[k] = counts[k]
                 self._tpdo_t[k] = now
-            elif now - self._tpdo_t[k] > cfg.drive_heartbeat_timeout_s and not self._faulted[k]:
+            elif now - self._tpdo_t[k] > timeout:
+                lost = True
+        if lost and not all(self._faulted):
+            # A drive is about to be declared lost. If nothing at all came from any drive for
+            # half the timeout (live drives answer every SYNC and beat every producer period),
+            # it is the bus (cable, adapter, hub), not that drive.
+            quiet = self._bus_quiet_s(now)
+            if quiet > timeout / 2:
+                self._faulted = [True] * self.n_axes
+                return DriveLostError(
+                    f"CAN bus silent: no frame from any of the {self.n_axes} drives "
+                    f"(nodes {[a.node_id for a in cfg.axes]}) for {quiet:.3f} s")
+        for k in range(self.n_axes):  # frozen feedback: TxPDO1 stopped coming from one drive
+            if now - self._tpdo_t[k] > timeout and not self._faulted[k]:
                 self._faulted[k] = True
                 return DriveLostError(
                     f"axis {k} (node {cfg.axes[k].node_id}): no TPDO feedback for {now - self._tpdo_t[k]:.3f} s "
                     "(feedback frozen)", k)
-        if now - hb_t > cfg.drive_heartbeat_timeout_s:
+        if now - hb_t > timeout:
             with self._rx_lock:
                 ages = [now - t for t in self._rx.heartbeat_t]
             k = max(range(self.n_axes), key=ages.__getitem__)
@@ -727,8 +779,14 @@ class Epos2Axes:
     def _send(self, cob: int, data: bytes) -> None:
         try:
             self._network.send_message(cob, data)
-        except can.CanError as exc:
-            raise BusError(f"cannot send 0x{cob:03X}: {exc}") from exc
+        except (can.CanError, OSError) as exc:
+            # socket closed/reset (OSError from the socketcand client's sendall), or the receive
+            # thread stopped by an error (canopen re-raises it on every send): the bus is gone.
+            cause = _cause(exc)
+            if self._bus_lost is None:
+                self._bus_lost = f"cannot send 0x{cob:03X}: {cause}"
+            self._stopping = True
+            raise BusError(f"CAN bus lost: cannot send 0x{cob:03X}: {cause}") from exc
 
     def _send_sync_and_heartbeat(self) -> None:
         self._send(od.SYNC_COB, b"")
@@ -763,6 +821,7 @@ class Epos2Axes:
             return
         sw, vel = od.TPDO1_STRUCT.unpack(data)
         with self._rx_lock:
+            self._rx.last_frame_t = time.monotonic()
             self._rx.statusword[axis] = sw
             self._rx.velocity_rpm[axis] = vel
             self._rx.tpdo1_count[axis] += 1
@@ -774,6 +833,7 @@ class Epos2Axes:
             return
         pos, cur = od.TPDO2_STRUCT.unpack(data)
         with self._rx_lock:
+            self._rx.last_frame_t = time.monotonic()
             self._rx.position_qc[axis] = pos
             self._rx.current_ma[axis] = cur
 
@@ -785,6 +845,7 @@ class Epos2Axes:
         code, register, _ = _EMCY.unpack(data)
         logger.warning("axis %d: EMCY 0x%04X register 0x%02X", axis, code, register)
         with self._rx_lock:
+            self._rx.last_frame_t = time.monotonic()
             self._rx.emcy.append((axis, code, register))
 
     def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
@@ -794,7 +855,7 @@ class Epos2Axes:
             return
         state = data[0] & 0x7F  # bit 7 is the guarding toggle bit
         with self._rx_lock:
-            self._rx.heartbeat_t[axis] = time.monotonic()
+            self._rx.heartbeat_t[axis] = self._rx.last_frame_t = time.monotonic()
             self._rx.heartbeat_state[axis] = state
             if state == od.NMT_STATE_OPERATIONAL:
                 self._rx.operational_seen[axis] = True
@@ -803,7 +864,16 @@ class Epos2Axes:
 
     # ------------------------------------------------------------------ shutdown
     async def close(self) -> None:
-        """Disarm the drives' consumer heartbeat (best effort) and release the bus."""
+        """Disarm the drives' consumer heartbeat (best effort) and release the bus.
+
+        With the bus lost or silent the disarm is skipped (it cannot arrive; the drives are or
+        will be stopped by that very heartbeat)."""
+        if self._started and self._consumer_armed:
+            try:
+                self._require_bus("close")
+            except DriveError as exc:
+                logger.warning("%s", exc)
+                self._consumer_armed = False
         if self._started and self._consumer_armed:
             for axis in range(self.n_axes):
                 try:
@@ -816,9 +886,23 @@ class Epos2Axes:
 
     def _disconnect(self) -> None:
         try:
-            self._network.disconnect()
-        except can.CanError as exc:
-            raise BusError(f"disconnect: {exc}") from exc
+            self._network.disconnect()  # stops the receive thread, shuts the bus down, then
+        except (can.CanError, OSError) as exc:  # re-raises what stopped that thread, if anything
+            if self._bus_lost is not None:
+                logger.info("disconnect after the bus was lost: %s", _cause(exc))
+                return
+            raise BusError(f"disconnect: {_cause(exc)}") from exc
+
+
+def _cause(exc: BaseException) -> str:
+    """The root cause of a chained bus exception, as ``Type: first line`` (python-can puts a whole
+    traceback into some of its messages)."""
+    root = exc
+    while root.__cause__ is not None:
+        root = root.__cause__
+    text = str(root).split("  Traceback")[0].strip()
+    text = text.splitlines()[0] if text else ""
+    return f"{type(root).__name__}: {text}" if text else type(root).__name__
 
 
 def rpm_from_rad_s(qd_rad_s: float, gear_ratio: float) -> int:
