@@ -11,6 +11,8 @@ module adds what the library leaves out (``notes-epos2-canopen.md`` §3):
 - the CiA 402 state machine with EPOS statusword values (:mod:`drivers.cia402`), Profile
   Velocity Mode ramps (0x6083/0x6084/0x607F), halt, quick stop and fault reaction (0x6085);
 - heartbeat consumer (0x1016): a silent host → EMCY 0x8130 (register 0x11), quick stop, FAULT;
+  also when this drive's own bus connection is gone (nothing can be received or sent: the fault
+  reaction does not depend on the EMCY going out, see :attr:`SimEpos2Set.bus_error`);
 - fault injection of any EMCY code (:meth:`SimEpos2Set.inject_fault`);
 - value-range checks (abort 0x06090030), e.g. 0x607F outside 1..25000.
 
@@ -24,7 +26,7 @@ Run standalone (e.g. behind :mod:`sim.devices.socketcand_hub`)::
     python -m sim.devices.epos2 --interface socketcand --port 29536 --nodes 1 2 3 4
 
 ``--report FILE`` writes :meth:`SimEpos2Set.report` (CiA 402 state, EMCY codes, demand,
-heartbeat-fault latency per drive) as JSON every ``--report-period-s``; a stdin line
+heartbeat-fault latency per drive, the first bus error) as JSON every ``--report-period-s``; a stdin line
 ``fault NODE CODE`` injects an EMCY (e.g. ``fault 2 0x7500``), ``freeze NODE`` stops that drive's
 TPDOs, ``silence NODE`` its TPDOs and heartbeat. The process ends when stdin closes.
 """
@@ -33,11 +35,12 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import math
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import can
@@ -505,22 +508,24 @@ class SimEpos2:
         for pdo in self._tpdos:
             if 1 <= pdo.trans <= 240 and self._sync_counter % pdo.trans == 0:
                 payload = b"".join(self.node.get_data(i, s) for i, s, _ in pdo.entries)
-                self._set.network.send_message(pdo.cob, payload)
+                self._set.send_best_effort(functools.partial(self._set.network.send_message, pdo.cob, payload))
 
     def _emcy(self, code: int, register: int) -> None:
+        """Log and send an EMCY; a bus that cannot take it does not stop the caller (a real drive
+        performs its fault reaction whether or not the EMCY reaches anyone)."""
         self.emcy_log.append((time.monotonic(), code))
-        self.node.emcy.send(code, register)
+        self._set.send_best_effort(functools.partial(self.node.emcy.send, code, register))
 
     # ------------------------------------------------------------------ faults and physics
     def fault(self, code: int, register: int = 0x01, *, persistent: bool = False) -> None:
         """Enter the fault reaction for EMCY ``code`` (set lock held)."""
         self.error_code, self.error_register = code, register
         self._persistent_fault = persistent
-        self._emcy(code, register)
         if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
             self.state = State.FAULT_REACTION_ACTIVE
         else:
             self.state = State.FAULT
+        self._emcy(code, register)  # after the state change: the reaction never depends on the bus
 
     def step(self, now: float, dt: float) -> None:
         """Advance the profile generator and the heartbeat consumer by ``dt`` (lock held)."""
@@ -593,6 +598,27 @@ class SimEpos2Set:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.errors: list[BaseException] = []  #: exceptions caught in the physics thread
+        self.send_failures = 0  #: frames (EMCY, TPDO) the bus would not take
+        self._send_error: str | None = None  # the first of them
+
+    def send_best_effort(self, send: Callable[[], object]) -> None:
+        """Call ``send``; a bus that is gone (socket closed or reset, receive thread stopped) is
+        counted and remembered instead of raised."""
+        try:
+            send()
+        except (can.CanError, OSError, RuntimeError) as exc:
+            self.send_failures += 1
+            if self._send_error is None:
+                self._send_error = f"{type(exc).__name__}: {str(exc).split('  Traceback')[0].strip()}"
+
+    @property
+    def bus_error(self) -> str | None:
+        """Why this set's bus is gone: the receive thread's error, else the first failed send."""
+        notifier = self.network.notifier
+        exc = notifier.exception if notifier is not None else None
+        if exc is not None:
+            return f"receive: {type(exc).__name__}: {str(exc).split('  Traceback')[0].strip()}"
+        return self._send_error
 
     def set_plant(self, plant: PlantCallback) -> None:
         """Couple a plant: ``plant(dt_s, motor_rpm) -> (q_rad, qd_rad_s, current_a)``."""
@@ -639,7 +665,8 @@ class SimEpos2Set:
     def report(self) -> dict[str, object]:
         """A snapshot of every drive (for tests in another process: ``--report FILE``)."""
         with self.lock:
-            return {"t": time.monotonic(), "errors": len(self.errors), "drives": [{
+            return {"t": time.monotonic(), "errors": len(self.errors), "bus_error": self.bus_error,
+                    "send_failures": self.send_failures, "drives": [{
                 "node_id": d.node_id, "state": d.state.name, "nmt": d.nmt_state, "error_code": d.error_code,
                 "demand_rpm": d.demand_rpm, "velocity_rpm": d.velocity_rpm, "emcy": [c for _, c in d.emcy_log],
                 "heartbeat_fault_latency_s": d.heartbeat_fault_latency_s, "malformed_frames": d.malformed_frames,
