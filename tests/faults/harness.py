@@ -170,6 +170,20 @@ class Rig:
         self.sim.stdin.flush()
         assert "injected" in self.sim.stdout.readline()
 
+    # -- the bus -----------------------------------------------------------------------------
+    def kill_hub(self) -> None:
+        """SIGKILL the socketcand hub: every connection to it (service and drives) is gone."""
+        self.hub.send_signal(signal.SIGKILL)
+        self.hub.wait(10)
+
+    def hub_command(self, line: str) -> str:
+        """``mute`` / ``unmute`` the hub (see :mod:`sim.devices.socketcand_hub`); its answer."""
+        assert self.hub.stdin is not None
+        assert self.hub.stdout is not None
+        self.hub.stdin.write(line + "\n")
+        self.hub.stdin.flush()
+        return self.hub.stdout.readline().strip()
+
     # -- the service -------------------------------------------------------------------------
     def start(self, *extra: str, watch: bool = True) -> subprocess.Popen[str]:
         self.notify = NotifySocket(self.tmp / "notify.sock")
