@@ -100,13 +100,12 @@ def _run(args: argparse.Namespace) -> int:
     import asyncio
 
     try:
-        service = ControllerService(cfg)  # type: ignore[arg-type]
+        # with --out the service appends trace.csv while it runs and writes summary.json at the end
+        service = ControllerService(cfg, out_dir=Path(args.out) if args.out else None)  # type: ignore[arg-type]
     except (ServiceError, ValueError) as exc:
         sys.stderr.write(f"ebplan run: {exc}\n")
         return 2
     result = asyncio.run(service.run())
-    if args.out:
-        result.write(Path(args.out))
     s = result.summary
     print(f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
           f"{s['duration_s']:.2f} s, budget left {s['budget_left_fraction'] * 100:.3f} % at the path end, "
@@ -219,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="the controller service (default config: the embedded demo)")
     run.add_argument("--config", help="service TOML (default: deploy/config.toml, the embedded demo)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field (TOML value)")
-    run.add_argument("--out", help="write trace.csv and summary.json here")
+    run.add_argument("--out", help="write trace.csv (appended while running), progress.json and summary.json here")
     run.set_defaults(func=_run)
 
     cal = sub.add_parser("calibrate", help="Remark 5: energy ratio from a reference run at v0 held")

@@ -276,6 +276,9 @@ class LoopsConfig(Frozen):
     ramp_down_s: float = Field(default=0.3, ge=0.0, description="velocity ramp to 0 on stop")
     max_duration_s: float = Field(default=300.0, gt=0.0)
     hold_at_end_s: float = Field(default=0.2, ge=0.0)
+    trace_flush_s: float = Field(default=0.5, gt=0.0, le=3600.0, description=(
+        "with --out: append the new trace rows to trace.csv every this many seconds (a thread, "
+        "not the control loop); a killed service loses at most this much of its trace"))
 
 
 class TelemetryConfig(Frozen):

@@ -17,6 +17,10 @@ as an overrun and the schedule skips ahead instead of bursting). Each tick:
    WATCHDOG=1 when due — from this loop, so a stalled loop trips the systemd watchdog and,
    through the drives' consumer heartbeat, stops the axes.
 
+With an output directory a :class:`controller.tracefile.TraceFile` thread appends the recorded
+rows to ``trace.csv`` every ``loops.trace_flush_s`` (the loop never waits on the disk), so a
+killed service loses at most the last flush period of its trace.
+
 A negative planner status, a drive fault or a stale budget source stops the axes (quick stop
 through the driver, then disable) and ends the run as failed.
 """
@@ -40,6 +44,7 @@ import numpy.typing as npt
 from controller.config import ServiceConfig
 from controller.planner import Planner, StepStatus, TabulatedPath
 from controller.sdnotify import Notifier
+from controller.tracefile import TraceFile
 
 logger = logging.getLogger("ebplan.service")
 
@@ -122,15 +127,25 @@ class RunResult:
         out_dir.mkdir(parents=True, exist_ok=True)
         header = ",".join(self.columns)
         np.savetxt(out_dir / "trace.csv", self.trace, delimiter=",", header=header, comments="", fmt="%.10g")
+        self.write_summary(out_dir)
+
+    def write_summary(self, out_dir: FsPath) -> None:
+        """``summary.json`` only (the service's :class:`TraceFile` has written ``trace.csv``)."""
         (out_dir / "summary.json").write_text(json.dumps(self.summary, indent=2, default=float))
 
 
 # ------------------------------------------------------------------------------ the service
 class ControllerService:
-    """Builds everything from a :class:`ServiceConfig` and runs the path once."""
+    """Builds everything from a :class:`ServiceConfig` and runs the path once.
 
-    def __init__(self, cfg: ServiceConfig, environ: dict[str, str] | None = None) -> None:
+    With ``out_dir``, ``trace.csv`` (appended while the run goes), ``progress.json`` and, at the
+    end, ``summary.json`` are written there; an unwritable ``out_dir`` is a :class:`ServiceError`.
+    """
+
+    def __init__(self, cfg: ServiceConfig, environ: dict[str, str] | None = None,
+                 out_dir: FsPath | None = None) -> None:
         self.cfg = cfg
+        self.out_dir = out_dir
         self.notifier = Notifier(environ)
         self.dt = cfg.lifted.dt_s
         self._stop_requested = asyncio.Event()
@@ -140,6 +155,13 @@ class ControllerService:
         self.late_s: list[float] = []  #: lateness of each tick's start vs its deadline [s]
         self.step_s: list[float] = []  #: planner.step() wall time per tick [s]
         self._build()
+        self.trace_file: TraceFile | None = None
+        if out_dir is not None:
+            try:
+                self.trace_file = TraceFile(out_dir, self.columns, self._trace, lambda: self._row,
+                                            cfg.loops.trace_flush_s)
+            except OSError as exc:
+                raise ServiceError(f"--out {str(out_dir)!r}: cannot write the trace: {exc}") from None
 
     # -- construction (allowed to allocate, may raise ServiceError) -------------------------
     def _build(self) -> None:
@@ -243,6 +265,8 @@ class ControllerService:
             row[k, base + n + i] = out.q[i]
             row[k, base + 2 * n + i] = self._cmd[i]
             row[k, base + 3 * n + i] = fb.current_a[i]
+        # last: the row is complete before the count covers it (the TraceFile thread reads rows
+        # [flushed, self._row) concurrently and never a row this loop is still writing)
         self._row = k + 1
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -261,6 +285,8 @@ class ControllerService:
         for sig in (signal.SIGTERM, signal.SIGINT):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.request_stop)
+        if self.trace_file is not None:
+            self.trace_file.start()
         telemetry = self._start_telemetry()
         sim_drives = self._start_sim() if cfg.sim.enabled else None
         axes_cfg = Epos2Config(
@@ -307,7 +333,12 @@ class ControllerService:
             if telemetry is not None:
                 telemetry.stop()
             self.notifier.close()
-        return self._result(completed, reason)
+            if self.trace_file is not None:
+                self.trace_file.close(completed, reason)  # the remaining rows; never raises
+        result = self._result(completed, reason)
+        if self.out_dir is not None:
+            result.write_summary(self.out_dir)
+        return result
 
     async def _await_reservoir(self, axes: Any) -> None:
         """A first battery reading, within ``reservoir_timeout_s`` (axes held at zero meanwhile:
@@ -487,8 +518,4 @@ class ControllerService:
 
 def run_service(cfg: ServiceConfig, out_dir: FsPath | None = None) -> RunResult:
     """Runs the service to the end of the path (or a stop); writes outputs when ``out_dir``."""
-    service = ControllerService(cfg)
-    result = asyncio.run(service.run())
-    if out_dir is not None:
-        result.write(out_dir)
-    return result
+    return asyncio.run(ControllerService(cfg, out_dir=out_dir).run())

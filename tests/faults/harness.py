@@ -5,6 +5,7 @@ watch telemetry and publish the battery; a fake systemd NOTIFY_SOCKET."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -16,6 +17,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+import numpy.typing as npt
 
 from controller.telemetry import ZenohSettings, subscribe
 
@@ -218,6 +222,22 @@ class Rig:
     def trace_rows(self) -> int:
         lines = (self.out_dir / "trace.csv").read_text().splitlines()
         return len(lines) - 1
+
+    def trace(self) -> tuple[list[str], npt.NDArray[np.float64]]:
+        """``trace.csv``: its header and rows; every line complete (newline-terminated, every column)."""
+        text = (self.out_dir / "trace.csv").read_text()
+        assert text.endswith("\n"), f"trace.csv ends in a partial line: {text[-200:]!r}"
+        first, body = text.split("\n", 1)
+        header = first.split(",")
+        if not body:
+            return header, np.zeros((0, len(header)))
+        rows = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+        assert rows.shape[1] == len(header), rows.shape
+        return header, rows
+
+    def progress(self) -> dict[str, Any]:
+        data: dict[str, Any] = json.loads((self.out_dir / "progress.json").read_text())
+        return data
 
     def kill(self) -> None:
         assert self.proc is not None

@@ -1,9 +1,12 @@
-"""Faults of the service process and of the drives, end to end: SIGKILL, SIGTERM, EMCY."""
+"""Faults of the service process and of the drives, end to end: SIGKILL (the drives stop, the
+trace on disk survives), SIGTERM, EMCY."""
 
 from __future__ import annotations
 
+import io
 import time
 
+import numpy as np
 import pytest
 
 from tests.faults.harness import Rig, wait_for
@@ -11,6 +14,10 @@ from tests.faults.harness import Rig, wait_for
 pytestmark = pytest.mark.integration
 CONSUMER_S = 0.25  # drives.consumer_heartbeat_ms of the e2e config (the default)
 PERIOD_S = 0.02  # lifted.dt_s
+TRACE_FLUSH_S = 0.5  # loops.trace_flush_s (the default)
+N_AXES = 4
+COLUMNS = (["t", "s", "sd", "sdd", "v", "budget", "error", "status", "energy_a_rad"]
+           + [f"{c}{i}" for c in ("q", "q_d", "u", "i") for i in range(N_AXES)])
 
 
 def test_sigkill_mid_path_the_drives_stop_through_their_consumer_heartbeat(rig: Rig) -> None:
@@ -29,6 +36,45 @@ def test_sigkill_mid_path_the_drives_stop_through_their_consumer_heartbeat(rig: 
         # (+ slack for the 2 ms physics thread and a loaded machine)
         assert CONSUMER_S <= d["heartbeat_fault_latency_s"] <= CONSUMER_S + PERIOD_S + 0.1, d
     assert stopped_after < 3.0
+    assert_trace_survived_the_kill(rig)
+
+
+def assert_trace_survived_the_kill(rig: Rig) -> None:
+    """``trace.csv`` was appended while the run went: it parses, has one row per control tick up
+    to at most a flush period (+ a period + slack) before the kill, and ``progress.json`` agrees."""
+    assert rig.watcher is not None
+    assert not (rig.out_dir / "summary.json").exists()  # the run never ended
+    header, rows = rig.trace()
+    assert header == COLUMNS
+    assert len(rows) > 0
+    t = rows[:, 0]
+    # strictly increasing, on the tick grid t = k·dt
+    assert np.all(np.diff(t) > 0), t
+    k = t / PERIOD_S
+    assert np.allclose(k, np.round(k), atol=1e-6)
+    # one row per tick, none lost before the last flush: the service's own status samples say
+    # how many rows it had recorded (ticks) and how many periods it had skipped (overruns) at
+    # that tick; that row is in the file at index ticks - 1 with t = (ticks - 1 + overruns)·dt
+    statuses = [p for p in rig.watcher.stream("status") if 0 < p["ticks"] <= len(rows)]
+    assert statuses, "no status sample covered by the trace"
+    for p in statuses:
+        assert t[p["ticks"] - 1] == pytest.approx((p["ticks"] - 1 + p["overruns"]) * PERIOD_S, abs=1e-9), p
+    # and every tick published on …/planner (every tick: decimation 1) since the watcher
+    # connected, up to the last row, is a row
+    planner_t = np.array([p["t"] for p in rig.watcher.stream("planner")])
+    covered = planner_t[planner_t <= t[-1] + 1e-9]
+    assert covered.size >= max(10, 0.9 * np.count_nonzero(t >= covered.min() - 1e-9)), (covered.size, len(rows))
+    assert np.all(np.isin(np.round(covered / PERIOD_S), np.round(k))), "a published tick is missing from the trace"
+    # data lost: at most the last flush period (+ the period in progress + slack on this machine);
+    # the last tick the watcher saw is a lower bound of the loop's time at the kill
+    lost_s = float(planner_t.max()) - float(t[-1])
+    assert lost_s <= TRACE_FLUSH_S + PERIOD_S + 0.3, lost_s
+    progress = rig.progress()
+    assert progress["state"] == "running"
+    assert 0 < progress["ticks"] <= len(rows)
+    assert progress["t"] == pytest.approx(t[progress["ticks"] - 1], abs=1e-9)
+    assert progress["s"] == pytest.approx(rows[progress["ticks"] - 1, 1], rel=1e-9)
+    assert progress["s"] > 0.0
 
 
 def test_sigterm_mid_path_ramps_disables_exits_zero_and_writes_outputs(rig: Rig) -> None:
@@ -44,6 +90,19 @@ def test_sigterm_mid_path_ramps_disables_exits_zero_and_writes_outputs(rig: Rig)
     assert summary["reason"].startswith("stop requested")
     assert summary["axes_disabled"]
     assert rig.trace_rows() == summary["ticks"] > 0
+    # appended while running, the file has the bytes np.savetxt writes (RunResult.write's format;
+    # %.10g text parsed and formatted again is the same text)
+    header, rows = rig.trace()
+    assert header == COLUMNS
+    buf = io.StringIO()
+    np.savetxt(buf, rows, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.10g")
+    assert (rig.out_dir / "trace.csv").read_text() == buf.getvalue()
+    progress = rig.progress()
+    assert progress["state"] == "ended"
+    assert progress["ticks"] == summary["ticks"]
+    assert progress["completed"] is False
+    assert progress["reason"] == summary["reason"]
+    assert [progress["t"], progress["s"], progress["budget"]] == pytest.approx(rows[-1, [0, 1, 5]], rel=1e-9)
     assert wait_for(rig.at_rest, 2.0), rig.drives()
     # disabled (CiA 402 switch-on disabled), not faulted: the consumer heartbeat was disarmed
     time.sleep(CONSUMER_S + 0.1)

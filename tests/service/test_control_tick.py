@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 
 from controller.config import load_service_config
 from controller.planner import StepStatus
-from controller.service import BudgetSource, ControllerService
+from controller.service import BudgetSource, ControllerService, ServiceError
 from tests.unit.planner.test_alloc import traced_bytes
 
 
@@ -65,6 +66,14 @@ def test_a_stale_reservoir_reads_nan() -> None:
     source.on_reservoir({"joules": 5.0})
     assert source.planner_budget(time.monotonic()) == 5.0
     assert math.isnan(source.planner_budget(time.monotonic() + 1.0))
+
+
+def test_an_unwritable_out_dir_is_a_service_error_naming_it(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    cfg = load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false"])
+    with pytest.raises(ServiceError, match=r"--out .*cannot write the trace"):
+        ControllerService(cfg, out_dir=blocker / "out")
 
 
 def _online_service() -> ControllerService:
