@@ -195,6 +195,15 @@ Notes (measured, see the module docstring of sim/scenarios/energy_table.py):
   path-following model does not see; the planner absorbs most of it, −1 … −3 % stay.
 - tetis-friction with friction modelled at 1.0·W_ref: the modelled floor (16.18 J) is above the
   plant's 16.10 J (Coulomb work largely cancels over the closed path in Σ|q̇||τ|), so it crawls.
+- online correction: halves the Tetis misses at 1.25–1.5·W_ref and closes most rows whose model
+  misses a large, evenly spread share (the payload); it cannot catch up an error concentrated in
+  the path's last, gravity-dominated part, where the planner slams v to v_min and the plant's
+  cost of that violent deceleration (per-window measured/model up to 1.3–2.0) is what the model
+  predicts worst. Tried and dropped: an exponential memory for κ, an additive excess per joint
+  path length, a trust region on v (all worse; docs/thesis-decisions.md).
+- linearized + online: κ needs 0.26–0.28 at 1.5·W_ref on Tetis and is clamped at 0.5 by the
+  default limits; with limits [0.1, 10] it still leaves 32.6 % unused (the linearized J(v) has
+  the wrong shape in v, not only the wrong scale).
 """
 
 

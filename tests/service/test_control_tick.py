@@ -112,5 +112,5 @@ def test_the_online_correction_learns_the_metered_excess_and_scales_the_planner_
 def test_the_online_correction_refuses_a_reservoir_source() -> None:
     from controller.config import ConfigError
 
-    with pytest.raises(ConfigError, match="planner.model_correction"):
+    with pytest.raises(ConfigError, match=r"planner\.model_correction"):
         load_service_config(None, ['budget.source="reservoir"', 'planner.model_correction="online"'])
