@@ -35,9 +35,10 @@ velocities until :meth:`Epos2Axes.fault_reset` and :meth:`Epos2Axes.enable`.
 
 The bus itself can go: a frame that cannot be sent (socket closed or reset, python-can's receive
 thread stopped by an error) raises :class:`~drivers.errors.BusError` naming the cause and latches
-:attr:`Epos2Axes.bus_lost`; a drive about to be declared lost while no frame at all came from
-any drive for half ``drive_heartbeat_timeout_s`` raises :class:`~drivers.errors.DriveLostError`
-"CAN bus silent" (the bus, not that drive). Either way nothing more can be commanded or
+:attr:`Epos2Axes.bus_lost`; a drive about to be declared lost, while the loop kept ticking and
+no frame at all came from any drive for half ``drive_heartbeat_timeout_s``, raises
+:class:`~drivers.errors.DriveLostError` "CAN bus silent" (the bus, not that drive; a stall of
+this process keeps the per-drive messages). Either way nothing more can be commanded or
 confirmed: :meth:`Epos2Axes.disable` raises at once instead of waiting out its timeouts,
 :meth:`Epos2Axes.close` skips the SDO disarm and only releases the bus, and the drives stop on
 their own through the consumer heartbeat (0x1016: host silent → EMCY 0x8130, quick stop, FAULT).
@@ -265,7 +266,9 @@ class Epos2Axes:
         self._energy = EnergyEstimator(n)
         self._faulted = [False] * n  # latched until fault_reset()
         self._stopping = False  # all axes commanded to quick stop until enable()
-        self._bus_lost: str | None = None  # why a frame could not be sent (latched)
+        self._bus_lost: str | None = None  # why a frame could not be sent (latched for good)
+        self._bus_silent: str | None = None  # no frame from any drive (latched until enable())
+        self._check_t = -math.inf  # when the previous tick checked (host stall vs silent bus)
         self._tpdo_seen = [0] * n  # TxPDO1 count at the last tick, per axis
         self._tpdo_t = [math.inf] * n  # when it last advanced (inf: not ticking yet)
         self._enabled = False
@@ -491,6 +494,7 @@ class Epos2Axes:
                 await self.write_object(axis, od.CONSUMER_HEARTBEAT_1, self._consumer_value())
             self._consumer_armed = True
         self._stopping = False
+        self._bus_silent = None
         await self._drive_to(State.OPERATION_ENABLED, "enable")
         self._tpdo_t = [math.inf] * self.n_axes  # re-armed by the first tick
         self._enabled = True
@@ -509,6 +513,7 @@ class Epos2Axes:
         while True:
             self._require_bus("disable")
             t0, states = await self._sync_and_wait()
+            self._require_heard("disable")
             with self._rx_lock:
                 vel = list(self._rx.velocity_rpm)
             cws = [
@@ -557,17 +562,26 @@ class Epos2Axes:
             self._rx.emcy.clear()
         self._faulted = [False] * self.n_axes
 
+    def _stop_note(self) -> str:
+        return f"the drives stop on their consumer heartbeat ({self.config.consumer_heartbeat_ms} ms)"
+
     def _require_bus(self, what: str) -> None:
-        """Raise when nothing can be commanded or confirmed any more: the bus is lost
-        (:class:`BusError`) or no drive has been heard from for ``drive_heartbeat_timeout_s``
-        (:class:`DriveLostError`). The drives then stop on their consumer heartbeat."""
-        hb = f"the drives stop on their consumer heartbeat ({self.config.consumer_heartbeat_ms} ms)"
+        """Raise when nothing can be commanded or confirmed any more: the bus was lost
+        (:class:`BusError`) or found silent (:class:`DriveLostError`)."""
         if self._bus_lost is not None:
-            raise BusError(f"{what}: CAN bus lost ({self._bus_lost}); {hb}")
+            raise BusError(f"{what}: CAN bus lost ({self._bus_lost}); {self._stop_note()}")
+        if self._bus_silent is not None:
+            raise DriveLostError(f"{what}: {self._bus_silent}; standstill cannot be confirmed; {self._stop_note()}")
+
+    def _require_heard(self, what: str) -> None:
+        """After a SYNC and its bounded wait: no frame from any drive for longer than
+        ``drive_heartbeat_timeout_s`` latches the bus as silent and raises :class:`DriveLostError`
+        (checked after the wait, so that a stall of this process alone, with frames still queued
+        for the receive thread, is not taken for a silent bus)."""
         quiet = self._bus_quiet_s(time.monotonic())
         if quiet > self.config.drive_heartbeat_timeout_s:
-            raise DriveLostError(f"{what}: CAN bus silent, no frame from any drive for {quiet:.3f} s; "
-                                 f"standstill cannot be confirmed; {hb}")
+            self._bus_silent = f"CAN bus silent: no frame from any drive for {quiet:.3f} s"
+            self._require_bus(what)
 
     async def _drive_to(self, target: State, what: str, *, leave_faulted: bool = False) -> None:
         """Cycle until every axis is in ``target``, one CiA 402 step per SYNC period.
@@ -581,6 +595,7 @@ class Epos2Axes:
                 self._require_bus(what)
             t0, states = await self._sync_and_wait()
             if leave_faulted:
+                self._require_heard(what)
                 faulty = (State.FAULT, State.FAULT_REACTION_ACTIVE)
                 states = [target if s in faulty else s for s in states]
             for k, s in enumerate(states):
@@ -713,6 +728,7 @@ class Epos2Axes:
                 return DriveFaultError(k, cfg.axes[k].node_id, code, reg)
         now = time.monotonic()
         timeout = cfg.drive_heartbeat_timeout_s
+        gap, self._check_t = now - self._check_t, now  # since the previous tick
         counts = self._rx.tpdo1_count
         lost = now - hb_t > timeout
         for k in range(self.n_axes):  # TxPDO1 answers every SYNC: when did each last advance
@@ -721,16 +737,17 @@ class Epos2Axes:
                 self._tpdo_t[k] = now
             elif now - self._tpdo_t[k] > timeout:
                 lost = True
-        if lost and not all(self._faulted):
-            # A drive is about to be declared lost. If nothing at all came from any drive for
-            # half the timeout (live drives answer every SYNC and beat every producer period),
-            # it is the bus (cable, adapter, hub), not that drive.
+        if lost and gap < timeout / 2 and not all(self._faulted):
+            # A drive is about to be declared lost while this loop kept ticking (not a stall of
+            # this process). If nothing at all came from any drive for half the timeout (live
+            # drives answer every SYNC and beat every producer period), it is the bus (cable,
+            # adapter, hub), not that drive.
             quiet = self._bus_quiet_s(now)
             if quiet > timeout / 2:
                 self._faulted = [True] * self.n_axes
-                return DriveLostError(
-                    f"CAN bus silent: no frame from any of the {self.n_axes} drives "
-                    f"(nodes {[a.node_id for a in cfg.axes]}) for {quiet:.3f} s")
+                self._bus_silent = (f"CAN bus silent: no frame from any of the {self.n_axes} drives "
+                                    f"(nodes {[a.node_id for a in cfg.axes]}) for {quiet:.3f} s")
+                return DriveLostError(self._bus_silent)
         for k in range(self.n_axes):  # frozen feedback: TxPDO1 stopped coming from one drive
             if now - self._tpdo_t[k] > timeout and not self._faulted[k]:
                 self._faulted[k] = True
@@ -866,8 +883,8 @@ class Epos2Axes:
     async def close(self) -> None:
         """Disarm the drives' consumer heartbeat (best effort) and release the bus.
 
-        With the bus lost or silent the disarm is skipped (it cannot arrive; the drives are or
-        will be stopped by that very heartbeat)."""
+        With the bus lost or found silent the disarm is skipped (it cannot arrive; the drives are
+        or will be stopped by that very heartbeat)."""
         if self._started and self._consumer_armed:
             try:
                 self._require_bus("close")
