@@ -14,6 +14,7 @@ every drive in FAULT and at rest) are printed (``pytest -s``) for docs/faults.md
 
 from __future__ import annotations
 
+import asyncio
 import socket
 import sys
 import threading
@@ -24,6 +25,9 @@ import can
 import pytest
 
 from drivers.bus import BusSpec, open_bus
+from drivers.epos2 import AxisConfig, Epos2Axes, Epos2Config
+from drivers.errors import DriveError, DriveLostError
+from sim.devices.epos2 import SimAxisConfig, SimEpos2Set
 from tests.faults.harness import Rig, Watcher, wait_for
 
 pytestmark = pytest.mark.integration
@@ -142,6 +146,105 @@ def test_socketcand_client_reports_the_server_closing_the_connection() -> None:
             assert time.monotonic() - t0 < 1.0  # at once, not after the receive timeout
         finally:
             bus.shutdown()
+
+
+# -- in process: the driver's classification of a silent bus (python-can virtual bus) ---------
+def _axes_config() -> Epos2Config:
+    return Epos2Config(axes=tuple(AxisConfig(node_id=n, gear_ratio=100.0) for n in (1, 2, 3, 4)),
+                       consumer_heartbeat_ms=200, producer_heartbeat_ms=50, drive_heartbeat_timeout_s=0.3)
+
+
+async def _tick_until_error(axes: Epos2Axes, limit_s: float) -> tuple[DriveError | None, float]:
+    """Ticks at 50 Hz on absolute due times until a DriveError (returned with its time)."""
+    due = t0 = time.monotonic()
+    while time.monotonic() - t0 < limit_s:
+        try:
+            axes.tick([1.0, 0.5, -0.5, 0.0])
+        except DriveError as exc:
+            return exc, time.monotonic()
+        due += PERIOD_S
+        await asyncio.sleep(max(0.0, due - time.monotonic()))
+    return None, time.monotonic()
+
+
+def test_in_process_a_silent_bus_is_named_and_disable_and_close_do_not_wait(request: pytest.FixtureRequest) -> None:
+    """The drives' side of the bus goes (their bus is shut down) while the loop keeps ticking:
+    "CAN bus silent" (not one axis), within the heartbeat timeout; disable() and close() return
+    at once instead of waiting out the ramp, state and SDO timeouts (3 s + 2 × 1 s + 4 × 0.3 s)."""
+    spec = BusSpec("virtual", f"vcan-bus-silent-{request.node.name}")
+    cfg = _axes_config()
+
+    async def body() -> None:
+        sim = SimEpos2Set(open_bus(spec), [SimAxisConfig(a.node_id, a.gear_ratio) for a in cfg.axes])
+        sim.start()
+        axes = Epos2Axes(cfg, open_bus(spec))
+        sim_stopped = False
+        try:
+            await axes.start()
+            await axes.enable()
+            err, _ = await _tick_until_error(axes, 0.5)
+            assert err is None, err
+            sim.stop()
+            sim_stopped = True
+            t_cut = time.monotonic()
+            err, t_err = await _tick_until_error(axes, 3.0)
+            assert isinstance(err, DriveLostError), err
+            assert str(err).startswith("CAN bus silent: no frame from any of the 4 drives"), err
+            assert cfg.drive_heartbeat_timeout_s / 2 < t_err - t_cut < cfg.drive_heartbeat_timeout_s + 0.2
+            assert axes.stopping
+            t = time.monotonic()
+            with pytest.raises(DriveLostError, match="disable: CAN bus silent"):
+                await axes.disable()
+            await axes.close()
+            assert time.monotonic() - t < 0.5
+        finally:
+            await axes.close()
+            if not sim_stopped:
+                sim.stop()
+
+    asyncio.run(asyncio.wait_for(body(), 20))
+
+
+def test_in_process_a_stall_of_the_host_is_not_taken_for_a_silent_bus(request: pytest.FixtureRequest) -> None:
+    """After a stall of this whole process (loop and receive thread) the first tick sees every
+    drive quiet, exactly as on a silent bus; but it did not tick meanwhile either, so it must not
+    blame the bus. The stall is made exact by moving the driver's clocks back 0.5 s (its last
+    tick, every frame time) under its receive lock, with a GIL switch interval long enough that
+    no other thread runs before that tick has checked (a real stall leaves a race: the receive
+    thread may handle a queued frame first)."""
+    spec = BusSpec("virtual", f"vcan-host-stall-{request.node.name}")
+    cfg = _axes_config()
+
+    async def body() -> None:
+        sim = SimEpos2Set(open_bus(spec), [SimAxisConfig(a.node_id, a.gear_ratio) for a in cfg.axes])
+        sim.start()
+        axes = Epos2Axes(cfg, open_bus(spec))
+        try:
+            await axes.start()
+            await axes.enable()
+            err, _ = await _tick_until_error(axes, 0.5)
+            assert err is None, err
+            switch = sys.getswitchinterval()
+            sys.setswitchinterval(5.0)
+            try:
+                stall = 0.5
+                with axes._rx_lock:
+                    rx = axes._rx
+                    rx.last_frame_t -= stall
+                    rx.heartbeat_t = [t - stall for t in rx.heartbeat_t]
+                axes._check_t -= stall
+                axes._tpdo_t = [t - stall for t in axes._tpdo_t]
+                with pytest.raises(DriveLostError) as info:
+                    axes.tick([0.0] * 4)
+            finally:
+                sys.setswitchinterval(switch)
+            assert "CAN bus silent" not in str(info.value), info.value
+            assert info.value.axis is not None  # one drive named, as before this classification
+        finally:
+            await axes.close()
+            sim.stop()
+
+    asyncio.run(asyncio.wait_for(body(), 20))
 
 
 def test_hub_mute_and_unmute_are_acknowledged(rig: Rig) -> None:
