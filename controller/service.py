@@ -68,13 +68,16 @@ class BudgetSource:
         self.measured_used = 0.0  #: eq. 5.1 estimate [A·rad] (currents source)
         self._reservoir: float = math.nan
         self._reservoir_t = -math.inf
+        self.readings = 0  #: reservoir readings taken (valid or not)
         self._timeout = b.reservoir_timeout_s
         self._unit = b.reservoir_unit
         self._capacity = b.reservoir_capacity_j or 1.0
         self._floor = -b.overspend_tolerance * b.initial
 
     def on_reservoir(self, payload: dict[str, Any]) -> None:
-        """Zenoh thread: a new battery reading (``{"joules": x}`` or ``{"percent": p}``)."""
+        """Telemetry subscription thread: the newest battery reading (``{"joules": x}`` or
+        ``{"percent": p}``), taken at most every 10 ms (older ones are dropped in Zenoh); the
+        staleness timeout counts from here."""
         try:
             raw = payload["percent" if self._unit == "percent" else "joules"]
             if isinstance(raw, bool) or not isinstance(raw, int | float):
@@ -84,6 +87,7 @@ class BudgetSource:
             value = math.nan  # malformed reading: the planner rejects it and the robot stops
         self._reservoir = value
         self._reservoir_t = time.monotonic()
+        self.readings += 1
 
     @property
     def has_reading(self) -> bool:
@@ -499,6 +503,7 @@ class ControllerService:
             "budget_left": self.budget_at_path_end,
             "budget_left_fraction": self.budget_at_path_end / budget0 if budget0 else math.nan,
             "budget_left_after_stop": budget_left,
+            "reservoir_readings": self.budget.readings,
             "energy_used": budget0 - self.budget_at_path_end,
             "v_final": float(self.planner.v),
             "predictions": int(np.ceil(self._row / self.cfg.planner.predict_every)),

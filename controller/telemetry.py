@@ -15,6 +15,11 @@ deque and returns at once; a full buffer drops the sample and counts it. A publi
 drains the deque, encodes JSON and calls ``put`` with congestion control DROP (a stalled
 subscriber can then delay the thread by at most ``wait_before_drop``, never the loop).
 
+The one inbound key (the battery reading) is subscribed latest-value only: a Zenoh ring channel
+of capacity 1 keeps the newest sample and drops the older ones in Rust, and a low-rate thread
+takes it every ``poll_s`` (10 ms), parses it and hands it on — a flood costs no Python per
+sample, at most one JSON parse per ``poll_s``.
+
 Sessions are opened in peer mode (or client/router) with multicast and gossip scouting off
 and explicit endpoints; by default the session listens on ``tcp/127.0.0.1:7447`` only.
 Security settings (TLS, user/password, ACL) pass through as a Zenoh config fragment.
@@ -111,9 +116,11 @@ class Telemetry:
         prefix: key prefix, e.g. ``ebplan/tetis``.
         config_json: the effective configuration served by the ``…/config`` queryable.
         capacity: samples buffered between the loop and the publisher thread.
+        poll_s: period of the thread that drains the latest-value subscriptions.
     """
 
-    def __init__(self, settings: ZenohSettings, prefix: str, config_json: str, capacity: int = 1024) -> None:
+    def __init__(self, settings: ZenohSettings, prefix: str, config_json: str, capacity: int = 1024,
+                 poll_s: float = 0.01) -> None:
         self.settings = settings
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
@@ -130,7 +137,11 @@ class Telemetry:
         self._publishers: list[zenoh.Publisher] = []
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable[None] | None = None
-        self._subscribers: list[zenoh.Subscriber[None]] = []
+        self.poll_s = poll_s
+        self.received = 0  #: samples taken from the latest-value subscriptions
+        self._latest: list[tuple[zenoh.Subscriber[zenoh.Handler[zenoh.Sample]],
+                                 Callable[[dict[str, Any]], None]]] = []
+        self._sub_thread: threading.Thread | None = None
 
     # -- lifecycle (not from the control loop) ----------------------------------------------
     def start(self) -> None:
@@ -155,6 +166,8 @@ class Telemetry:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
+        if self._sub_thread is not None:
+            self._sub_thread.join(timeout_s)
         if self._session is not None:
             try:
                 if self._token is not None:
@@ -165,21 +178,48 @@ class Telemetry:
         self._session = None
 
     def subscribe_json(self, key: str, on_value: Callable[[dict[str, Any]], None]) -> None:
-        """Calls ``on_value(payload)`` (in a Zenoh thread) for each JSON sample on ``key``.
+        """Latest value only: calls ``on_value(payload)`` (in the subscription thread, at most
+        once per ``poll_s``) with the newest JSON sample on ``key`` received since the last call.
 
+        Samples are kept by a Zenoh ring channel of capacity 1: a newer sample replaces an
+        older one in Zenoh (Rust, no GIL), so a flood on ``key`` costs no Python per sample.
         A payload that is not a JSON object is passed as ``{}`` so the consumer sees it as bad.
         """
         if self._session is None:
             raise TelemetryError("telemetry: subscribe_json before start()")
+        sub = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+        self._latest.append((sub, on_value))
+        if self._sub_thread is None:
+            self._sub_thread = threading.Thread(target=self._run_subscriptions, name="ebplan-subscriptions",
+                                                daemon=True)
+            self._sub_thread.start()
 
-        def callback(sample: zenoh.Sample) -> None:
+    def _run_subscriptions(self) -> None:
+        while not self._stop.wait(self.poll_s):
+            self.poll_subscriptions()
+
+    def poll_subscriptions(self) -> int:
+        """Takes the latest sample of each subscription and hands it on; returns how many."""
+        taken = 0
+        for sub, on_value in tuple(self._latest):
+            try:
+                sample = sub.try_recv()
+            except zenoh.ZError as exc:  # undeclared or the session closed: nothing more to take
+                logger.debug("latest-value subscription: %s", exc)
+                continue
+            if sample is None:
+                continue
             try:
                 value = json.loads(sample.payload.to_string())
             except ValueError:
                 value = {}
-            on_value(value if isinstance(value, dict) else {})
-
-        self._subscribers.append(self._session.declare_subscriber(key, callback))
+            taken += 1
+            try:
+                on_value(value if isinstance(value, dict) else {})
+            except Exception:  # a consumer bug must not end the subscriptions
+                logger.exception("latest-value subscription %s: the consumer raised", sub.key_expr)
+        self.received += taken
+        return taken
 
     # -- the control loop's side -------------------------------------------------------------
     def offer(self, stream: int, values: tuple[object, ...]) -> bool:

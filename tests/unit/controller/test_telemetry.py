@@ -8,6 +8,7 @@ import json
 import shutil
 import socket
 import subprocess
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from controller.telemetry import (
     TelemetryError,
     ZenohSettings,
     query_config,
+    session_config,
     subscribe,
 )
 
@@ -82,6 +84,47 @@ def test_a_full_buffer_drops_and_counts_without_blocking() -> None:
     assert results.count(True) == 8
     assert tele.dropped == 992
     assert elapsed < 0.5
+
+
+def test_subscribe_json_is_latest_value_only_and_drained_at_a_low_rate() -> None:
+    """A burst on the subscribed key: the consumer sees a few samples (at most one per poll), the
+    newest one last, from the subscription thread; bad payloads arrive as ``{}``."""
+    port = free_port()
+    tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{port}",)), "ebplan/t3", "{}", poll_s=0.02)
+    tele.start()
+    got: list[tuple[str, dict[str, Any]]] = []
+    tele.subscribe_json("ebplan/t3/battery", lambda v: got.append((threading.current_thread().name, v)))
+    peer = zenoh.open(session_config(ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",))))
+    try:
+
+        def connected() -> bool:  # the peer's first puts may precede the link
+            peer.put("ebplan/t3/battery", '{"joules": -1}')
+            time.sleep(0.05)
+            return bool(got)
+
+        assert wait_for(connected)
+        got.clear()
+        t0 = time.monotonic()
+        n = 20000
+        for i in range(n):
+            peer.put("ebplan/t3/battery", json.dumps({"joules": float(i)}))
+        peer.put("ebplan/t3/battery", '{"joules": 1e9}', congestion_control=zenoh.CongestionControl.BLOCK)
+        assert wait_for(lambda: bool(got) and got[-1][1] == {"joules": 1e9})
+        elapsed = time.monotonic() - t0
+        assert {name for name, _ in got} == {"ebplan-subscriptions"}
+        # at most one sample per poll (+1 for a poll already running), never all of them
+        assert len(got) <= elapsed / 0.02 + 2, (len(got), elapsed)
+        values = [v["joules"] for _, v in got]
+        assert values == sorted(values)  # never an older sample after a newer one
+        for bad in ("[1, 2]", "not json", b"\xff\xfe"):
+            got.clear()
+            peer.put("ebplan/t3/battery", bad)
+            assert wait_for(lambda: bool(got))
+            assert got[-1][1] == {}
+    finally:
+        peer.close()
+        tele.stop()
+    assert tele.received >= 5
 
 
 def test_default_session_listens_on_loopback_only() -> None:
