@@ -289,8 +289,6 @@ class ControllerService:
         for sig in (signal.SIGTERM, signal.SIGINT):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.request_stop)
-        if self.trace_file is not None:
-            self.trace_file.start()
         telemetry = self._start_telemetry()
         sim_drives = self._start_sim() if cfg.sim.enabled else None
         axes_cfg = Epos2Config(
@@ -305,6 +303,8 @@ class ControllerService:
                                                      port=d.port)))
         reason = "stopped"
         completed = False
+        if self.trace_file is not None:
+            self.trace_file.start()  # closed in the finally below
         try:
             self.notifier.status("configuring drives")
             await axes.start()
