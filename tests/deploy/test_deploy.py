@@ -48,6 +48,22 @@ def test_a_broken_unit_is_caught(tmp_path: Path) -> None:
     assert proc.stdout + proc.stderr != ""
 
 
+#: what `systemd-analyze security` may still flag, each needed (see the comments in the unit):
+#: CAN, netlink, sd_notify's AF_UNIX, Zenoh's AF_INET/AF_INET6, real-time priority, the host
+#: network (can0), loopback IP, ProtectClock's implicit DeviceAllow=char-rtc r, no root image
+ACCEPTED_EXPOSURES = {
+    "RootDirectory=/RootImage=",
+    "RestrictAddressFamilies=~AF_NETLINK",
+    "RestrictAddressFamilies=~AF_UNIX",
+    "RestrictAddressFamilies=~…",
+    "RestrictAddressFamilies=~AF_(INET|INET6)",
+    "RestrictRealtime=",
+    "PrivateNetwork=",
+    "DeviceAllow=",
+    "IPAddressDeny=",
+}
+
+
 @needs_analyze
 @needs_script
 def test_security_exposure_is_low(tmp_path: Path) -> None:
@@ -55,7 +71,21 @@ def test_security_exposure_is_low(tmp_path: Path) -> None:
                           capture_output=True, text=True, check=False)
     match = re.search(r"Overall exposure level for \S+: ([0-9.]+)", proc.stdout + proc.stderr)
     assert match, proc.stdout + proc.stderr
-    assert float(match.group(1)) <= 2.5
+    assert float(match.group(1)) <= 1.3, proc.stdout  # 1.8 before PrivateUsers, PrivateMounts, RemoveIPC, IP, MDWE
+    flagged = {line.split()[1] for line in proc.stdout.splitlines() if line.startswith("✗")}
+    assert flagged, proc.stdout  # the parse found the table
+    assert flagged <= ACCEPTED_EXPOSURES, sorted(flagged - ACCEPTED_EXPOSURES)
+
+
+def test_unit_allows_only_loopback_ip_and_no_wx_memory() -> None:
+    """The settings behind the score, by name (a drop-in may widen IPAddressAllow= for a LAN
+    router; the shipped unit does not)."""
+    settings = [line.strip() for line in (DEPLOY / "ebplan.service").read_text().splitlines()
+                if line.strip() and not line.startswith("#")]
+    for expected in ("IPAddressDeny=any", "IPAddressAllow=localhost", "MemoryDenyWriteExecute=yes",
+                     "PrivateUsers=yes", "PrivateMounts=yes", "RemoveIPC=yes"):
+        assert expected in settings, expected
+    assert [s for s in settings if s.startswith("IPAddressAllow=")] == ["IPAddressAllow=localhost"]
 
 
 def test_unit_is_a_notify_service_with_a_watchdog() -> None:
