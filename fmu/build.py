@@ -5,7 +5,8 @@ binary beside the FMI wrapper ``fmu/c/ebplan_fmu.c``) on the tables the Python p
 
 - ``resources/path.f64``  the path table, C order (G, 4, n): f, f', f'', f''' per node
 - ``resources/phi.f64``   Φ_j, (M + 1, 9) row-major; ``resources/gamma.f64`` Γ_j, (M + 1, 3)
-- ``resources/dyn.f64``, ``resources/copper.f64``  full-dynamics tables (energy model "dynamic")
+- ``resources/dyn.f64``, ``resources/copper.f64``, ``resources/coulomb.f64``  full-dynamics
+  tables (energy model "dynamic")
 - ``resources/params.txt`` the kernel's parameter block, ``key value`` lines, doubles as C99
   hexadecimal floats (exact round trip through ``strtod``)
 
@@ -296,7 +297,8 @@ def config_header(planner: Planner, guid: str, model_name: str) -> str:
 
 _INT_FIELDS = ("dim", "grid_n", "horizon_max", "stride_nodes", "energy_sum", "update_rule", "derivative",
                "armijo", "armijo_max_backtracks", "predict_every", "energy_model", "regeneration", "freeze_ticks")
-_DBL_FIELDS = ("dt", "mu", "armijo_delta", "armijo_sigma", "v_min", "v_max", "regen_efficiency")
+_DBL_FIELDS = ("dt", "mu", "armijo_delta", "armijo_sigma", "v_min", "v_max", "regen_efficiency",
+               "coulomb_velocity")
 
 
 def params_text(planner: Planner, budget0: float) -> str:
@@ -309,7 +311,7 @@ def params_text(planner: Planner, budget0: float) -> str:
     lines += [f"ad{k} {float(raw.ad[k]).hex()}" for k in range(9)]
     lines += [f"bd{k} {float(raw.bd[k]).hex()}" for k in range(3)]
     lines += [f"v0 {float(planner.v).hex()}", f"budget {float(budget0).hex()}",
-              f"has_copper {int(planner._copper is not None)}"]
+              f"has_copper {int(planner._copper is not None)}", f"has_coulomb {int(planner._coulomb is not None)}"]
     return "\n".join(lines) + "\n"
 
 
@@ -325,6 +327,8 @@ def resources(planner: Planner, budget0: float) -> dict[str, bytes]:
         res["dyn.f64"] = _f64(planner._dyn)
     if planner._copper is not None:
         res["copper.f64"] = _f64(planner._copper)
+    if planner._coulomb is not None:
+        res["coulomb.f64"] = _f64(planner._coulomb)
     return res
 
 

@@ -6,7 +6,11 @@ Along a fixed joint path ``q = f(s)`` the joint torque is affine in ``(s̈, ṡ�
     m = M(q) f',   c = M(q) f'' + C(q, f') f',   b = B f',   g = G(q) + Tc σ(f')
 
 (``M`` includes the rotor inertia Jm·G² as Pinocchio armature; ``B`` viscous and ``Tc``
-Coulomb friction; ``σ`` the sign for ṡ > 0, smoothed as ``tanh(f'/ε)``). The three Pinocchio
+Coulomb friction; ``σ`` the sign for ṡ > 0, smoothed as ``tanh(f'/ε)``). A robot whose friction
+is smoothed by velocity (``coulomb_velocity = v_c > 0``: ``Tc tanh(q̇/v_c)``) keeps Coulomb out of
+``g`` and hands ``Tc, v_c`` to the kernel, which adds ``Tc tanh(f' ṡ / v_c)`` per sample: at low
+joint speeds (a joint reversing, a slow path) the smoothed friction is well below ``Tc``, and a
+``sign`` model overstates the work the path needs. The three Pinocchio
 RNEA calls per node are ``g = rnea(q, 0, 0)``, ``m = rnea(q, 0, f') − g`` and
 ``c = rnea(q, f', f'') − g`` (``C(q, q̇)q̇`` is quadratic in q̇). The s-derivatives the
 kernel's Hermite interpolation and Newton's ∂J/∂v need come from central differences of the
@@ -47,14 +51,15 @@ class MotorConstants:
         return np.asarray(r / (kt * g) ** 2)
 
 
-def _torque_terms(robot: RobotModel, q: F64, fp: F64, fpp: F64, coulomb_eps: F64) -> F64:
-    """Rows m, c, g, b at one node, shape (4, n)."""
+def _torque_terms(robot: RobotModel, q: F64, fp: F64, fpp: F64, coulomb_eps: F64 | None) -> F64:
+    """Rows m, c, g, b at one node, shape (4, n); Coulomb in g unless ``coulomb_eps`` is None."""
     zero = np.zeros_like(q)
     g = robot.rnea(q, zero, zero)
     m = robot.rnea(q, zero, fp) - g
     c = robot.rnea(q, fp, fpp) - g
     b = robot.viscous * fp
-    g = g + robot.coulomb * np.tanh(fp / coulomb_eps)
+    if coulomb_eps is not None:
+        g = g + robot.coulomb * np.tanh(fp / coulomb_eps)
     return np.stack([m, c, g, b])
 
 
@@ -76,7 +81,8 @@ def dynamic_tables(robot: RobotModel, path: TabulatedPath, source: Path | None =
     grid = np.linspace(0.0, 1.0, path.grid_n)
     vals = src.values(np.clip(np.concatenate([grid - delta_s, grid, grid + delta_s]), 0.0, 1.0), order=2)
     scale = np.max(np.abs(vals[1]), axis=0) + 1e-12
-    eps = 1e-3 * scale
+    smoothed = robot.coulomb_velocity > 0.0 and bool(np.any(robot.coulomb > 0.0))
+    eps = None if smoothed else 1e-3 * scale
     n, gn = robot.nq, path.grid_n
     terms = np.empty((3, gn, 4, n))
     for k in range(3):
@@ -94,7 +100,9 @@ def dynamic_tables(robot: RobotModel, path: TabulatedPath, source: Path | None =
         table[2 * r + 1] = deriv[:, r]
     # table order m, m', c, c', g, g', b, b'
     return DynamicTables(table=table, copper=None if copper is None else copper.copper_coefficients(),
-                         regeneration=regeneration, regen_efficiency=regen_efficiency)
+                         regeneration=regeneration, regen_efficiency=regen_efficiency,
+                         coulomb=robot.coulomb if smoothed else None,
+                         coulomb_velocity=robot.coulomb_velocity if smoothed else 0.0)
 
 
 def path_torque(robot: RobotModel, path: Path, s: float, sd: float, sdd: float) -> F64:

@@ -62,6 +62,8 @@ class Params(ctypes.Structure):
         ("copper", c_void_p),
         ("freeze_ticks", c_int32),
         ("_pad3", c_int32),
+        ("coulomb", c_void_p),
+        ("coulomb_velocity", c_double),
     ]
 
 

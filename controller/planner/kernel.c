@@ -112,24 +112,31 @@ static double sample_term(const ebp_params *p, const double z[3], const double *
         return E;
     }
     /* Full dynamics along the path: tau = m sdd + c sd^2 + b sd + g (b: viscous friction
-     * B f'; g: gravity plus Coulomb friction Tc sign(f'), valid for sd > 0); power
+     * B f'; g: gravity plus Coulomb friction Tc sign(f'), valid for sd > 0 -- or, with the
+     * coulomb array, Tc tanh(f' sd / v_c) as the plant's smoothed friction); power
      * P = f' sd tau [W]. */
     for (i = 0; i < n; ++i) {
-        double fp, fp_s, m, m_s, c, c_s, g, g_s, bv, bv_s, tau, P, cost;
+        double fp, fp_s, m, m_s, c, c_s, g, g_s, bv, bv_s, tau, P, cost, th = 0.0;
         hermite(p->path, 4, n, &b, 1, i, &fp, &fp_s);
         hermite(p->dyn, 8, n, &b, 0, i, &m, &m_s);
         hermite(p->dyn, 8, n, &b, 2, i, &c, &c_s);
         hermite(p->dyn, 8, n, &b, 4, i, &g, &g_s);
         hermite(p->dyn, 8, n, &b, 6, i, &bv, &bv_s);
         tau = m * sdd + c * sd * sd + bv * sd + g;
+        if (p->coulomb) {
+            th = tanh(fp * sd / p->coulomb_velocity);
+            tau += p->coulomb[i] * th;
+        }
         P = fp * sd * tau;
         if (p->regeneration) cost = P > 0.0 ? P : p->regen_efficiency * P;
         else cost = fabs(P);
         if (p->copper) cost += p->copper[i] * tau * tau;
         E += cost;
         if (want) {
-            const double dtau = m_s * sv * sdd + m * sddv + c_s * sv * sd * sd
-                                + 2.0 * c * sd * sdv + bv_s * sv * sd + bv * sdv + g_s * sv;
+            double dtau = m_s * sv * sdd + m * sddv + c_s * sv * sd * sd
+                          + 2.0 * c * sd * sdv + bv_s * sv * sd + bv * sdv + g_s * sv;
+            if (p->coulomb)
+                dtau += p->coulomb[i] * (1.0 - th * th) * (fp_s * sv * sd + fp * sdv) / p->coulomb_velocity;
             const double dP = fp_s * sv * sd * tau + fp * sdv * tau + fp * sd * dtau;
             double dcost;
             if (p->regeneration) dcost = P > 0.0 ? dP : p->regen_efficiency * dP;
@@ -438,6 +445,11 @@ int32_t ebp_check_params(const ebp_params *p) {
     if (p->energy_model == EBP_ENERGY_DYNAMIC) {
         if (!p->dyn || p->energy_sum != EBP_SUM_INTEGRAL) return EBP_ERR_INVALID_PARAMS;
         if (!(p->regen_efficiency >= 0.0 && p->regen_efficiency <= 1.0)) return EBP_ERR_INVALID_PARAMS;
+        if (p->coulomb) {
+            if (!(p->coulomb_velocity > 0.0 && isfinite(p->coulomb_velocity))) return EBP_ERR_INVALID_PARAMS;
+            for (k = 0; k < p->dim; ++k)
+                if (!(p->coulomb[k] >= 0.0 && isfinite(p->coulomb[k]))) return EBP_ERR_INVALID_PARAMS;
+        }
     } else if (p->energy_model != EBP_ENERGY_LINEARIZED) {
         return EBP_ERR_INVALID_PARAMS;
     }

@@ -22,7 +22,7 @@
 extern "C" {
 #endif
 
-#define EBP_KERNEL_VERSION 1
+#define EBP_KERNEL_VERSION 2
 #define EBP_MAX_DIM 16
 
 /* ---- status codes (>= 0: a valid setpoint was produced; < 0: error, safe setpoint) ---- */
@@ -84,6 +84,10 @@ typedef struct {
     const double *copper;   /* dynamic model: [n] R/(kt G)^2 per joint [W/(N m)^2], or NULL */
     int32_t freeze_ticks;   /* hold v once the predicted horizon is shorter (0: never, thesis) */
     int32_t _pad3;
+    /* dynamic model: smoothed Coulomb friction Tc_i tanh(f'_i sd / coulomb_velocity) added to
+     * tau (then not in the g rows), or NULL (Coulomb, if any, is in g as Tc sign(f')) */
+    const double *coulomb;  /* [n] Tc per joint [N m] */
+    double coulomb_velocity;/* [rad/s] > 0 when coulomb is set */
 } ebp_params;
 
 typedef struct {

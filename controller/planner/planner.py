@@ -105,13 +105,17 @@ class DynamicTables:
     Rows: m, m', c, c', g, g', b, b' (primes are d/ds) on the same grid as the path table;
     ``b`` is viscous friction along the path, ``g`` gravity plus Coulomb friction (for ṡ > 0).
     ``copper``: per-joint R/(k_t G)² [W/(N·m)²] or None; ``regeneration``: recover
-    ``regen_efficiency`` of negative power instead of paying |P|.
+    ``regen_efficiency`` of negative power instead of paying |P|. ``coulomb``: per-joint Coulomb
+    torque Tc [N·m] added as ``Tc tanh(f' ṡ / coulomb_velocity)`` (the plant's smoothed friction,
+    which matters at low joint speeds); the ``g`` rows then hold no Coulomb term.
     """
 
     table: F64
     copper: F64 | None = None
     regeneration: bool = False
     regen_efficiency: float = 0.0
+    coulomb: F64 | None = None
+    coulomb_velocity: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -238,6 +242,7 @@ class Planner:
         self._gamma = np.ascontiguousarray(lifted.gamma)
         self._dyn: F64 | None = None
         self._copper: F64 | None = None
+        self._coulomb: F64 | None = None
 
         raw = _kernel.Params()
         raw.dim = dim
@@ -283,6 +288,16 @@ class Planner:
                          f"need {dim} non-negative coefficients")
                 self._copper = cu
                 raw.copper = cu.ctypes.data
+            if dynamic.coulomb is not None:
+                tc = np.ascontiguousarray(dynamic.coulomb, dtype=float)
+                _require(tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))), "energy.coulomb",
+                         f"need {dim} finite non-negative Coulomb torques")
+                cv = dynamic.coulomb_velocity
+                _require(math.isfinite(cv) and cv > 0.0, "energy.coulomb_velocity",
+                         f"must be positive with coulomb set, got {cv}")
+                self._coulomb = tc
+                raw.coulomb = tc.ctypes.data
+                raw.coulomb_velocity = cv
         rc = lib.ebp_check_params(ctypes.byref(raw))
         _require(rc == 0, "planner", "the kernel rejected the parameter block")
         self._raw = raw

@@ -35,7 +35,7 @@ typedef struct {
     int logging_on;
     fmu_mode mode;
     /* tables (owned) */
-    double *path, *phi, *gamma, *dyn, *copper;
+    double *path, *phi, *gamma, *dyn, *copper, *coulomb;
     /* settings: p is active, p_default as loaded from resources */
     ebp_params p, p_default;
     double v0, v0_default, budget_default;
@@ -144,7 +144,7 @@ static int set_key(fmu_instance *c, ebp_params *p, const char *key, const char *
     INT_KEY(update_rule) INT_KEY(derivative) INT_KEY(armijo) INT_KEY(armijo_max_backtracks)
     INT_KEY(predict_every) INT_KEY(energy_model) INT_KEY(regeneration) INT_KEY(freeze_ticks)
     DBL_KEY(dt) DBL_KEY(mu) DBL_KEY(armijo_delta) DBL_KEY(armijo_sigma) DBL_KEY(v_min)
-    DBL_KEY(v_max) DBL_KEY(regen_efficiency)
+    DBL_KEY(v_max) DBL_KEY(regen_efficiency) DBL_KEY(coulomb_velocity)
 #undef INT_KEY
 #undef DBL_KEY
     for (k = 0; k < 9; ++k) {
@@ -160,14 +160,15 @@ static int set_key(fmu_instance *c, ebp_params *p, const char *key, const char *
     if (strcmp(key, "v0") == 0) { c->v0_default = d; return 0; }
     if (strcmp(key, "budget") == 0) { c->budget_default = d; return 0; }
     if (strcmp(key, "kernel_version") == 0) return (i == EBP_KERNEL_VERSION) ? 0 : -2;
-    if (strcmp(key, "has_copper") == 0 || strcmp(key, "little_endian") == 0) return 0;
+    if (strcmp(key, "has_copper") == 0 || strcmp(key, "has_coulomb") == 0 || strcmp(key, "little_endian") == 0)
+        return 0;
     return 0; /* unknown keys are informational */
 }
 
 static int load_resources(fmu_instance *c, const char *dir) {
     char file[4096 + 64], line[512], key[128], val[256];
     FILE *fh;
-    int has_copper = 0, lineno = 0;
+    int has_copper = 0, has_coulomb = 0, lineno = 0;
     ebp_params *p = &c->p_default;
     size_t G, n, M;
     memset(p, 0, sizeof *p);
@@ -180,6 +181,7 @@ static int load_resources(fmu_instance *c, const char *dir) {
         if (line[0] == '#' || line[0] == '\n') continue;
         if (sscanf(line, "%127s %255s", key, val) != 2) continue;
         if (strcmp(key, "has_copper") == 0) has_copper = atoi(val);
+        if (strcmp(key, "has_coulomb") == 0) has_coulomb = atoi(val);
         rc = set_key(c, p, key, val);
         if (rc == -2) {
             fclose(fh);
@@ -206,14 +208,16 @@ static int load_resources(fmu_instance *c, const char *dir) {
     if (!(c->phi = load_f64(c, dir, "phi.f64", (M + 1) * 9))) return -1;
     if (!(c->gamma = load_f64(c, dir, "gamma.f64", (M + 1) * 3))) return -1;
     if (p->energy_model == EBP_ENERGY_DYNAMIC) {
-        if (!(c->dyn = load_f64(c, dir, "dyn.f64", G * 6 * n))) return -1;
+        if (!(c->dyn = load_f64(c, dir, "dyn.f64", G * 8 * n))) return -1; /* m c g b and s-slopes */
         if (has_copper && !(c->copper = load_f64(c, dir, "copper.f64", n))) return -1;
+        if (has_coulomb && !(c->coulomb = load_f64(c, dir, "coulomb.f64", n))) return -1;
     }
     p->path = c->path;
     p->phi = c->phi;
     p->gamma = c->gamma;
     p->dyn = c->dyn;
     p->copper = c->copper;
+    p->coulomb = c->coulomb;
     if (ebp_check_params(p) != 0) {
         LOG_ERROR(c, "the exported parameter block is rejected by ebp_check_params");
         return -1;
@@ -227,7 +231,8 @@ static void free_tables(fmu_instance *c) {
     if (c->gamma) c->dealloc(c->gamma);
     if (c->dyn) c->dealloc(c->dyn);
     if (c->copper) c->dealloc(c->copper);
-    c->path = c->phi = c->gamma = c->dyn = c->copper = NULL;
+    if (c->coulomb) c->dealloc(c->coulomb);
+    c->path = c->phi = c->gamma = c->dyn = c->copper = c->coulomb = NULL;
 }
 
 /* ---- state ---------------------------------------------------------------------------- */

@@ -113,3 +113,29 @@ def test_tetis_kinematic_scenario_agrees(tmp_path: Path) -> None:
     assert reference.finished
     assert ticks > 100
     assert rel <= RTOL
+
+
+def _dynamic_tetis_planner() -> Planner:
+    """tetis-friction with the full-dynamics model: payload and smoothed Coulomb friction tabulated
+    (resources dyn.f64 and coulomb.f64), newton, integral sum."""
+    from sim.scenarios.config import load_scenario
+    from sim.scenarios.runner import _planner, build_path
+
+    cfg = load_scenario("tetis-friction", ['planner.energy_model="dynamic"', 'planner.energy_sum="integral"',
+                                           'planner.update="newton"', "planner.mu=1.0", "planner.v0=20.0",
+                                           "energy_tables_payload=true", "energy_tables_friction=true"])
+    return _planner(cfg, build_path(cfg))
+
+
+def test_dynamic_model_with_smoothed_friction_agrees(tmp_path: Path) -> None:
+    from fmu.build import build_fmu
+
+    planner = _dynamic_tetis_planner()
+    assert planner._dyn is not None
+    assert planner._coulomb is not None
+    fmu_path = build_fmu(planner, tmp_path / "tetis_dynamic.fmu", model_name="TetisDynamic", budget0=17.0)
+    reference = _dynamic_tetis_planner()
+    with PlannerFmu(fmu_path) as fmu:
+        ticks, rel, _ = lockstep(reference, fmu, 17.0, drop_at_s=0.4, drop_fraction=0.05, max_ticks=3000)
+    assert ticks > 100
+    assert rel <= RTOL

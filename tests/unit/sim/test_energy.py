@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from controller.planner import (
     LiftedSystem,
     PathError,
     Planner,
+    PlannerParameterError,
     PlannerParams,
     SinusoidPath,
     SinusoidTerm,
@@ -19,7 +21,7 @@ from controller.planner import (
     thesis_system,
 )
 from sim.energy import dynamic_tables, joint_path_from_task, path_torque
-from sim.models import builtin, tetis_friction
+from sim.models import RobotModel, builtin, tetis_friction
 
 RR_PATH = SinusoidPath([0.0, 0.0], [SinusoidTerm(0, 1.0, 20 * math.pi), SinusoidTerm(1, 1.0, 20 * math.pi, kind="cos")])
 TETIS_PATH = FourierPath(
@@ -98,3 +100,46 @@ def test_task_path_maps_to_joints_and_reports_leaving_the_workspace() -> None:
     too_far = SinusoidPath([900.0, 57.0, -67.0, 0.0], [SinusoidTerm(0, 50.0, 4 * math.pi)], space="task")
     with pytest.raises(PathError, match="leaves the workspace"):
         joint_path_from_task(robot, too_far, q0, grid_n=65)
+
+
+def _tetis_smoothed_friction_planner(derivative: str = "total") -> tuple[Planner, RobotModel]:
+    robot = tetis_friction(coulomb_velocity=0.02).with_friction(viscous=[0.05, 0.05, 0.02, 0.02])
+    lifted = LiftedSystem(*thesis_system(3e-2), 0.01, 20_000)
+    tab_path = TETIS_PATH.tabulate(8193)
+    dyn = dynamic_tables(robot, tab_path, source=TETIS_PATH)
+    params = PlannerParams(mu=1.0, energy_sum="integral", derivative=derivative)  # type: ignore[arg-type]
+    return Planner(tab_path, lifted, params, v0=5.0, dynamic=dyn), robot
+
+
+def test_smoothed_coulomb_friction_is_predicted_as_the_plant_applies_it() -> None:
+    planner, robot = _tetis_smoothed_friction_planner()
+    coulomb = planner._coulomb
+    assert coulomb is not None  # Coulomb moved out of g into the kernel's tanh term
+    assert np.all(coulomb > 0)
+    rng = np.random.default_rng(5)
+    for _ in range(25):
+        # slow path speeds too, where tanh(q̇ / v_c) is far from ±1
+        s, sd, sdd = rng.uniform(0.01, 0.99), 10 ** rng.uniform(-3.0, -0.5), rng.uniform(-0.05, 0.05)
+        f = TETIS_PATH.values([s], order=1)[:, 0, :]
+        tau = path_torque(robot, TETIS_PATH, s, sd, sdd)  # rnea + viscous + Tc tanh(q̇ / v_c)
+        ref = float(np.sum(np.abs(f[1] * sd * tau))) * 0.01
+        assert planner.tick_energy((s, sd, sdd)) == pytest.approx(ref, rel=1e-6)
+
+
+def test_smoothed_coulomb_derivative_matches_finite_differences() -> None:
+    planner, _ = _tetis_smoothed_friction_planner(derivative="fixed-horizon")
+    z = (0.3, 0.02, 1e-4)
+    h = 1e-6
+    plus, minus, mid = planner.predict(5.0 + h, z), planner.predict(5.0 - h, z), planner.predict(5.0, z)
+    assert plus.m == minus.m
+    assert mid.dJ == pytest.approx((plus.J - minus.J) / (2 * h), rel=1e-5)
+
+
+def test_a_bad_coulomb_table_names_the_field() -> None:
+    planner, robot = _tetis_smoothed_friction_planner()
+    dyn = dynamic_tables(robot, planner.path, source=TETIS_PATH)
+    with pytest.raises(PlannerParameterError, match=r"energy\.coulomb_velocity"):
+        Planner(planner.path, planner.lifted, planner.params, v0=5.0, dynamic=replace(dyn, coulomb_velocity=0.0))
+    with pytest.raises(PlannerParameterError, match=r"energy\.coulomb:"):
+        Planner(planner.path, planner.lifted, planner.params, v0=5.0,
+                dynamic=replace(dyn, coulomb=-np.ones(4)))
