@@ -9,8 +9,12 @@ computed once per control tick from the measured state and held over the tick (Z
 :meth:`JointPlant.advance`) — or, as the thesis's Matlab simulations do (ode45 with the control
 law inside the integrated function), evaluated continuously by the solver with the tick's
 setpoint extrapolated along the path, ``q_d(τ) = q_d + q̇_d τ + ½ q̈_d τ²``
-(:meth:`JointPlant.advance_continuous`). ZOH torque with PD gains is stable only while
-``Kd·Δt`` stays below about 2 (for a ``Kd``-dominated loop ``q̇_{k+1} ≈ (1 − Kd Δt) q̇_k``): the
+(:meth:`JointPlant.advance_continuous`), or with the planned jerk ``+ ⅙ q⃛_d τ³``: the quadratic
+extension leaves a sawtooth of ``½ q⃛ Δt²`` in q̇_d at every tick, which a stiff Kd answers
+with torque spikes of both signs whose work no regeneration returns (on Tetis 2.3 % more work
+than the path needs at the path in 2 s, 4.6 % at 1.7 s; 0.4 % / 1.1 % with the cubic one).
+ZOH torque with PD gains is stable only while ``Kd·Δt`` stays below about 2 (for a
+``Kd``-dominated loop ``q̇_{k+1} ≈ (1 − Kd Δt) q̇_k``): the
 §4.3.2 gains Kd = 2000 at Δt = 0.01 give a factor −19, so those scenarios use the continuous
 law. Between ticks the plant's forward dynamics ``q̈ = M(q)⁻¹(τ − C q̇ − g − τ_f(q̇))`` is integrated with
 ``scipy.integrate.solve_ivp`` (RK45, tight tolerances), augmented with two energy integrals that
@@ -88,23 +92,27 @@ class JointPlant:
         aq = np.abs(qd)
         return np.concatenate((qd, qdd, [float(aq @ np.abs(tau)), float(aq @ abs_i)]))
 
-    def _rhs_ctl(self, t: float, x: F64, ctl: ComputedTorquePD, sp: tuple[F64, F64, F64]) -> F64:
+    def _rhs_ctl(self, t: float, x: F64, ctl: ComputedTorquePD, sp: tuple[F64, F64, F64, F64]) -> F64:
         n = self.n
         q, qd = x[:n], x[n:2 * n]
-        q_d, qd_d, qdd_d = sp
-        tau = ctl.torque(q, qd, q_d + t * qd_d + (0.5 * t * t) * qdd_d, qd_d + t * qdd_d, qdd_d)
+        q_d, qd_d, qdd_d, jerk = sp
+        tt = 0.5 * t * t
+        tau = ctl.torque(q, qd, q_d + t * qd_d + tt * qdd_d + (t * tt / 3.0) * jerk,
+                         qd_d + t * qdd_d + tt * jerk, qdd_d + t * jerk)
         qdd = self.model.forward_dynamics(q, qd, tau)
         aq = np.abs(qd)
         at = np.abs(tau)
         return np.concatenate((qd, qdd, [float(aq @ at), float(aq @ (at * self.current_scale))]))
 
     def advance_continuous(self, ctl: ComputedTorquePD, q_d: F64, qd_d: F64, qdd_d: F64,
-                           dt: float) -> TickResult:
-        """Integrates ``dt`` with the control law evaluated inside the solver (see module doc)."""
+                           dt: float, qddd_d: F64 | None = None) -> TickResult:
+        """Integrates ``dt`` with the control law evaluated inside the solver (see module doc);
+        with ``qddd_d`` (the planned jerk) the setpoint is extended to third order."""
         n = self.n
         tau0 = np.array(ctl.torque(self.q, self.qd, q_d, qd_d, qdd_d))
         x0 = np.concatenate((self.q, self.qd, [0.0, 0.0]))
-        sp = (np.array(q_d), np.array(qd_d), np.array(qdd_d))
+        sp = (np.array(q_d), np.array(qd_d), np.array(qdd_d),
+              np.zeros(n) if qddd_d is None else np.array(qddd_d))
         sol = solve_ivp(self._rhs_ctl, (0.0, dt), x0, method="RK45", rtol=self.rtol,
                         atol=self.atol, args=(ctl, sp))
         if not sol.success:  # pragma: no cover

@@ -144,6 +144,10 @@ class ControllerConfig(_Model):
     jacobian_inverse: Literal["auto", "solve", "lstsq"] = "auto"
     torque_update: Literal["zoh", "continuous"] = Field(
         default="zoh", description="joint plant: torque held per tick, or the law inside the ODE")
+    setpoint_extrapolation: Literal["quadratic", "cubic"] = Field(
+        default="quadratic", description=(
+            "continuous law: the tick's setpoint extended over the tick to second order (q_d, q̇_d, q̈_d), "
+            "or to third order with the planned jerk q⃛_d (follows the lifted trajectory between ticks)"))
 
 
 class RunConfig(_Model):

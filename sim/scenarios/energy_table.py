@@ -54,6 +54,9 @@ __all__ = ["Case", "Row", "main", "prediction_cost", "run_table"]
 BASE = ('budget.disturbances=[]', 'planner.update="newton"', "planner.mu=1.0", "planner.armijo=true",
         'planner.energy_sum="integral"', 'budget.meter="plant-work"', "budget.calibration_ratio=1.0",
         "budget.calibrate=false")
+#: how the joint plant's control law extends the tick's setpoint between ticks (sim/plants/joint.py):
+#: "cubic" follows the planned jerk (the table's default), "quadratic" is the thesis-style extension
+EXTRAPOLATIONS = ("cubic", "quadratic")
 REFERENCE = ('planner.update="fixed-gain"', "planner.mu=1e-300", "budget.initial=1e12")
 
 
@@ -105,14 +108,21 @@ def _run(scenario: str, overrides: Sequence[str]) -> dict[str, Any]:
             "totals": dict(sm["meter_totals"])}
 
 
-def _reference(case: Case) -> dict[str, Any]:
-    return _run(case.scenario, REFERENCE)
+def _extrapolation(name: str) -> str:
+    return f'controller.setpoint_extrapolation="{name}"'
 
 
-def _jobs(case: Case, ref: dict[str, Any], quick: bool) -> list[tuple[dict[str, Any], list[str]]]:
+def _reference(args: tuple[Case, str]) -> dict[str, Any]:
+    case, extrapolation = args
+    return _run(case.scenario, [*REFERENCE, _extrapolation(extrapolation)])
+
+
+def _jobs(case: Case, ref: dict[str, Any], quick: bool, extrapolation: str = "cubic"
+          ) -> list[tuple[dict[str, Any], list[str]]]:
     w, t_ref = ref["totals"]["plant-work"], ref["duration"]
     cfg: ScenarioConfig = load_scenario(case.scenario)
-    bound = [f"run.max_time_s={3.0 * t_ref:.6g}", f"energy_tables_friction={str(case.friction_modelled).lower()}"]
+    bound = [f"run.max_time_s={3.0 * t_ref:.6g}", f"energy_tables_friction={str(case.friction_modelled).lower()}",
+             _extrapolation(extrapolation)]
     out: list[tuple[dict[str, Any], list[str]]] = []
     budgets = case.budgets[:2] if quick else case.budgets
     for v0 in (cfg.planner.v0, *case.extra_v0):
@@ -145,15 +155,18 @@ def _one(args: tuple[str, dict[str, Any], list[str]]) -> Row:
                max_error=r["err"])
 
 
-def run_table(cases: Sequence[Case] = CASES, jobs: int = 2, quick: bool = False
+def run_table(cases: Sequence[Case] = CASES, jobs: int = 2, quick: bool = False, extrapolation: str = "cubic"
               ) -> tuple[list[dict[str, Any]], list[Row]]:
     """Reference runs, then every table run (in ``jobs`` processes); returns (references, rows)."""
+    if extrapolation not in EXTRAPOLATIONS:
+        raise ValueError(f"extrapolation: one of {list(EXTRAPOLATIONS)}, got {extrapolation!r}")
     pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+    ref_args = [(c, extrapolation) for c in cases]
     try:
-        refs = list(pool.map(_reference, cases)) if pool else [_reference(c) for c in cases]
+        refs = list(pool.map(_reference, ref_args)) if pool else [_reference(a) for a in ref_args]
         work: list[tuple[str, dict[str, Any], list[str]]] = []
         for case, ref in zip(cases, refs, strict=True):
-            work.extend((case.scenario, meta, ov) for meta, ov in _jobs(case, ref, quick))
+            work.extend((case.scenario, meta, ov) for meta, ov in _jobs(case, ref, quick, extrapolation))
         rows = list(pool.map(_one, work)) if pool else [_one(w) for w in work]
     finally:
         if pool:
@@ -253,6 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="two budgets, payload modelled only")
     ap.add_argument("--cost-only", action="store_true", help="only the prediction cost")
+    ap.add_argument("--extrapolation", choices=EXTRAPOLATIONS, default="cubic",
+                    help="the joint plant's setpoint between ticks (default cubic: the planned jerk)")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     t0 = time.perf_counter()
     cost = prediction_cost()
@@ -261,7 +276,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"samples, median, interleaved): dynamic {cost['dynamic_us']:.1f} µs, linearized "
               f"{cost['linearized_us']:.1f} µs, ratio {cost['ratio']:.2f}x\n\n")
     if not args.cost_only:
-        refs, rows = run_table(CASES, jobs=max(1, args.jobs), quick=args.quick)
+        refs, rows = run_table(CASES, jobs=max(1, args.jobs), quick=args.quick, extrapolation=args.extrapolation)
+        out.write(f"setpoint extrapolation between ticks: {args.extrapolation}\n\n")
         out.write(format_table(CASES, refs, rows) + "\n")
         for corr in CORRECTIONS:
             ok = [r for r in rows if r.model == "dynamic" and r.payload_modelled and r.correction == corr]

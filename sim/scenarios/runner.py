@@ -154,6 +154,8 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
     if not kinematic and dim != n:
         raise ScenarioError(f"path: joint path has {dim} entries, {cfg.plant.robot} has {n} joints")
     planner = _planner(cfg, path)
+    jerk_path = (planner.path if continuous and cfg.controller.setpoint_extrapolation == "cubic" else None)
+    jerk_row, jerk_input = planner.lifted.a_z[2], float(planner.lifted.b_z[2])
     dt = cfg.lifted.dt_s
     f0 = path.values([0.0], order=0)[0, 0]
     scale = _current_scale(cfg, n)
@@ -224,7 +226,14 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
         if continuous:
             assert isinstance(plant, JointPlant)
             assert ctl_j is not None
-            tick = plant.advance_continuous(ctl_j, sp_q, sp_qd, sp_qdd, dt)
+            jerk = None
+            if jerk_path is not None:
+                # the planned jerk: f3 sd^3 + 3 f2 sd sdd + f1 s3, with s3 = (A_z z + B_z v)[2] at
+                # the tick start (f1..f3 the path's derivatives in s)
+                f = jerk_path.values([min(out.s, 1.0)], order=3)[:, 0]
+                s3 = float(jerk_row @ np.array([out.s, out.sd, out.sdd])) + jerk_input * out.v
+                jerk = f[3] * out.sd ** 3 + 3.0 * f[2] * out.sd * out.sdd + f[1] * s3
+            tick = plant.advance_continuous(ctl_j, sp_q, sp_qd, sp_qdd, dt, jerk)
         else:
             tick = plant.advance(cmd, dt)
         t += dt

@@ -60,3 +60,18 @@ def test_dynamic_prediction_cost_finite() -> None:
         assert math.isfinite(cost[key]), key
     for key in ("dynamic_us", "linearized_us", "ratio", "dynamic_J", "linearized_J"):
         assert cost[key] > 0.0, key
+
+
+def test_tetis_fast_budget_closes_when_the_control_law_follows_the_planned_jerk() -> None:
+    # 1.5 × the 16.165 J of the v0 = 5 reference: the path in about 1.7 s. With the quadratic
+    # setpoint extension the PD's answer to the per-tick sawtooth is work the model does not see
+    # (measured −2.8 %); with the planned jerk the plant does what the model predicts.
+    budget = 1.5 * 16.165
+    left = {}
+    for extrapolation in ("cubic", "quadratic"):
+        sm = _dynamic("tetis-joint", "planner.v0=50.0", f"budget.initial={budget}", "run.max_time_s=10.0",
+                      f'controller.setpoint_extrapolation="{extrapolation}"')
+        assert sm["finished"]
+        left[extrapolation] = float(sm["budget_left"]) / budget
+    assert abs(left["cubic"]) <= 0.005, left
+    assert left["quadratic"] < -0.01, left
