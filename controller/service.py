@@ -509,6 +509,9 @@ class ControllerService:
             "predictions": int(np.ceil(self._row / self.cfg.planner.predict_every)),
             "max_tracking_error": float(err),
             "mechanical_work_j": float(getattr(getattr(self, "sim_plant", None), "work_j", math.nan)),
+            "model_correction": None if self.correction is None else {
+                "kappa": self.correction.kappa, "model_energy": self.correction.model_energy,
+                "measured_energy": self.correction.measured_energy},
             "ticks": self._row,
             "axes_disabled": self.axes_disabled,
             "overruns": self.overruns,
