@@ -22,6 +22,9 @@ Each run is bounded by ``run.max_time_s = 3·T_ref``; a run that does not reach 
 "did not finish (crawl)" with the budget it had left. The controller's computed torque always uses
 the nominal robot (the payload is unmodelled for the controller in every row).
 
+Every run uses ``controller.setpoint_extrapolation = "cubic"`` (``--extrapolation quadratic``
+for the thesis-style law; see docs/thesis-decisions.md).
+
 Tetis: the Table 4.1 path is gravity dominated; its work is flat in ``v`` (within 0.3 %) from
 ``v = 1.5`` to ``20`` and the exact ``∂J/∂v`` is noise around zero there; the Newton update then
 falls back to the central secant over ``v(1 ± 1 %)`` (kernel flag SECANT), which finds the slope
@@ -192,28 +195,27 @@ def format_table(cases: Sequence[Case], refs: Sequence[dict[str, Any]], rows: Se
 
 
 NOTES = """
-Notes (measured, see the module docstring of sim/scenarios/energy_table.py):
+Notes (measured, see the module docstring of sim/scenarios/energy_table.py and
+docs/thesis-decisions.md):
 - linearized rows: the sim budget is in model units; budget.initial = k·W_ref / ratio, the meter
   reading is divided by the ratio, so "budget left %" is the same fraction in joules.
 - payload not in the energy model: its gravity work is missing from the prediction; the planner
-  runs into the path's gravity floor (rr-planar: crawl at v_min; Tetis at v0 = 50: −10 … −16 %).
+  runs into the path's gravity floor (rr-planar: crawl at v_min; Tetis: −10 … −16 %); the online
+  correction recovers most of those rows.
 - Tetis from v0 = 5: J(v) is flat (gravity floor, ±0.3 % over v = 1.5 … 20) and the exact total
-  ∂J/∂v is ±0.06 J noise around ~0.005 (fixed-horizon slope +2.8 cancelled by the horizon-end term
-  −2.8); newton falls back to the central secant over v(1 ± 1 %) there (kernel flag SECANT).
-- Tetis at v ≈ 60 (the path in 2 s): with v held the plant work exceeds the model of the executed
-  ticks by 2.3 % (payload modelled) / 2.9 % (no payload: nominal = plant), independent of Kp
-  (5e3 … 2e5 at Kd = 2000), while the exact path-following work of the same lifted trajectory at
-  Δt/10 is 15.687 J against the model's 15.674 J (quadrature 0.08 %) and the plant's 16.134 J: the
-  excess is the controller's (the PD reacting to the per-tick extrapolated setpoint), real work a
-  path-following model does not see; the planner absorbs most of it, −1 … −3 % stay.
-- tetis-friction with friction modelled at 1.0·W_ref: the modelled floor (16.18 J) is above the
-  plant's 16.10 J (Coulomb work largely cancels over the closed path in Σ|q̇||τ|), so it crawls.
-- online correction: halves the Tetis misses at 1.25–1.5·W_ref and closes most rows whose model
-  misses a large, evenly spread share (the payload); it cannot catch up an error concentrated in
-  the path's last, gravity-dominated part, where the planner slams v to v_min and the plant's
-  cost of that violent deceleration (per-window measured/model up to 1.3–2.0) is what the model
-  predicts worst. Tried and dropped: an exponential memory for κ, an additive excess per joint
-  path length, a trust region on v (all worse; docs/thesis-decisions.md).
+  ∂J/∂v is noise around zero; newton falls back to the central secant over v(1 ± 1 %) there
+  (kernel flag SECANT).
+- setpoint between ticks: with the quadratic extension (--extrapolation quadratic) the PD answers
+  the per-tick sawtooth ½ q⃛ Δt² in q̇_d with work no model of the path sees: with v held the plant
+  does 2.3 % (v = 60) / 4.6 % (v = 90) more than the model of the executed ticks, and Tetis at
+  1.25–1.5·W_ref overspends 1–3 %; with the planned jerk (cubic, the default) 0.4 % / 1.1 %.
+- tetis-friction, friction modelled, 1.0·W_ref: the model's floor (16.15 J at v = 1.5, Coulomb
+  smoothed as the plant's tanh) is still above the plant's 16.10 J (the controller does not
+  compensate friction: the plant's trajectory and its friction work differ), so without the
+  correction it crawls; the online correction (κ < 1) finishes it.
+- friction not modelled: a missing, speed-independent Coulomb share on a gravity-dominated path
+  overspends 2–4 % at 1.0–1.1·W_ref even with the online correction (κ learned on the first part
+  of the path is too small for the rest); the closure claim is for friction modelled.
 - linearized + online: κ needs 0.26–0.28 at 1.5·W_ref on Tetis and is clamped at 0.5 by the
   default limits; with limits [0.1, 10] it still leaves 32.6 % unused (the linearized J(v) has
   the wrong shape in v, not only the wrong scale).
@@ -282,7 +284,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for corr in CORRECTIONS:
             ok = [r for r in rows if r.model == "dynamic" and r.payload_modelled and r.correction == corr]
             n_ok = sum(1 for r in ok if r.finished and abs(r.left_pct) <= 0.5)
-            out.write(f"\ndynamic, payload modelled, correction {corr}: {n_ok}/{len(ok)} runs within 0.5 %")
+            claim = [r for r in ok if "not modelled" not in r.case]
+            n_claim = sum(1 for r in claim if r.finished and abs(r.left_pct) <= 0.5)
+            out.write(f"\ndynamic, payload modelled, correction {corr}: {n_ok}/{len(ok)} runs within 0.5 %; "
+                      f"{n_claim}/{len(claim)} without the friction-not-modelled rows")
         out.write("\n(✓ marks every run within 0.5 %)\n")
         out.write(NOTES)
     out.write(f"wall time {time.perf_counter() - t0:.1f} s\n")
