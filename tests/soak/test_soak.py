@@ -32,9 +32,9 @@ def test_soak_200hz_four_drives_telemetry_on(tmp_path: Path) -> None:
         f"planner.freeze_ticks={int(0.5 / dt)}", f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]',
         "budget.initial=0.3", f"loops.max_duration_s={soak_s}", f'drives.channel="soak-{os.getpid()}"',
     ])
-    service = ControllerService(cfg)
+    # with --out: the trace thread appends trace.csv every loops.trace_flush_s during the soak
+    service = ControllerService(cfg, out_dir=tmp_path / "out")
     result = asyncio.run(service.run())
-    result.write(tmp_path / "out")
     late = np.asarray(service.late_s)
     bare = asyncio.run(bare_loop(dt, min(soak_s, 60.0)))
     figures = {
@@ -50,7 +50,9 @@ def test_soak_200hz_four_drives_telemetry_on(tmp_path: Path) -> None:
     sys.stdout.write("soak: " + json.dumps(figures) + "\n")
     assert "max_duration_s" in result.reason, result.reason  # no fault, no planner error in the whole soak
     assert result.summary["axes_disabled"]
-    assert (tmp_path / "out" / "trace.csv").exists()
+    trace = np.loadtxt(tmp_path / "out" / "trace.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert trace.shape[0] == result.ticks  # every tick of the soak on disk, appended while it ran
+    assert (tmp_path / "out" / "summary.json").exists()
     assert result.ticks + result.overruns >= 0.95 * soak_s * RATE_HZ
     assert result.overruns <= 0.15 * (result.ticks + result.overruns)
     assert figures["service_late_p50_ms"] < 0.5 * dt * 1e3
