@@ -192,6 +192,21 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _trace_recover(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from controller.tracefile import RAW_NAME, recover
+
+    out = Path(args.dir)
+    try:
+        n = recover(out)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"trace-recover: {out / RAW_NAME}: {exc}", file=sys.stderr)
+        return 2
+    print(f"{out / 'trace.csv'}: {n} rows recovered from {RAW_NAME}")
+    return 0
+
+
 def _sim(argv: Sequence[str]) -> int:
     from sim.scenarios import runner
 
@@ -240,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--out", required=True, help="JSON-lines file to write")
         p.set_defaults(func=fn)
 
+    tr = sub.add_parser("trace-recover", help="rebuild DIR/trace.csv of a killed run from DIR/trace.f64")
+    tr.add_argument("dir", help="the run's --out directory")
+    tr.set_defaults(func=_trace_recover)
+
     pl = sub.add_parser("plot", help="figures of a recording (.jsonl) or a trace.csv")
     pl.add_argument("file")
     pl.add_argument("--out", help="directory for the PNGs (default: beside the file)")
@@ -247,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("sim", help="closed-loop thesis scenario: ebplan sim SCENARIO [--set k=v] [--out DIR] [--plot]",
                    add_help=False)
     sub.add_parser("energy-table", help="issue 4 table: dynamic energy model vs linearized + calibration "
-                   "[--jobs N] [--quick] [--cost-only]", add_help=False)
+                   "[--jobs N] [--quick] [--cost-only] [--extrapolation cubic|quadratic]", add_help=False)
 
     th = sub.add_parser("thesis", help="planner-level thesis experiments")
     th.add_argument("name", choices=sorted(THESIS), help="; ".join(f"{k}: {v}" for k, v in THESIS.items()))

@@ -44,7 +44,7 @@ import numpy.typing as npt
 from controller.config import ServiceConfig
 from controller.planner import Planner, StepStatus, TabulatedPath
 from controller.sdnotify import Notifier
-from controller.tracefile import TraceFile
+from controller.tracefile import TraceFile, raw_trace
 
 logger = logging.getLogger("ebplan.service")
 
@@ -158,10 +158,13 @@ class ControllerService:
         self.overruns = 0
         self.late_s: list[float] = []  #: lateness of each tick's start vs its deadline [s]
         self.step_s: list[float] = []  #: planner.step() wall time per tick [s]
+        self._trace: F64  #: one row per control tick (set by _build; a file mapping with out_dir)
         self._build()
         self.trace_file: TraceFile | None = None
         if out_dir is not None:
             try:
+                # the loop records into a shared file mapping: a SIGKILL loses no tick
+                self._trace = raw_trace(out_dir, self.columns, self._trace.shape[0])
                 self.trace_file = TraceFile(out_dir, self.columns, self._trace, lambda: self._row,
                                             cfg.loops.trace_flush_s)
             except OSError as exc:
@@ -213,7 +216,7 @@ class ControllerService:
                         + [f"q{i}" for i in range(n)] + [f"q_d{i}" for i in range(n)]
                         + [f"u{i}" for i in range(n)] + [f"i{i}" for i in range(n)])
         self._trace = np.full((max_ticks, len(self.columns)), np.nan)
-        self._row = 0
+        self._row: int = 0
         self._last_budget = math.nan  #: the budget the last tick gave the planner
         self._last_step_s = 0.0
 

@@ -11,6 +11,12 @@ At the end of the run :meth:`TraceFile.close` appends the remaining rows: ``trac
 same bytes ``np.savetxt(..., delimiter=",", header=..., comments="", fmt="%.10g")`` of the whole
 trace writes (what :meth:`controller.service.RunResult.write` writes), and ``progress.json`` says
 ``ended``.
+
+The preallocated array itself lives in a shared file mapping, ``DIR/trace.f64`` (raw
+little-endian float64 rows, NaN until recorded; ``DIR/trace.f64.json`` names the columns), made
+by :func:`raw_trace`: the loop's stores go to the page cache, which outlives a killed process,
+so a SIGKILL loses no tick. ``ebplan trace-recover DIR`` (:func:`recover`) rebuilds
+``trace.csv`` from it; a run that ends normally removes the two files.
 """
 
 from __future__ import annotations
@@ -64,6 +70,42 @@ def write_atomic(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)
+
+
+RAW_NAME = "trace.f64"
+RAW_META = "trace.f64.json"
+
+
+def raw_trace(out_dir: Path, columns: Sequence[str], rows: int) -> F64:
+    """A ``(rows, len(columns))`` float64 array backed by ``out_dir/trace.f64`` (shared mapping,
+    NaN-filled) and its description ``trace.f64.json``. Raises OSError."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"columns": list(columns), "dtype": "<f8", "shape": [rows, len(columns)], "order": "C",
+            "valid": "rows before the first NaN in column t"}
+    write_atomic(out_dir / RAW_META, json.dumps(meta).encode())
+    arr = np.memmap(out_dir / RAW_NAME, dtype="<f8", mode="w+", shape=(rows, len(columns)))
+    arr[:] = np.nan
+    return arr  # an ndarray subclass: the loop's scalar stores are plain memory writes
+
+
+def recover(out_dir: Path) -> int:
+    """Rebuilds ``out_dir/trace.csv`` from ``trace.f64`` (after a killed run); returns the rows.
+
+    Raises:
+        OSError: the raw trace is missing or unreadable.
+        ValueError: its description does not match its size.
+    """
+    meta = json.loads((out_dir / RAW_META).read_text())
+    columns = [str(c) for c in meta["columns"]]
+    shape = (int(meta["shape"][0]), int(meta["shape"][1]))
+    if shape[1] != len(columns) or (out_dir / RAW_NAME).stat().st_size != shape[0] * shape[1] * 8:
+        raise ValueError(f"{out_dir / RAW_NAME}: size does not match {out_dir / RAW_META}")
+    raw = np.memmap(out_dir / RAW_NAME, dtype="<f8", mode="r", shape=shape)
+    t = np.asarray(raw[:, columns.index("t")])
+    missing = np.flatnonzero(np.isnan(t))
+    n = int(missing[0]) if missing.size else shape[0]
+    write_atomic(out_dir / "trace.csv", header_line(columns) + format_rows(np.asarray(raw[:n])))
+    return n
 
 
 def _number(x: float) -> float | None:
@@ -134,6 +176,9 @@ class TraceFile:
                 write_atomic(self.trace_path, header_line(self.columns) + format_rows(self._trace[:n]))
                 self.flushed = n
             self._progress("ended", completed=completed, reason=reason)
+            if isinstance(self._trace, np.memmap):  # trace.csv is complete: the raw copy goes
+                for name in (RAW_NAME, RAW_META):
+                    (self.out_dir / name).unlink(missing_ok=True)
         except OSError as exc:
             logger.error("--out %s: cannot write the trace: %s", self.out_dir, exc)
         finally:

@@ -1,9 +1,11 @@
 """Faults of the service process and of the drives, end to end: SIGKILL (the drives stop, the
-trace on disk survives), SIGTERM, EMCY."""
+trace on disk survives, no tick lost), SIGTERM, EMCY."""
 
 from __future__ import annotations
 
 import io
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -75,6 +77,24 @@ def assert_trace_survived_the_kill(rig: Rig) -> None:
     assert progress["t"] == pytest.approx(t[progress["ticks"] - 1], abs=1e-9)
     assert progress["s"] == pytest.approx(rows[progress["ticks"] - 1, 1], rel=1e-9)
     assert progress["s"] > 0.0
+    assert_raw_trace_lost_no_tick(rig, rows, planner_t)
+
+
+def assert_raw_trace_lost_no_tick(rig: Rig, flushed: np.ndarray, published_t: np.ndarray) -> None:
+    """``ebplan trace-recover`` rebuilds trace.csv from the loop's file mapping (trace.f64): the
+    flushed rows are its prefix, and every tick the service published (it records a tick before
+    it publishes it) is in it — no tick lost to the kill."""
+    proc = subprocess.run([sys.executable, "-m", "controller.cli", "trace-recover", str(rig.out_dir)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr
+    header, rows = rig.trace()
+    assert header == COLUMNS
+    assert len(rows) >= len(flushed)
+    np.testing.assert_array_equal(rows[: len(flushed)], flushed)  # same bytes of the same ticks
+    t = rows[:, 0]
+    assert np.all(np.diff(t) > 0)
+    assert float(published_t.max()) <= float(t[-1]) + 1e-9, (float(published_t.max()), float(t[-1]))
+    assert np.all(np.isin(np.round(published_t / PERIOD_S), np.round(t / PERIOD_S)))
 
 
 def test_sigterm_mid_path_ramps_disables_exits_zero_and_writes_outputs(rig: Rig) -> None:

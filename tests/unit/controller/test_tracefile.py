@@ -147,3 +147,43 @@ def wait_until(pred: object, timeout: float = 5.0) -> bool:
             return True
         time.sleep(0.005)
     return bool(pred())
+
+
+def test_a_killed_writer_loses_no_row_of_the_raw_trace(tmp_path: Path) -> None:
+    # a child process records rows into the file mapping and SIGKILLs itself: its stores are in
+    # the page cache, so every row it completed is there and recover() turns them into trace.csv
+    out = tmp_path / "out"
+    code = (
+        "import os, signal, sys\n"
+        "from pathlib import Path\n"
+        "from controller.tracefile import raw_trace\n"
+        f"tr = raw_trace(Path({str(out)!r}), {COLUMNS!r}, 1000)\n"
+        "for k in range(321):\n"
+        "    tr[k, :] = [k * 0.001, k / 1000, 0.5, 4.0 - k * 1e-3, 1.0, -k]\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[3], timeout=60,
+                          check=False)
+    assert proc.returncode == -9  # killed, nothing flushed or closed
+    assert tracefile.recover(out) == 321
+    expected = np.array([[k * 0.001, k / 1000, 0.5, 4.0 - k * 1e-3, 1.0, -k] for k in range(321)])
+    assert (out / "trace.csv").read_bytes() == savetxt_bytes(tmp_path, expected)
+
+
+def test_a_clean_end_removes_the_raw_trace_and_a_bad_one_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    trace = tracefile.raw_trace(out, COLUMNS, 50)
+    trace[:10] = np.arange(60.0).reshape(10, 6)
+    tf = TraceFile(out, COLUMNS, trace, lambda: 10, 0.05)
+    tf.start()
+    tf.close(True, "done")
+    assert not (out / tracefile.RAW_NAME).exists()
+    assert not (out / tracefile.RAW_META).exists()
+    assert (out / "trace.csv").read_bytes() == savetxt_bytes(tmp_path, np.arange(60.0).reshape(10, 6))
+    tracefile.raw_trace(out, COLUMNS, 50)
+    (out / tracefile.RAW_NAME).write_bytes(b"\0" * 8)  # truncated
+    with pytest.raises(ValueError, match="size does not match"):
+        tracefile.recover(out)
