@@ -18,10 +18,11 @@ from controller.service import BudgetSource, ControllerService, ServiceError
 from tests.unit.planner.test_alloc import traced_bytes
 
 
-@pytest.fixture(scope="module")
-def service() -> ControllerService:
-    cfg = load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false", "budget.source=\"model\""])
-    return ControllerService(cfg)
+@pytest.fixture(scope="module", params=["model-source", "currents-online-correction"])
+def service(request: pytest.FixtureRequest) -> ControllerService:
+    extra = (['budget.source="model"'] if request.param == "model-source"
+             else ['budget.source="currents"', 'planner.model_correction="online"'])
+    return ControllerService(load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false", *extra]))
 
 
 @pytest.mark.alloc
@@ -80,17 +81,6 @@ def _online_service() -> ControllerService:
     return ControllerService(load_service_config(None, [
         "telemetry.enabled=false", "sim.enabled=false", 'budget.source="currents"',
         'planner.model_correction="online"']))
-
-
-@pytest.mark.alloc
-def test_the_tick_with_the_online_correction_allocates_less_than_one_temporary() -> None:
-    service = _online_service()
-    now = time.monotonic()
-    cmd = service._cmd
-    _, one_temporary = traced_bytes(lambda: np.negative(cmd))
-    grown, peak = traced_bytes(lambda: service.plan_and_command(now))
-    assert grown == 0
-    assert peak < one_temporary
 
 
 def test_the_online_correction_learns_the_metered_excess_and_scales_the_planner_budget() -> None:
