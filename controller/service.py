@@ -104,6 +104,15 @@ class BudgetSource:
             return math.nan
         return self._reservoir
 
+    def consumed(self) -> float:
+        """Planner-unit energy the source has metered so far (model, currents; the reservoir
+        reports what is left, not what was used: NaN)."""
+        if self.kind == "model":
+            return self.model_used
+        if self.kind == "currents":
+            return self.ratio * self.measured_used
+        return math.nan
+
     def planner_budget(self, now: float) -> float:
         """``ratio × remaining``; a small overspend (``overspend_tolerance``) reads as 0, a larger
         one stays negative (the planner then returns an error and the service stops), NaN kept."""
@@ -227,8 +236,7 @@ class ControllerService:
         # planner's family (which ends at speed) does not predict, and must not fault the stop
         budget = 0.0 if self.planner.finished else self.budget.planner_budget(now)
         if self.correction is not None:
-            b = self.budget
-            used = b.ratio * (b.measured_used if b.kind == "currents" else b.model_used)
+            used = self.budget.consumed()
             self.correction.observe(self._model_tick, used - self._used_seen)
             self._used_seen = used
             budget = self.correction.planner_budget(budget)
@@ -512,9 +520,7 @@ class ControllerService:
             "predictions": int(np.ceil(self._row / self.cfg.planner.predict_every)),
             "max_tracking_error": float(err),
             "mechanical_work_j": float(getattr(getattr(self, "sim_plant", None), "work_j", math.nan)),
-            "model_correction": None if self.correction is None else {
-                "kappa": self.correction.kappa, "model_energy": self.correction.model_energy,
-                "measured_energy": self.correction.measured_energy},
+            "model_correction": None if self.correction is None else self.correction.summary(),
             "ticks": self._row,
             "axes_disabled": self.axes_disabled,
             "overruns": self.overruns,

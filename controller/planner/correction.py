@@ -76,6 +76,10 @@ class ModelCorrection:
         k = (self.measured_energy + self.prior) / (self.model_energy + self.prior)
         self.kappa = min(max(k, self.kappa_min), self.kappa_max)
 
+    def summary(self) -> dict[str, float]:
+        """κ and the two energies it comes from (for a run's summary.json)."""
+        return {"kappa": self.kappa, "model_energy": self.model_energy, "measured_energy": self.measured_energy}
+
     def planner_budget(self, remaining: float) -> float:
         """The budget the planner is given for a measured ``remaining`` (NaN and negatives pass
         through unchanged in sign: the planner rejects them)."""

@@ -25,6 +25,7 @@ measure of eq. 5.1 ``∫|τ/(k_t G)|ᵀ|q̇| dt`` [A·rad].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -113,27 +114,19 @@ class JointPlant:
         x0 = np.concatenate((self.q, self.qd, [0.0, 0.0]))
         sp = (np.array(q_d), np.array(qd_d), np.array(qdd_d),
               np.zeros(n) if qddd_d is None else np.array(qddd_d))
-        sol = solve_ivp(self._rhs_ctl, (0.0, dt), x0, method="RK45", rtol=self.rtol,
-                        atol=self.atol, args=(ctl, sp))
-        if not sol.success:  # pragma: no cover
-            raise RuntimeError(f"plant integration failed: {sol.message}")
-        self.nfev += int(sol.nfev)
-        x1 = sol.y[:, -1]
-        qd_old = self.qd
-        self.q = np.array(x1[:n])
-        self.qd = np.array(x1[n:2 * n])
-        self.t += dt
-        return TickResult(work_j=float(x1[2 * n]), current_energy=float(x1[2 * n + 1]),
-                          qdd_mean=(self.qd - qd_old) / dt, command=tau0)
+        return self._integrate(self._rhs_ctl, (ctl, sp), x0, dt, tau0)
 
     def advance(self, tau: F64, dt: float) -> TickResult:
         """Integrates ``dt`` seconds with ``tau`` held; updates ``q, qd, t``."""
-        n = self.n
         x0 = np.concatenate((self.q, self.qd, [0.0, 0.0]))
         tau_c = np.array(tau, dtype=float)
         abs_i = np.abs(tau_c * self.current_scale)
-        sol = solve_ivp(self._rhs, (0.0, dt), x0, method="RK45", rtol=self.rtol,
-                        atol=self.atol, args=(tau_c, abs_i))
+        return self._integrate(self._rhs, (tau_c, abs_i), x0, dt, tau_c)
+
+    def _integrate(self, rhs: Any, args: tuple[Any, ...], x0: F64, dt: float, command: F64) -> TickResult:
+        """``x = (q, q̇, work, current energy)`` over ``dt`` from ``x0``; updates ``q, qd, t``."""
+        n = self.n
+        sol = solve_ivp(rhs, (0.0, dt), x0, method="RK45", rtol=self.rtol, atol=self.atol, args=args)
         if not sol.success:  # pragma: no cover - RK45 on smooth dynamics does not fail
             raise RuntimeError(f"plant integration failed: {sol.message}")
         self.nfev += int(sol.nfev)
@@ -143,4 +136,4 @@ class JointPlant:
         self.qd = np.array(x1[n:2 * n])
         self.t += dt
         return TickResult(work_j=float(x1[2 * n]), current_energy=float(x1[2 * n + 1]),
-                          qdd_mean=(self.qd - qd_old) / dt, command=tau_c)
+                          qdd_mean=(self.qd - qd_old) / dt, command=command)

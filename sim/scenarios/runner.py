@@ -308,9 +308,7 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
             cols.append(nm)
     summary = _summary(cfg, trace, budget0, budget, status, predictions, last_pred, v_at_drop,
                        drop_ticks, totals, ratio, calibration, kinematic, pos_idx, dim)
-    summary["model_correction"] = None if correction is None else {
-        "kappa": correction.kappa, "model_energy": correction.model_energy,
-        "measured_energy": correction.measured_energy}
+    summary["model_correction"] = None if correction is None else correction.summary()
     return Result(config=cfg, trace=trace, summary=summary, columns=cols)
 
 
