@@ -213,7 +213,7 @@ def _toppra_solver(planner: Any, robot: Any, nodes: int) -> Callable[[], object]
 
 def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     """tetis-joint, dynamic model, the Tetis torque limits, ``nodes`` segments: closed loops (model
-    meter, a re-plan every 10 ticks) at 1.1 / 1.5 / 2.5 × the floor, one of them with a 5 % cut of
+    meter, the variant's re-plan rate) at 1.1 / 1.5 / 2.5 × the floor, one of them with a 5 % cut of
     the budget at s = 0.4; one cold plan per budget; one TOPP-RA solve and one yardstick solve per
     round, interleaved (the machine's noise hits all alike). Times are wall times of the calls
     (ctypes included for the planner)."""
@@ -222,7 +222,7 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     from controller.robot import builtin
     from tools.optimum import Problem, scenario_optimal_planner, solve
 
-    pl, cfg = scenario_optimal_planner("tetis-joint", [f"planner.optimal.nodes={nodes}", "planner.predict_every=10",
+    pl, cfg = scenario_optimal_planner("tetis-joint", [f"planner.optimal.nodes={nodes}",
                                                        'planner.short_budget="finish"'], budget=1e12)
     assert isinstance(pl, OptimalPlanner)
     pr = Problem.of(pl)

@@ -12,6 +12,7 @@ from controller.planner import (
     LiftedSystem,
     OptimalPlanner,
     Planner,
+    PlannerError,
     PlannerParams,
     SinusoidPath,
     SinusoidTerm,
@@ -98,8 +99,12 @@ def test_the_optimal_timing_never_emits_nan(terms: list[SinusoidTerm], budget0: 
     every status is a known one, every setpoint and energy finite, a bad budget a safe setpoint."""
     path = SinusoidPath([0.1, -0.2, 0.3], terms)
     timing = TimingParams(nodes=64, short_budget=policy, follower=follower, iter_budget=4)  # type: ignore[arg-type]
-    planner = OptimalPlanner(path, LIFTED[3e-2], PlannerParams(mu=1.0, predict_every=2), timing, budget=budget0,
-                             grid_n=257)
+    try:
+        planner = OptimalPlanner(path, LIFTED[3e-2], PlannerParams(mu=1.0, predict_every=2), timing, budget=budget0,
+                                 grid_n=257)
+    except PlannerError:
+        return  # construction may refuse (e.g. a path that does not move); step() never raises
+
     for k in range(150):
         budget = budget_seq[k % len(budget_seq)]
         status = planner.step(budget)

@@ -23,7 +23,7 @@ def test_builtin_scenarios_load_with_variants() -> None:
 
 
 def test_set_overrides_typed_and_validated() -> None:
-    cfg = load_scenario("rr-planar", ["planner.v0=10", "planner.update=newton",
+    cfg = load_scenario("rr-planar", ["planner.v0=10", "planner.update=newton", "planner.newton_step=1",
                                       "budget.disturbances=[{at_s = 0.5, drop_fraction = 0.1}]"])
     assert cfg.planner.v0 == 10.0
     assert cfg.planner.update == "newton"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from controller.config import ConfigError, load_service_config
+from controller.planner import Planner
 from controller.service import build_motion
 from sim.scenarios.config import ScenarioError, load_scenario
 from sim.scenarios.runner import _planner, build_path
@@ -32,7 +33,10 @@ def test_regeneration_lowers_and_copper_losses_raise_the_predicted_work() -> Non
 
 def test_the_service_config_reaches_the_tables() -> None:
     def work(*sets: str) -> float:
-        return build_motion(load_service_config(None, ["telemetry.enabled=false", *sets])).planner.predict(40.0).J
+        planner = build_motion(load_service_config(None, ["telemetry.enabled=false", 'planner.timing="thesis"',
+                                                          *sets])).planner
+        assert isinstance(planner, Planner)
+        return planner.predict(40.0).J
 
     plain = work()
     assert work("planner.energy.regeneration=true", "planner.energy.regen_efficiency=0.5") < plain

@@ -127,7 +127,7 @@ def test_ctypes_structs_library_and_layout_agree_on_every_offset() -> None:
     (_swapped(LAYOUT, "ebp_params", "v_min", "v_max"), r"ebp_params\.v_max: field 16 of ebp_params is 'v_min'"),
     (_with_field(LAYOUT, "ebp_prediction", "m", name="horizon"), "ebp_prediction.horizon"),
     (_with_member(LAYOUT, "status", "ERR_NUMERIC", -7), "EBP_ERR_NUMERIC"),
-    (dataclasses.replace(LAYOUT, version=3), "kernel version"),
+    (dataclasses.replace(LAYOUT, version=layout.KERNEL_VERSION + 1), "kernel version"),
 ], ids=["retyped", "resized", "reordered", "renamed", "status", "version"])
 def test_drift_the_layout_changed_alone_fails_the_library_check_naming_it(lay: Layout, named: str) -> None:
     with pytest.raises(KernelBuildError, match=named):
@@ -211,10 +211,11 @@ def test_a_struct_of_keys_in_the_parameter_block_becomes_fmu_keys(tmp_path: Path
         Field("_pad", "int32_t", "alignment", role="padding"),
         Field("qd_max", "double", "joint speed limits [rad/s]", length="EBP_MAX_DIM", role="key"),
     ))
-    structs = [s for s in LAYOUT.structs if s.name != "ebp_params"]
+    at = LAYOUT.structs.index(LAYOUT.params)
+    before, structs = LAYOUT.structs[:at], LAYOUT.structs[at + 1:]  # ebp_params holds structs declared before it
     params = dataclasses.replace(LAYOUT.params, fields=(*LAYOUT.params.fields,
                                                         Field("topt", "ebp_topt_params", "limits", role="key")))
-    lay = dataclasses.replace(LAYOUT, structs=(topt, params, *structs))
+    lay = dataclasses.replace(LAYOUT, structs=(*before, topt, params, *structs))
     keys = [k.key for k in lay.param_keys()]
     assert keys[-17:] == ["topt.mode", *(f"topt.qd_max{k}" for k in range(16))]
     assert ("topt.qd_max", topt.field("qd_max")) in lay.key_fields()
@@ -235,7 +236,7 @@ def test_a_struct_of_keys_in_the_parameter_block_becomes_fmu_keys(tmp_path: Path
     cs = binding.ctypes_structs(lay)["ebp_params"]
     assert cs.topt.offset == lay.offsets(params)[-1]
     with pytest.raises(LayoutError, match=r"ebp_topt_params\.qd_max: a parameter field needs a role"):
-        dataclasses.replace(lay, structs=(dataclasses.replace(topt, fields=(
+        dataclasses.replace(lay, structs=(*before, dataclasses.replace(topt, fields=(
             *topt.fields[:2], dataclasses.replace(topt.fields[2], role="plain"))), params, *structs))
 
 
@@ -252,7 +253,8 @@ def small() -> Planner:
 
 def test_kernel_block_exports_every_key_and_table_read_only(small: Planner) -> None:
     block = small.kernel_block()
-    assert set(block.params) == {f.name for f in LAYOUT.params.fields if f.role == "key"}
+    assert set(block.params) == {path for path, _ in LAYOUT.key_fields()}  # nested keys by dotted path
+    assert "opt.tau_max" in block.params and block.int_param("timing") == 0
     assert set(block.tables) == {f.name for f, _ in LAYOUT.tables()}
     ints = {k: v for k, v in block.params.items() if isinstance(v, int)}
     for name, arr in block.tables.items():
