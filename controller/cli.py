@@ -24,6 +24,14 @@ import json
 import sys
 from collections.abc import Sequence
 
+RUN_EXIT_CODES = """exit codes (docs/service.md):
+  0  the path completed, or a stop was requested (SIGTERM/SIGINT) at any moment
+  1  the run failed after it started: drive fault, setpoint guard, planner error, max duration
+  2  configuration or usage error, or the guard's start check refused the budget: nothing started
+  3  a start-up step failed (output directory, telemetry port, CAN bus, another master, drives,
+     start position): nothing moved
+  4  internal error (a bug: traceback on stderr); the teardown ran"""
+
 THESIS = {"one-joint": "§3.3 examples 1-3 (offline planning)",
           "rr-planar": "§4.3.1 RR planar, planner on its own energy model"}
 
@@ -100,33 +108,9 @@ def _drive_factory(cfg: object) -> object:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from controller.service.entry import run_command
 
-    from controller.service import ControllerService, ServiceError
-
-    cfg = _load_service_config(args)
-    if cfg is None:
-        return 2
-    _quiet_libraries()
-    import asyncio
-
-    try:
-        # with --out the service appends trace.csv while it runs and writes summary.json at the end
-        service = ControllerService(cfg, _drive_factory(cfg), out_dir=Path(args.out) if args.out else None)  # type: ignore[arg-type]
-    except (ServiceError, ValueError) as exc:
-        sys.stderr.write(f"ebplan run: {exc}\n")
-        return 2
-    result = asyncio.run(service.run())
-    s = result.summary
-    left = s["budget_left_fraction"]
-    left_text = f"{left * 100:.3f} %" if left == left else "n/a (the path end was not reached)"
-    print(f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
-          f"{s['duration_s']:.2f} s, budget left {left_text} at the path end, "
-          f"v = {s['v_final']:.4g}, max tracking error {s['max_tracking_error']:.4f} rad, "
-          f"{s['overruns']} overruns, lateness p50/p99 {s['lateness_p50_ms']:.2f}/{s['lateness_p99_ms']:.1f} ms")
-    if result.completed or result.reason.startswith("stop requested"):
-        return 0
-    return 1
+    return run_command(args.config, args.set or (), args.out, _drive_factory)  # type: ignore[arg-type]
 
 
 def _calibrate(args: argparse.Namespace) -> int:
@@ -177,44 +161,88 @@ def _calibrate_service(args: argparse.Namespace) -> int:
     return 0 if result.completed else 1
 
 
-def _monitor(args: argparse.Namespace) -> int:
-    from controller.recording import monitor
+def _subscriber(args: argparse.Namespace, name: str) -> int:
+    """``monitor`` / ``record``: says what it waits for; exit 1 when nothing arrived (after
+    ``--wait`` seconds, or by the end of ``--duration``), 2 on a bad endpoint."""
+    from pathlib import Path
 
-    monitor(args.prefix, args.connect, args.duration, mode=args.mode)
+    from controller.recording import Arrivals, monitor, record, waiting_line
+    from controller.telemetry import TelemetryError
+
+    wait = args.wait if args.wait > 0 else None
+    sys.stderr.write(waiting_line(args.prefix, args.connect, wait))
+    sys.stderr.flush()
+    seen = Arrivals()
+    try:
+        if name == "record":
+            try:
+                Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+                n = record(args.prefix, Path(args.out), args.connect, args.duration, mode=args.mode, wait_s=wait,
+                           arrivals=seen)
+            except OSError as exc:
+                sys.stderr.write(f"ebplan record: --out {args.out}: {exc.strerror or exc}\n")
+                return 2
+            print(f"recorded {n} samples to {args.out}")
+        else:
+            monitor(args.prefix, args.connect, args.duration, mode=args.mode, wait_s=wait, arrivals=seen)
+    except TelemetryError as exc:
+        sys.stderr.write(f"ebplan {name}: {exc}\n")
+        return 2
+    if not seen.total:
+        why = (f"within --wait {args.wait:g} s" if wait and (args.duration is None or args.duration > args.wait)
+               else f"in --duration {args.duration:g} s" if args.duration else "")
+        sys.stderr.write(f"ebplan {name}: nothing arrived on {args.prefix}/** {why} (is the service running, "
+                         f"and reachable at {', '.join(args.connect)}?)\n")
+        return 1
+    sys.stderr.write(f"ebplan {name}: received {seen.report()}\n")
     return 0
 
 
+def _monitor(args: argparse.Namespace) -> int:
+    return _subscriber(args, "monitor")
+
+
 def _record(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from controller.recording import record
-
-    n = record(args.prefix, Path(args.out), args.connect, args.duration, mode=args.mode)
-    print(f"recorded {n} samples to {args.out}")
-    return 0 if n else 1
+    return _subscriber(args, "record")
 
 
 def _plot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from controller.recording import plot
+    from controller.recording import PlotError, plot
 
-    for p in plot(Path(args.file), Path(args.out or Path(args.file).parent)):
-        print(p)
+    try:
+        for p in plot(Path(args.file), Path(args.out or Path(args.file).parent)):
+            print(p)
+    except PlotError as exc:
+        print(f"ebplan plot: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"ebplan plot: cannot write the figures: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
 def _trace_recover(args: argparse.Namespace) -> int:
+    """0 recovered, 1 refused (the run is alive, the raw trace is invalid, or trace.csv would lose
+    rows: nothing changed), 2 nothing to recover (no such run directory or no trace.f64)."""
     from pathlib import Path
 
-    from controller.trace.file import RAW_NAME, recover
+    from controller.trace.file import RAW_META, RAW_NAME, RecoverError, recover
 
     out = Path(args.dir)
+    if not (out / RAW_NAME).is_file() or not (out / RAW_META).is_file():
+        hint = " (a base directory? give the run's directory, e.g. BASE/latest)" if (out / "latest").exists() else ""
+        print(f"trace-recover: {out}: no {RAW_NAME} and {RAW_META} to recover from{hint}", file=sys.stderr)
+        return 2
     try:
         n = recover(out)
-    except (OSError, ValueError, KeyError) as exc:
+    except RecoverError as exc:
+        print(f"trace-recover: refused, nothing changed: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
         print(f"trace-recover: {out / RAW_NAME}: {exc}", file=sys.stderr)
-        return 2
+        return 1
     print(f"{out / 'trace.csv'}: {n} rows recovered from {RAW_NAME}")
     return 0
 
@@ -251,10 +279,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ebplan", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="the controller service (default config: the embedded demo)")
+    run = sub.add_parser("run", help="the controller service (default config: the embedded demo)",
+                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=RUN_EXIT_CODES)
     run.add_argument("--config", help="service TOML (default: controller/config/demo.toml, the embedded demo)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field (TOML value)")
-    run.add_argument("--out", help="write trace.csv (appended while running), progress.json and summary.json here")
+    run.add_argument("--out", metavar="BASE", help=(
+        "base directory of the run directories: each run writes BASE/<UTC start>-<id>/ (trace.csv appended "
+        "while running, progress.json, summary.json, run.json) and BASE/latest points at it"))
     run.set_defaults(func=_run)
 
     cal = sub.add_parser("calibrate", help="Remark 5: energy ratio from a reference run at v0 held")
@@ -271,7 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--connect", action="append", default=None,
                        help="Zenoh endpoint of the service (default tcp/127.0.0.1:7447)")
         p.add_argument("--mode", default="peer", choices=["peer", "client"])
-        p.add_argument("--duration", type=float, help="stop after this many seconds")
+        p.add_argument("--duration", type=float, help="stop after this many seconds (then report what arrived)")
+        p.add_argument("--wait", type=float, default=10.0,
+                       help="give up (exit 1) after this many seconds with nothing seen; 0 = wait for ever "
+                            "(default 10)")
         if name == "record":
             p.add_argument("--out", required=True, help="JSON-lines file to write")
         p.set_defaults(func=fn)
@@ -323,12 +357,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in DELEGATED:
-        return DELEGATED[argv[0]](argv[1:])
-    args = build_parser().parse_args(argv)
-    if getattr(args, "connect", "absent") is None:
-        args.connect = ["tcp/127.0.0.1:7447"]
-    return int(args.func(args))
+    if argv and argv[0] == "run":  # a stop at any moment, even while the imports below run
+        from controller.stopping import StopRequested, stop_signals
+
+        try:
+            with stop_signals():
+                return _main(argv)
+        except StopRequested as stop:
+            sys.stderr.write(f"ebplan run: stopped on request ({stop}) before the drives were started\n")
+            return 0
+    return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
+    from controller.extras import MissingExtraError
+
+    try:
+        if argv and argv[0] in DELEGATED:
+            return DELEGATED[argv[0]](argv[1:])
+        args = build_parser().parse_args(argv)
+        if getattr(args, "connect", "absent") is None:
+            args.connect = ["tcp/127.0.0.1:7447"]
+        return int(args.func(args))
+    except MissingExtraError as exc:  # an optional dependency (pyproject extras): one line, no traceback
+        sys.stderr.write(f"{exc}\n")
+        return 2
 
 
 if __name__ == "__main__":

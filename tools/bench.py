@@ -168,7 +168,7 @@ class OptimalBench:
     nodes: int
     rounds: int
     warm: dict[str, float]          #: re-plan ticks of closed loops without a budget jump
-    after_jump: dict[str, float]    #: the ticks of the anytime re-plan after a 5 % budget cut (per call)
+    after_jump: dict[str, float]    #: the re-plan ticks after a 5 % budget cut until a plan is taken (per call)
     follow: dict[str, float]        #: ticks without a re-plan (the follower only)
     iterations: dict[str, float]    #: Newton iterations per finished re-plan
     cold: dict[str, float]
@@ -253,7 +253,7 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
                     break
                 flags = int(pl.out.raw.flags)
                 replan = st == StepStatus.PREDICTED or bool(flags & TimingFlags.IN_PROGRESS)
-                if after:
+                if replan and after:
                     jump.append(dt_ms)
                 elif replan:
                     warm.append(dt_ms)

@@ -14,7 +14,6 @@ by the digest of the sources and flags, so Python always runs the same source th
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import importlib.machinery
 import os
 import shutil
@@ -24,6 +23,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from . import layout
 from .errors import KernelBuildError
 from .layout import KERNEL_CFLAGS, LAYOUT, SHARED_LIBRARY_FLAGS, Layout
 
@@ -33,10 +33,10 @@ TIMING_SOURCE = HERE / "timing.c"  # the optimal timing, compiled into the same 
 HEADER = HERE / "kernel.h"
 TIMING_HEADER = HERE / "timing.h"
 ABI_HEADER = HERE / "kernel_abi.h"
-#: The C files of the library, compiled together (setup.py, the on-demand build, the FMU).
-C_FILES = ("kernel.c", "timing.c")
 #: Everything the library is compiled from (the cache digest and the FMU sources).
-SOURCES = (SOURCE, TIMING_SOURCE, HEADER, TIMING_HEADER, ABI_HEADER)
+SOURCES = tuple(HERE / name for name in layout.KERNEL_SOURCES)
+#: The C files of the library, compiled together (setup.py, the on-demand build, the FMU).
+C_FILES = tuple(name for name in layout.KERNEL_SOURCES if name.endswith(".c"))
 MAX_DIM = LAYOUT.constant("EBP_MAX_DIM")
 
 c_int32 = ctypes.c_int32
@@ -80,9 +80,18 @@ def _built_library() -> Path | None:
     newest = max(p.stat().st_mtime for p in SOURCES)
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
         candidate = HERE / f"_ebplan_kernel{suffix}"
-        if candidate.exists() and candidate.stat().st_mtime >= newest:
+        if candidate.exists() and (candidate.stat().st_mtime >= newest or _built_from(candidate)):
             return candidate
     return None
+
+
+def _built_from(library: Path) -> bool:
+    """Whether setup.py built ``library`` from these sources (its ``.src-digest`` beside it): an
+    installed wheel's files all carry the install time, in no particular order."""
+    try:
+        return library.with_name(library.name + ".src-digest").read_text().strip() == source_digest()
+    except OSError:
+        return False
 
 
 def cache_dir() -> Path:
@@ -116,12 +125,9 @@ def compile_kernel(out: Path, extra_flags: tuple[str, ...] = (), source: Path = 
 
 
 def source_digest() -> str:
-    """SHA-256 of the kernel sources (kernel.c, timing.c, their headers) and flags, short form."""
-    h = hashlib.sha256()
-    for p in SOURCES:
-        h.update(p.read_bytes())
-    h.update(" ".join(KERNEL_CFLAGS).encode())
-    return h.hexdigest()[:16]
+    """SHA-256 of the kernel sources (``layout.KERNEL_SOURCES``: kernel.c, timing.c, their headers)
+    and flags, short form."""
+    return layout.source_digest(HERE)
 
 
 def _declare(lib: ctypes.CDLL) -> None:

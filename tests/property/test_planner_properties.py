@@ -110,11 +110,17 @@ def test_the_optimal_timing_never_emits_nan(terms: list[SinusoidTerm], budget0: 
         status = planner.step(budget)
         assert status in {s.value for s in StepStatus}
         out = planner.out
-        assert np.all(np.isfinite(out.q)) and np.all(np.isfinite(out.qd)) and np.all(np.isfinite(out.qdd))
-        assert math.isfinite(out.s) and math.isfinite(out.sd) and math.isfinite(out.sdd)
-        assert math.isfinite(out.energy_tick) and out.energy_tick >= 0.0
+        assert np.all(np.isfinite(out.q))
+        assert np.all(np.isfinite(out.qd))
+        assert np.all(np.isfinite(out.qdd))
+        assert math.isfinite(out.s)
+        assert math.isfinite(out.sd)
+        assert math.isfinite(out.sdd)
+        assert math.isfinite(out.energy_tick)
+        assert out.energy_tick >= 0.0
         if not (math.isfinite(budget) and budget >= 0.0):
             assert status == StepStatus.ERR_INVALID_BUDGET
-            assert np.all(out.qd == 0.0) and out.sd == 0.0
+            assert np.all(out.qd == 0.0)
+            assert out.sd == 0.0
         if status in (StepStatus.FINISHED, StepStatus.STOPPED):
             assert out.sd == 0.0

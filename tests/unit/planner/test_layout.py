@@ -254,7 +254,8 @@ def small() -> Planner:
 def test_kernel_block_exports_every_key_and_table_read_only(small: Planner) -> None:
     block = small.kernel_block()
     assert set(block.params) == {path for path, _ in LAYOUT.key_fields()}  # nested keys by dotted path
-    assert "opt.tau_max" in block.params and block.int_param("timing") == 0
+    assert "opt.tau_max" in block.params
+    assert block.int_param("timing") == 0
     assert set(block.tables) == {f.name for f, _ in LAYOUT.tables()}
     ints = {k: v for k, v in block.params.items() if isinstance(v, int)}
     for name, arr in block.tables.items():

@@ -59,7 +59,8 @@ def test_the_plan_is_the_closed_form_bang_coast_bang(energy: float) -> None:
     planner = line_planner(energy)
     plan = planner.cold_plan
     assert plan.status == TimingStatus.OK
-    assert plan.flags & TimingFlags.BIND_ENERGY and plan.flags & TimingFlags.BIND_TORQUE
+    assert plan.flags & TimingFlags.BIND_ENERGY
+    assert plan.flags & TimingFlags.BIND_TORQUE
     assert plan.time == pytest.approx(closed_form(energy), rel=5e-3)  # 400 segments: the ramps are a few
     assert plan.energy == pytest.approx(energy, rel=2e-4)
     assert plan.peak_tau_ratio <= 1.0 + 1e-9
@@ -70,7 +71,9 @@ def test_the_closed_loop_ends_at_rest_and_spends_the_budget() -> None:
     planner = line_planner(energy)
     status, left = run_to_rest(planner, energy)
     assert status == StepStatus.FINISHED
-    assert planner.out.s == 1.0 and planner.out.sd == 0.0 and planner.finished
+    assert planner.out.s == 1.0
+    assert planner.out.sd == 0.0
+    assert planner.finished
     assert planner.out.q[0] == pytest.approx(LENGTH)
     assert abs(left) <= 1e-3 * energy
     assert planner.time_at_rest == pytest.approx(closed_form(energy), rel=3e-3)
@@ -82,7 +85,8 @@ def test_a_slack_budget_is_the_time_optimal_plan_under_the_limit() -> None:
     planner = line_planner(50.0)
     plan = planner.cold_plan
     assert plan.status == TimingStatus.OK_LIMITED
-    assert not plan.flags & TimingFlags.BIND_ENERGY and plan.flags & TimingFlags.BIND_TORQUE
+    assert not plan.flags & TimingFlags.BIND_ENERGY
+    assert plan.flags & TimingFlags.BIND_TORQUE
     # bang-bang at τ_max: T = 2 √(L m / τ_max)
     assert plan.time == pytest.approx(2 * math.sqrt(LENGTH * INERTIA / TAU_MAX), rel=3e-3)
     assert plan.energy < 50.0
@@ -95,7 +99,8 @@ def test_velocity_and_acceleration_limits_hold_in_the_plan() -> None:
     assert np.max(sd * LENGTH) <= 1.5 * (1 + 1e-9)
     a = np.diff(b) / (2 * np.diff(s))
     assert np.max(np.abs(a * LENGTH)) <= 2.0 * (1 + 1e-9)
-    assert planner.cold_plan.flags & TimingFlags.BIND_VELOCITY and planner.cold_plan.flags & TimingFlags.BIND_ACCEL
+    assert planner.cold_plan.flags & TimingFlags.BIND_VELOCITY
+    assert planner.cold_plan.flags & TimingFlags.BIND_ACCEL
     # trapezoid: accelerate at 2 rad/s² to 1.5 rad/s, cruise, brake
     assert planner.cold_plan.time == pytest.approx(LENGTH / 1.5 + 1.5 / 2.0, rel=3e-3)
 
@@ -124,10 +129,13 @@ def test_finish_reports_the_overspend_and_stop_rests_within_the_budget() -> None
         status, left = run_to_rest(planner, 0.5 * least)
         if policy == "finish":
             assert cold.status == TimingStatus.SHORT_FINISH
-            assert status == StepStatus.FINISHED and left < 0.0  # the overspend, reported
+            assert status == StepStatus.FINISHED
+            assert left < 0.0  # the overspend, reported
         else:
-            assert cold.status == TimingStatus.SHORT_STOP and cold.s_end < 1.0
-            assert status == StepStatus.STOPPED and planner.out.sd == 0.0
+            assert cold.status == TimingStatus.SHORT_STOP
+            assert cold.s_end < 1.0
+            assert status == StepStatus.STOPPED
+            assert planner.out.sd == 0.0
             assert planner.out.s == pytest.approx(cold.s_end)
             assert left >= -1e-3 * least
 
@@ -137,7 +145,8 @@ def test_bad_budgets_are_a_safe_setpoint_and_the_run_goes_on() -> None:
     assert planner.step(0.2) == StepStatus.OK
     for bad in (math.nan, math.inf, -1.0):
         assert planner.step(bad) == StepStatus.ERR_INVALID_BUDGET
-        assert planner.out.sd == 0.0 and planner.out.qd[0] == 0.0
+        assert planner.out.sd == 0.0
+        assert planner.out.qd[0] == 0.0
         assert np.isfinite(planner.out.q[0])
     status, _ = run_to_rest(planner, 0.2)
     assert status == StepStatus.FINISHED
@@ -166,6 +175,7 @@ def test_a_budget_drop_below_the_braking_energy_finishes_and_reports_the_overspe
         if not dropped and planner.out.s >= 0.5:
             budget *= 0.7
             dropped = True
-    assert status == StepStatus.FINISHED and planner.out.sd == 0.0
+    assert status == StepStatus.FINISHED
+    assert planner.out.sd == 0.0
     assert planner.last_plan.flags & TimingFlags.SHORT
     assert budget == pytest.approx(-0.3 * 0.25, rel=0.05)

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("cvxpy", reason="the yardstick needs the bench extra (cvxpy, clarabel)")
 
-from tools.optimum import closed_form_time, line_problem, solve  # noqa: E402
+from tools.optimum import closed_form_time, line_problem, solve
 
 
 @pytest.mark.parametrize("energy", [0.05, 0.2, 0.5, 0.9])
