@@ -178,6 +178,9 @@ class OptimalTimingConfig(Frozen):
         "in the last 5 % of s, a shortfall below this fraction of the initial budget keeps the current plan "
         "instead of the finish pace"))
     tau_margin: float = Field(default=0.0, ge=0.0, lt=0.5, description="plan at (1 − margin) × the torque limits")
+    kin_margin: float = Field(default=0.01, ge=0.0, lt=0.5, description=(
+        "plan at (1 − margin) × the joint speed and acceleration limits (enforced at the grid's nodes and "
+        "midpoints; between them the path's curvature adds O(1/N))"))
 
     def to_timing(self, short_budget: str, limits: JointLimits | None) -> TimingParams:
         """The plain settings of the planner, with the joint limits (None: no limit)."""
@@ -187,7 +190,7 @@ class OptimalTimingConfig(Frozen):
         return TimingParams(nodes=self.nodes, short_budget=short_budget,  # type: ignore[arg-type]
                             iter_budget=self.iter_budget, fast_iter=self.fast_iter, cold_iter=self.cold_iter,
                             follower=self.follower, tol_energy=self.tol_energy, lambda_cap=self.lambda_cap,
-                            end_deadband=self.end_deadband, tau_margin=self.tau_margin,
+                            end_deadband=self.end_deadband, tau_margin=self.tau_margin, kin_margin=self.kin_margin,
                             tau_max=vec(None if limits is None else limits.torque),
                             vel_max=vec(None if limits is None else limits.velocity),
                             acc_max=vec(None if limits is None else limits.acceleration))

@@ -113,6 +113,9 @@ typedef struct {
      * instead of the finish price (0: none) */
     double end_deadband;
     double tau_margin;           /* the plan keeps |tau| <= (1 - tau_margin) tau_max (0: none) */
+    /* the plan keeps |q'| and |q''| within (1 - kin_margin) of vel_max, acc_max (the limits bind at the nodes
+     * and segment midpoints; between them the path's curvature adds O(1/N)) (0: none) */
+    double kin_margin;
     double tau_max[EBP_MAX_DIM]; /* |tau_i| <= tau_max_i [N m] (<= 0 or inf: none; needs the dyn table) */
     double vel_max[EBP_MAX_DIM]; /* |f'_i sd| <= vel_max_i [rad/s] (<= 0 or inf: none) */
     double acc_max[EBP_MAX_DIM]; /* |f''_i sd^2 + f'_i sdd| <= acc_max_i [rad/s^2] (<= 0 or inf: none) */
@@ -276,6 +279,7 @@ typedef struct {
     double job_least;            /* least energy found by the search */
     double eps[EBP_MAX_DIM];     /* |tau| smoothing per joint */
     double tm[EBP_MAX_DIM];      /* torque limits the plan keeps: (1 - tau_margin) tau_max */
+    double am[EBP_MAX_DIM];      /* acceleration limits the plan keeps: (1 - kin_margin) acc_max */
     double f_al[EBP_MAX_DIM];    /* the partial first segment's al */
     double f_be[EBP_MAX_DIM];    /* the partial first segment's be */
     double f_ga[EBP_MAX_DIM];    /* the partial first segment's ga */
@@ -424,6 +428,7 @@ static const ebp_abi_entry_ ebp_abi_ebp_optimal_[] = {
     {"lambda_cap", (int32_t)offsetof(ebp_optimal, lambda_cap), (int32_t)sizeof(((ebp_optimal *)0)->lambda_cap)},
     {"end_deadband", (int32_t)offsetof(ebp_optimal, end_deadband), (int32_t)sizeof(((ebp_optimal *)0)->end_deadband)},
     {"tau_margin", (int32_t)offsetof(ebp_optimal, tau_margin), (int32_t)sizeof(((ebp_optimal *)0)->tau_margin)},
+    {"kin_margin", (int32_t)offsetof(ebp_optimal, kin_margin), (int32_t)sizeof(((ebp_optimal *)0)->kin_margin)},
     {"tau_max", (int32_t)offsetof(ebp_optimal, tau_max), (int32_t)sizeof(((ebp_optimal *)0)->tau_max)},
     {"vel_max", (int32_t)offsetof(ebp_optimal, vel_max), (int32_t)sizeof(((ebp_optimal *)0)->vel_max)},
     {"acc_max", (int32_t)offsetof(ebp_optimal, acc_max), (int32_t)sizeof(((ebp_optimal *)0)->acc_max)},
@@ -582,6 +587,7 @@ static const ebp_abi_entry_ ebp_abi_ebt_planner_[] = {
     {"job_least", (int32_t)offsetof(ebt_planner, job_least), (int32_t)sizeof(((ebt_planner *)0)->job_least)},
     {"eps", (int32_t)offsetof(ebt_planner, eps), (int32_t)sizeof(((ebt_planner *)0)->eps)},
     {"tm", (int32_t)offsetof(ebt_planner, tm), (int32_t)sizeof(((ebt_planner *)0)->tm)},
+    {"am", (int32_t)offsetof(ebt_planner, am), (int32_t)sizeof(((ebt_planner *)0)->am)},
     {"f_al", (int32_t)offsetof(ebt_planner, f_al), (int32_t)sizeof(((ebt_planner *)0)->f_al)},
     {"f_be", (int32_t)offsetof(ebt_planner, f_be), (int32_t)sizeof(((ebt_planner *)0)->f_be)},
     {"f_ga", (int32_t)offsetof(ebt_planner, f_ga), (int32_t)sizeof(((ebt_planner *)0)->f_ga)},
@@ -679,7 +685,7 @@ static const ebp_abi_entry_ *const ebp_abi_structs_[] = {
     ebp_abi_ebt_planner_,
     ebp_abi_ebt_follower_,
 };
-static const int32_t ebp_abi_counts_[] = {15, 33, 8, 8, 11, 14, 17, 87, 29};
+static const int32_t ebp_abi_counts_[] = {16, 33, 8, 8, 11, 14, 17, 88, 29};
 
 int32_t ebp_abi_field(int32_t struct_id, int32_t index, const char **name, int32_t *offset,
                       int32_t *size) {

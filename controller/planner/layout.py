@@ -526,6 +526,9 @@ EBP_OPTIMAL = Struct("ebp_optimal", "settings of the optimal timing (ebp_params.
          "near the end (the last 5 % of s), a shortfall below this fraction of the initial budget keeps the "
          "pace instead of the finish price (0: none)"),
     _key("tau_margin", "double", "the plan keeps |tau| <= (1 - tau_margin) tau_max (0: none)"),
+    _key("kin_margin", "double",
+         "the plan keeps |q'| and |q''| within (1 - kin_margin) of vel_max, acc_max (the limits bind at the "
+         "nodes and segment midpoints; between them the path's curvature adds O(1/N)) (0: none)"),
     _key("tau_max", "double", "|tau_i| <= tau_max_i [N m] (<= 0 or inf: none; needs the dyn table)",
          length="EBP_MAX_DIM"),
     _key("vel_max", "double", "|f'_i sd| <= vel_max_i [rad/s] (<= 0 or inf: none)", length="EBP_MAX_DIM"),
@@ -701,6 +704,7 @@ EBT_PLANNER = Struct("ebt_planner",
     _plain("job_least", "double", "least energy found by the search"),
     _plain("eps", "double", "|tau| smoothing per joint", "EBP_MAX_DIM"),
     _plain("tm", "double", "torque limits the plan keeps: (1 - tau_margin) tau_max", "EBP_MAX_DIM"),
+    _plain("am", "double", "acceleration limits the plan keeps: (1 - kin_margin) acc_max", "EBP_MAX_DIM"),
     *_FIRST,
     _plain("f_tm", "double", "torque limits of the first segment", "EBP_MAX_DIM"),
     _plain("f_am", "double", "acceleration limits of the first segment", "EBP_MAX_DIM"),

@@ -132,7 +132,9 @@ class TimingParams:
         follower: "smooth" (continuous s̈, bounded jerk), "exact", "switch-step".
         tol_energy: relative |W − E| a plan accepts. lambda_cap: the finish pace's price, times
             the last price that met its budget. end_deadband: near the end, a shortfall below this
-            fraction of the initial budget keeps the pace. tau_margin: plan at (1 − margin) τ_max.
+            fraction of the initial budget keeps the pace. tau_margin: plan at (1 − margin) τ_max;
+            kin_margin: at (1 − margin) of the joint speed and acceleration limits (they bind at
+            the nodes and midpoints; between them the path's curvature adds O(1/N)).
         tau_max, vel_max, acc_max: per joint (inf: no limit), N·m, rad/s, rad/s².
     """
 
@@ -148,6 +150,7 @@ class TimingParams:
     lambda_cap: float = 4.0
     end_deadband: float = 0.0
     tau_margin: float = 0.0
+    kin_margin: float = 0.01
     tau_max: tuple[float, ...] = ()
     vel_max: tuple[float, ...] = ()
     acc_max: tuple[float, ...] = ()
@@ -271,6 +274,7 @@ class OptimalPlanner:
         _require(0.0 < t.tol_energy < 0.1, "planner.optimal.tol_energy", f"in (0, 0.1), got {t.tol_energy}")
         _require(0.0 <= t.end_deadband < 0.5, "planner.optimal.end_deadband", f"in [0, 0.5), got {t.end_deadband}")
         _require(0.0 <= t.tau_margin < 0.5, "planner.optimal.tau_margin", f"in [0, 0.5), got {t.tau_margin}")
+        _require(0.0 <= t.kin_margin < 0.5, "planner.optimal.kin_margin", f"in [0, 0.5), got {t.kin_margin}")
         _require(math.isfinite(t.lambda_cap) and t.lambda_cap > 1.0, "planner.optimal.lambda_cap",
                  f"must be > 1, got {t.lambda_cap}")
         tau = _limit_vector(t.tau_max, dim, "joint_torque_nm")
@@ -319,6 +323,7 @@ class OptimalPlanner:
         o.lambda_cap = t.lambda_cap
         o.end_deadband = t.end_deadband
         o.tau_margin = t.tau_margin
+        o.kin_margin = t.kin_margin
         o.tau_max[:] = tau
         o.vel_max[:] = vel
         o.acc_max[:] = acc

@@ -171,6 +171,7 @@ int32_t ebt_check_params(const ebp_params *p) {
     if (!(p->opt.lambda_cap >= 0.0 && isfinite(p->opt.lambda_cap))) return EBT_ERR_PARAMS;
     if (!(p->opt.end_deadband >= 0.0 && p->opt.end_deadband < 0.5)) return EBT_ERR_PARAMS;
     if (!(p->opt.tau_margin >= 0.0 && p->opt.tau_margin < 0.5)) return EBT_ERR_PARAMS;
+    if (!(p->opt.kin_margin >= 0.0 && p->opt.kin_margin < 0.5)) return EBT_ERR_PARAMS;
     for (i = 0; i < p->dim; ++i) {
         if (isnan(p->opt.tau_max[i]) || isnan(p->opt.vel_max[i]) || isnan(p->opt.acc_max[i]))
             return EBT_ERR_PARAMS;
@@ -193,6 +194,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
     pl->ke_target = N;
     for (i = 0; i < n; ++i) {
         pl->tm[i] = (1.0 - p->opt.tau_margin) * p->opt.tau_max[i];
+        pl->am[i] = (1.0 - p->opt.kin_margin) * p->opt.acc_max[i];
         if (is_lim(p->opt.tau_max[i])) pl->has_tlim = 1;
         if (is_lim(p->opt.acc_max[i])) pl->has_alim = 1;
         if (is_lim(p->opt.vel_max[i])) pl->has_vlim = 1;
@@ -239,7 +241,8 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
             if (is_lim(p->opt.vel_max[i])) {
                 const double fpv = fabs(herm(p->path, 4, n, p->grid_n, pl->s[k], 1, i));
                 if (fpv > 0) {
-                    const double bb = (p->opt.vel_max[i] / fpv) * (p->opt.vel_max[i] / fpv);
+                    const double vm = (1.0 - p->opt.kin_margin) * p->opt.vel_max[i];
+                    const double bb = (vm / fpv) * (vm / fpv);
                     if (bb < bmax) bmax = bb;
                 }
             }
@@ -270,7 +273,7 @@ static void seg_get(const ebt_planner *pl, int32_t k, seg_t *sg) {
         sg->al = pl->al + o; sg->be = pl->be + o; sg->ga = pl->ga + o; sg->nu = pl->nu + o;
         sg->fp = pl->fp + o; sg->fpp = pl->fpp + o; sg->wa = pl->wa + o; sg->wl = pl->wl + o;
         sg->lal = pl->lal + o; sg->lbe = pl->lbe + o; sg->lga = pl->lga + o; sg->lnu = pl->lnu + o;
-        sg->tm = pl->tm; sg->am = P(pl)->opt.acc_max;
+        sg->tm = pl->tm; sg->am = pl->am;
         sg->ds = pl->h;
     }
 }
@@ -712,7 +715,7 @@ static void set_start(ebt_planner *pl, double s0, int32_t ke) {
     sm = s0 + 0.5 * ds;
     for (i = 0; i < n; ++i) {
         pl->f_tm[i] = pl->tm[i];
-        pl->f_am[i] = P(pl)->opt.acc_max[i];
+        pl->f_am[i] = pl->am[i];
     }
     for (i = 0; i < n; ++i)
         seg_coef(P(pl), sm, ds, i, &pl->f_al[i], &pl->f_be[i], &pl->f_ga[i], &pl->f_nu[i],
@@ -730,7 +733,7 @@ static void relax_start(ebt_planner *pl) {
     pl->start_relaxed = 0;
     for (i = 0; i < pl->n; ++i) {
         pl->f_tm[i] = pl->tm[i];
-        pl->f_am[i] = p->opt.acc_max[i];
+        pl->f_am[i] = pl->am[i];
         if (pl->has_tlim && is_lim(p->opt.tau_max[i])) {
             double d, tl = pl->f_lal[i] * bL + pl->f_lbe[i] * bR + pl->f_lga[i];
             if (pl->f_lnu[i] != 0.0 || p->coulomb) tl += fric(pl, pl->f_lnu[i], pl->f_fp[i], i, bm, &d);
@@ -743,7 +746,7 @@ static void relax_start(ebt_planner *pl) {
             const double ds = pl->s[ks + 1] - pl->s[ks];
             const double qa = (-pl->f_fp[i] / (2 * ds) + 0.5 * pl->f_fpp[i]) * bL
                               + (pl->f_fp[i] / (2 * ds) + 0.5 * pl->f_fpp[i]) * bR;
-            if (fabs(qa) > 0.995 * p->opt.acc_max[i]) {
+            if (fabs(qa) > 0.995 * pl->am[i]) {
                 pl->f_am[i] = fabs(qa) / 0.99;
                 pl->start_relaxed = 1;
             }
@@ -924,7 +927,7 @@ static int32_t finish_result(ebt_planner *pl, int32_t status, ebt_result *res) {
                 if (r > peak) peak = r;
                 if (r > 0.99 * (1.0 - p->opt.tau_margin)) bind_t = 1;
             }
-            if (pl->has_alim && is_lim(p->opt.acc_max[i]) && fabs(pl->dta[o]) > 0.99 * p->opt.acc_max[i])
+            if (pl->has_alim && is_lim(p->opt.acc_max[i]) && fabs(pl->dta[o]) > 0.99 * pl->am[i])
                 bind_a = 1;
         }
         if (k > pl->ks && pl->bv[k] < INFINITY && pl->b[k] > 0.99 * pl->bv[k]) bind_v = 1;
@@ -1175,7 +1178,7 @@ static int32_t job_start(ebt_planner *pl, double s0, double sd0, double budget, 
         }
         if (!isfinite(W0)) W0 = 0.0;
         w0_cold = W0;
-        for (i = 0; i < pl->n; ++i) { pl->f_tm[i] = pl->tm[i]; pl->f_am[i] = p->opt.acc_max[i]; }
+        for (i = 0; i < pl->n; ++i) { pl->f_tm[i] = pl->tm[i]; pl->f_am[i] = pl->am[i]; }
         rc = initial_profile(pl, b0, bc);
         if (rc) return job_fail(pl, rc, res);
         relax_start(pl);

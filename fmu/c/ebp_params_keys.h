@@ -56,6 +56,7 @@
     X("opt.lambda_cap", opt.lambda_cap, double) \
     X("opt.end_deadband", opt.end_deadband, double) \
     X("opt.tau_margin", opt.tau_margin, double) \
+    X("opt.kin_margin", opt.kin_margin, double) \
     X("opt.tau_max0", opt.tau_max[0], double) \
     X("opt.tau_max1", opt.tau_max[1], double) \
     X("opt.tau_max2", opt.tau_max[2], double) \
@@ -104,7 +105,7 @@
     X("opt.acc_max13", opt.acc_max[13], double) \
     X("opt.acc_max14", opt.acc_max[14], double) \
     X("opt.acc_max15", opt.acc_max[15], double)
-#define EBP_PARAMS_KEY_COUNT 94
+#define EBP_PARAMS_KEY_COUNT 95
 
 /* X(key, member, ctype): keys that set the FMU instance (members of ebp_fmu_meta) */
 #define EBP_FMU_META_KEYS(X) \

@@ -93,7 +93,7 @@ def test_a_slack_budget_is_the_time_optimal_plan_under_the_limit() -> None:
 
 
 def test_velocity_and_acceleration_limits_hold_in_the_plan() -> None:
-    planner = line_planner(50.0, tau_max=(), vel_max=(1.5,), acc_max=(2.0,))
+    planner = line_planner(50.0, tau_max=(), vel_max=(1.5,), acc_max=(2.0,), kin_margin=0.0)
     s, b = planner.plan_nodes()
     sd = np.sqrt(b)
     assert np.max(sd * LENGTH) <= 1.5 * (1 + 1e-9)
