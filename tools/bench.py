@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from controller.extras import MissingExtraError, require
 from controller.planner import (
     LiftedSystem,
     Planner,
@@ -189,10 +190,10 @@ def _stats(a: list[float]) -> dict[str, float]:
 def _toppra_solver(planner: Any, robot: Any, nodes: int) -> Callable[[], object] | None:
     """A TOPP-RA solve of the planner's path under its torque limits (no energy), or None."""
     try:
-        import toppra as ta
-        import toppra.algorithm as algo
-        import toppra.constraint as constraint
-    except ImportError:
+        ta = require("toppra", "ebplan bench --mode optimal (TOPP-RA)")
+        algo = require("toppra.algorithm", "ebplan bench --mode optimal (TOPP-RA)")
+        constraint = require("toppra.constraint", "ebplan bench --mode optimal (TOPP-RA)")
+    except MissingExtraError:
         return None
     ta.setup_logging("WARNING")
     s = np.linspace(0, 1, planner.path.grid_n)
@@ -230,9 +231,9 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     top = _toppra_solver(pl, builtin("tetis"), nodes)
     notes: list[str] = []
     try:
-        import cvxpy  # noqa: F401
+        require("cvxpy", "ebplan bench --mode optimal (the yardstick)")
         have_cvx = True
-    except ImportError:
+    except MissingExtraError:
         have_cvx = False
         notes.append("cvxpy not installed (the bench extra): no yardstick timing")
     if top is None:

@@ -36,12 +36,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from controller.extras import require
 from controller.planner import OptimalPlanner, StepStatus
 from controller.planner.optimal import TimingFlags
 
 F64 = npt.NDArray[np.float64]
-
-EXTRA = 'needs the "bench" extra (cvxpy, clarabel, toppra): pip install "ebplan[bench]"'
 
 
 class OptimumError(RuntimeError):
@@ -49,11 +48,9 @@ class OptimumError(RuntimeError):
 
 
 def _cvxpy() -> Any:
-    try:
-        import cvxpy
-    except ImportError as exc:
-        raise OptimumError(f"ebplan optimum {EXTRA}") from exc
-    return cvxpy
+    """cvxpy (the bench extra): a missing one is a one-line MissingExtraError (``ebplan`` exits 2)."""
+    require("clarabel", "ebplan optimum (the yardstick)")
+    return require("cvxpy", "ebplan optimum (the yardstick)")
 
 
 # ------------------------------------------------------------------------------------ the model
@@ -541,13 +538,9 @@ def format_model_error(rows: Sequence[ModelErrorRow]) -> str:
 # --------------------------------------------------------------------------------------- plot
 def plot(path: Path, pr: Problem, ys: Yardstick, planner_trace: tuple[F64, F64] | None, title: str) -> Path:
     """ṡ(s) of the yardstick and the planner's closed loop, with the joint-speed limit curve."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise OptimumError('--plot needs matplotlib (the "plot" extra)') from exc
+    matplotlib = require("matplotlib", "ebplan optimum --plot")
+    matplotlib.use("Agg")
+    plt = require("matplotlib.pyplot", "ebplan optimum --plot")
     fig, ax = plt.subplots(figsize=(9, 4.5))
     if ys.b is not None:
         ax.plot(ys.s, np.sqrt(ys.b), label=f"yardstick (Clarabel), T = {ys.time:.4f} s")
