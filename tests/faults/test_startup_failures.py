@@ -57,8 +57,10 @@ CASES = [
     Case("trace-too-large", ("loops.max_duration_s=80000",), 2, "loops.max_trace_mib"),
     Case("period-too-short", ("lifted.dt_s=0.0001",), 2, "lifted.dt_s"),
     Case("ramp-unbounded", ("loops.ramp_down_s=1e6",), 2, "loops.ramp_down_s"),
-    Case("budget-in-joules", ("budget.initial=1e6",), 2, "guard: budget.initial"),
-    Case("budget-absurd", ("budget.initial=1e308",), 2, "guard: budget.initial"),
+    # the thesis timing's prediction at an absurd budget breaks the limits (the optimal timing's plan
+    # keeps them by construction: it just runs as fast as they allow)
+    Case("budget-in-joules", ("budget.initial=1e6", 'planner.timing="thesis"'), 2, "guard: budget.initial"),
+    Case("budget-absurd", ("budget.initial=1e308", 'planner.timing="thesis"'), 2, "guard: budget.initial"),
     Case("unknown-key", ("drives.bogus=1",), 2, "drives.bogus"),
     Case("missing-config-file", ("--config=/nonexistent/ebplan.toml",), 2, "not found"),
     # --- start-up: exit 3, nothing moved ------------------------------------------------------

@@ -78,12 +78,12 @@ def run(*overrides: str, timeout: float = 90) -> tuple[subprocess.CompletedProce
 
 @pytest.mark.integration
 def test_a_budget_in_joules_is_refused_at_start_and_with_the_check_off_stopped_before_moving(tmp_path: Path) -> None:
-    refused, elapsed = run("budget.initial=1e6")
+    refused, elapsed = run("budget.initial=1e6", 'planner.timing="thesis"')
     assert refused.returncode == 2, refused.stderr
     assert "guard: budget.initial = 1e+06" in refused.stderr
     assert "rad/s" in refused.stderr
     assert elapsed < 20
-    stopped, _ = run("budget.initial=1e6", "guard.start_check=false")
+    stopped, _ = run("budget.initial=1e6", "guard.start_check=false", 'planner.timing="thesis"')
     assert stopped.returncode == 1, stopped.stdout + stopped.stderr
     assert "guard: setpoint velocity of joint 1" in stopped.stderr
     assert "Traceback" not in stopped.stderr
@@ -92,7 +92,8 @@ def test_a_budget_in_joules_is_refused_at_start_and_with_the_check_off_stopped_b
 @pytest.mark.integration
 def test_with_the_start_check_off_no_command_beyond_the_limits_reaches_the_drives(tmp_path: Path) -> None:
     args = [sys.executable, "-m", "controller.cli", "run", "--out", str(tmp_path / "runs"),
-            "--set", "telemetry.enabled=false", "--set", "budget.initial=1e6", "--set", "guard.start_check=false"]
+            "--set", "telemetry.enabled=false", "--set", "budget.initial=1e6", "--set", "guard.start_check=false",
+            "--set", 'planner.timing="thesis"']
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=90, check=False)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     run_dir = (tmp_path / "runs" / "latest").resolve()
@@ -102,6 +103,19 @@ def test_with_the_start_check_off_no_command_beyond_the_limits_reaches_the_drive
     trace = np.genfromtxt(run_dir / "trace.csv", delimiter=",", names=True, ndmin=1)
     for j in range(1, 5):  # every command recorded (i.e. sent) is within the 2 rad/s command limit
         assert np.all(np.abs(np.atleast_1d(trace[f"u{j}"])) <= 2.0 + 1e-9)
+
+
+@pytest.mark.integration
+def test_the_optimal_timing_at_an_absurd_budget_runs_within_the_limits(tmp_path: Path) -> None:
+    """The optimal timing's plan keeps the joint limits whatever the budget: a budget in joules
+    (1e6 A·rad) starts, runs as fast as the limits allow and ends at rest with the budget slack."""
+    args = [sys.executable, "-m", "controller.cli", "run", "--out", str(tmp_path / "runs"),
+            "--set", "telemetry.enabled=false", "--set", "budget.initial=1e6"]
+    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = strict_json((tmp_path / "runs" / "latest").resolve() / "summary.json")
+    assert summary["completed"]
+    assert "energy" not in summary["optimal"]["binding"]  # the limits bind, not the budget
 
 
 @pytest.mark.integration
