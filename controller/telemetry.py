@@ -5,7 +5,7 @@ Key layout under ``<prefix>/<robot>`` (default ``ebplan/<robot>``):
 | key | payload (JSON, encoding ``application/json;<schema>``) |
 |---|---|
 | ``…/planner`` | ``ebplan.planner/v1``: t, s, sd, sdd, v, error, budget, predicted_energy, step_us, horizon, status |
-| ``…/joints``  | ``ebplan.joints/v1``: t, q, qd, current, command |
+| ``…/joints``  | ``ebplan.joints/v2``: t, q, qd, current, command, q_ref, qd_ref, e (= q_ref − q) |
 | ``…/status``  | ``ebplan.status/v1``: t, state, faults, overruns, dropped, ticks, message |
 | ``…/alive``   | liveliness token while the service runs |
 | ``…/config``  | queryable: the effective configuration (``ebplan.config/v1``) |
@@ -23,35 +23,58 @@ sample, at most one JSON parse per ``poll_s``.
 Sessions are opened in peer mode (or client/router) with multicast and gossip scouting off
 and explicit endpoints; by default the session listens on ``tcp/127.0.0.1:7447`` only.
 Security settings (TLS, user/password, ACL) pass through as a Zenoh config fragment.
+
+Start order. The streams are Zenoh *advanced* publishers with a cache of the last
+``telemetry.history_s`` seconds of samples, and the tools subscribe with an advanced subscriber
+that detects late publishers and queries their cache. So a recorder started after the service
+still gets the run from its first tick (if it comes within ``history_s``), and a recorder started
+first gets it too: Zenoh's own connect retry backs off 1, 2, 4 s (a first sample 0.99 s median,
+2.84 s max after the service opened, measured), so a connecting session retries every :data:`CONNECT_RETRY_MS` instead,
+and the cache fills the gap between the service's first put and the subscriber's arrival.
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import logging
 import math
 import threading
-from collections.abc import Callable, Iterator, Mapping
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
+import zenoh.ext
 
 logger = logging.getLogger(__name__)
 
 PLANNER, JOINTS, STATUS = 0, 1, 2
 STREAMS = ("planner", "joints", "status")
-SCHEMAS = ("ebplan.planner/v1", "ebplan.joints/v1", "ebplan.status/v1")
+SCHEMAS = ("ebplan.planner/v1", "ebplan.joints/v2", "ebplan.status/v1")
 PLANNER_FIELDS = ("t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us",
                   "horizon", "status")
-JOINTS_FIELDS = ("t", "q", "qd", "current", "command")
-STATUS_FIELDS = ("t", "state", "faults", "overruns", "dropped", "ticks", "message")
+JOINTS_FIELDS = ("t", "q", "qd", "current", "command", "q_ref", "qd_ref", "e")
+#: ``ebplan run`` sends the first seven; the daemon adds the transition it reports (``previous``,
+#: ``seq``: transitions so far), the run in progress, the lease holder and its monotonic clock
+STATUS_FIELDS = ("t", "state", "faults", "overruns", "dropped", "ticks", "message", "previous", "seq", "run_id",
+                 "lease", "mono")
 FIELDS = (PLANNER_FIELDS, JOINTS_FIELDS, STATUS_FIELDS)
 
 
 #: how often a connecting session retries an endpoint that is not (yet) listening [ms]
 CONNECT_RETRY_MS = 100
+
+
+def history_samples(history_s: float, dt_s: float, decimation: int) -> tuple[int, int, int]:
+    """Samples each stream's publisher keeps for late subscribers (planner, joints: one per
+    ``dt_s × decimation``; status: one a second); zeros when ``history_s`` is 0."""
+    if history_s <= 0:
+        return (0, 0, 0)
+    per_tick = math.ceil(history_s / (dt_s * decimation)) + 1
+    return (per_tick, per_tick, math.ceil(history_s) + 1)
 
 
 class TelemetryError(RuntimeError):
@@ -69,6 +92,12 @@ class ZenohSettings:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
     extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+def tool_settings(connect: Sequence[str], mode: str = "peer") -> ZenohSettings:
+    """The session of a tool that watches a service: connects (retried every
+    :data:`CONNECT_RETRY_MS`), listens nowhere."""
+    return ZenohSettings(mode=mode, listen=(), connect=tuple(connect))
 
 
 def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
@@ -92,6 +121,7 @@ def session_config(settings: ZenohSettings) -> zenoh.Config:
                     "retry": {"period_init_ms": CONNECT_RETRY_MS, "period_max_ms": CONNECT_RETRY_MS,
                               "period_increase_factor": 1.0}},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
+        "timestamping": {"enabled": True},  # the advanced publishers' cache needs timestamps
     }
     _merge(cfg, settings.extra)
     try:
@@ -144,10 +174,12 @@ class Telemetry:
         config_json: the effective configuration served by the ``…/config`` queryable.
         capacity: samples buffered between the loop and the publisher thread.
         poll_s: period of the thread that drains the latest-value subscriptions.
+        history: per stream (planner, joints, status), the samples its publisher keeps for
+            subscribers that arrive late (0: a plain publisher, no cache).
     """
 
     def __init__(self, settings: ZenohSettings, prefix: str, config_json: str, capacity: int = 1024,
-                 poll_s: float = 0.01) -> None:
+                 poll_s: float = 0.01, history: tuple[int, int, int] = (0, 0, 0)) -> None:
         self.settings = settings
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
@@ -161,9 +193,11 @@ class Telemetry:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._session: zenoh.Session | None = None
-        self._publishers: list[zenoh.Publisher] = []
+        self.history = history
+        self._publishers: list[zenoh.Publisher | zenoh.ext.AdvancedPublisher] = []
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable[None] | None = None
+        self._served: list[zenoh.Queryable[None]] = []
         self.poll_s = poll_s
         self.received = 0  #: samples taken from the latest-value subscriptions
         self._latest: list[tuple[zenoh.Subscriber[zenoh.Handler[zenoh.Sample]],
@@ -178,14 +212,18 @@ class Telemetry:
         """
         self._session = open_session(self.settings)
         try:
-            for stream, schema in zip(STREAMS, SCHEMAS, strict=True):
-                self._publishers.append(self._session.declare_publisher(
-                    f"{self.prefix}/{stream}",
-                    encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(schema),
-                    congestion_control=zenoh.CongestionControl.DROP,
-                    priority=zenoh.Priority.DATA,
-                    express=False,
-                ))
+            for stream, schema, keep in zip(STREAMS, SCHEMAS, self.history, strict=True):
+                key = f"{self.prefix}/{stream}"
+                encoding = zenoh.Encoding.APPLICATION_JSON.with_schema(schema)
+                if keep > 0:  # late subscribers query this cache (see the module docstring)
+                    self._publishers.append(zenoh.ext.declare_advanced_publisher(
+                        self._session, key, encoding=encoding, congestion_control=zenoh.CongestionControl.DROP,
+                        priority=zenoh.Priority.DATA, express=False, cache=zenoh.ext.CacheConfig(max_samples=keep),
+                        publisher_detection=True))
+                else:
+                    self._publishers.append(self._session.declare_publisher(
+                        key, encoding=encoding, congestion_control=zenoh.CongestionControl.DROP,
+                        priority=zenoh.Priority.DATA, express=False))
             self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
             self._queryable = self._session.declare_queryable(f"{self.prefix}/config", self._on_query)
         except zenoh.ZError as exc:
@@ -204,12 +242,35 @@ class Telemetry:
             self._sub_thread.join(timeout_s)
         if self._session is not None:
             try:
+                for queryable in self._served:
+                    queryable.undeclare()  # type: ignore[no-untyped-call]
+                self._served.clear()
                 if self._token is not None:
                     self._token.undeclare()  # type: ignore[no-untyped-call]
                 self._session.close()  # type: ignore[no-untyped-call]
             except zenoh.ZError as exc:  # closing twice or a dead transport: nothing to lose
                 logger.debug("zenoh close: %s", exc)
         self._session = None
+
+    def serve(self, key_expr: str, on_query: Callable[[str, str, PendingQuery], None]) -> None:
+        """A queryable on ``key_expr``: ``on_query(key, payload text, pending)`` runs in a Zenoh
+        thread and must return at once; ``pending.reply(text)`` answers, from any thread, later."""
+        if self._session is None:
+            raise TelemetryError("telemetry: serve before start()")
+
+        def callback(query: zenoh.Query) -> None:
+            payload = query.payload.to_string() if query.payload is not None else ""
+            pending = PendingQuery(query)
+            try:
+                on_query(str(query.key_expr), payload, pending)
+            except Exception:  # a consumer bug must not kill the queryable
+                logger.exception("queryable %s: the handler raised", key_expr)
+                pending.drop()
+
+        try:
+            self._served.append(self._session.declare_queryable(key_expr, callback))
+        except zenoh.ZError as exc:
+            raise TelemetryError(f"telemetry: cannot declare a queryable on {key_expr!r}: {exc}") from exc
 
     def subscribe_json(self, key: str, on_value: Callable[[dict[str, Any]], None]) -> None:
         """Latest value only: calls ``on_value(payload)`` (in the subscription thread, at most
@@ -297,11 +358,101 @@ class Telemetry:
                 logger.debug("telemetry put failed: %s", exc)
 
 
+class PendingQuery:
+    """A query to answer once, later, from any thread (Zenoh finalizes it when dropped)."""
+
+    def __init__(self, query: zenoh.Query) -> None:
+        self._query: zenoh.Query | None = query
+        self._lock = threading.Lock()
+        self.key = str(query.key_expr)
+
+    def reply(self, text: str, schema: str = "") -> None:
+        """Sends ``text`` (JSON) as the one reply; later calls do nothing."""
+        with self._lock:
+            query, self._query = self._query, None
+        if query is None:
+            return
+        encoding = zenoh.Encoding.APPLICATION_JSON.with_schema(schema) if schema else zenoh.Encoding.APPLICATION_JSON
+        try:
+            query.reply(self.key, text, encoding=encoding)
+        except zenoh.ZError as exc:  # the querier gave up (timeout) or left
+            logger.debug("reply on %s: %s", self.key, exc)
+        finally:
+            query.drop()  # type: ignore[no-untyped-call]
+
+    def drop(self) -> None:
+        """No reply (the querier's get ends without one)."""
+        with self._lock:
+            query, self._query = self._query, None
+        if query is not None:
+            query.drop()  # type: ignore[no-untyped-call]
+
+
+class CommandClient:
+    """A Zenoh session that sends queries to a daemon (``ebplan ctl``) and waits for its replies.
+
+    Args:
+        settings: the session (peer mode, ``connect`` to the daemon, credentials in ``extra``).
+        prefix: the daemon's key prefix, e.g. ``ebplan/tetis``.
+    """
+
+    def __init__(self, settings: ZenohSettings, prefix: str) -> None:
+        self.prefix = prefix.rstrip("/")
+        self.session = open_session(settings)
+
+    def wait_for_daemon(self, timeout_s: float) -> bool:
+        """Until the daemon's liveliness token ``<prefix>/alive`` is seen (the link is up and the
+        login passed), at most ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                replies = list(self.session.liveliness().get(f"{self.prefix}/alive", timeout=0.3))
+            except zenoh.ZError:
+                replies = []
+            if any(r.ok is not None for r in replies):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
+
+    def query(self, key: str, payload: str = "", timeout_s: float = 10.0) -> dict[str, Any] | None:
+        """The first reply to a query on ``<prefix>/<key>`` as JSON, or None when none came within
+        ``timeout_s`` (no such daemon, or its access control dropped the query)."""
+        try:
+            replies = self.session.get(f"{self.prefix}/{key}", payload=payload, timeout=timeout_s)
+            for reply in replies:
+                if reply.ok is not None:
+                    value = json.loads(reply.ok.payload.to_string())
+                    return value if isinstance(value, dict) else None
+        except (zenoh.ZError, ValueError) as exc:
+            logger.debug("query %s: %s", key, exc)
+        return None
+
+    def close(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self.session.close()  # type: ignore[no-untyped-call]
+
+
 # ---- subscribers: ebplan monitor / record ---------------------------------------------------
 
-def subscribe(settings: ZenohSettings, prefix: str,
-              on_sample: Callable[[str, dict[str, Any]], None]) -> tuple[zenoh.Session, zenoh.Subscriber[None]]:
-    """Subscribes to ``<prefix>/**``; ``on_sample(stream, payload)`` runs in a Zenoh thread."""
+def sample_time_ns(sample: zenoh.Sample) -> int | None:
+    """The publisher's timestamp of a sample [ns since the epoch], or None (timestamping off)."""
+    ts = sample.timestamp
+    if ts is None:
+        return None
+    return round(ts.get_time().timestamp() * 1e9)
+
+
+def subscribe(settings: ZenohSettings, prefix: str, on_sample: Callable[[str, dict[str, Any]], None],
+              history: bool = True, on_timed: Callable[[str, dict[str, Any], int | None], None] | None = None,
+              ) -> tuple[zenoh.Session, zenoh.ext.AdvancedSubscriber[None] | zenoh.Subscriber[None]]:
+    """Subscribes to ``<prefix>/**``; ``on_sample(stream, payload)`` runs in a Zenoh thread
+    (``on_timed(stream, payload, publisher_time_ns)`` instead, when given).
+
+    ``history``: an advanced subscriber that also gets what each publisher still caches when it is
+    discovered (the start of a run the subscriber came late to, or the first samples put before
+    the subscription reached the service), in order, before the live samples.
+    """
     session = open_session(settings)
     root = prefix.rstrip("/")
 
@@ -311,8 +462,19 @@ def subscribe(settings: ZenohSettings, prefix: str,
             payload = json.loads(sample.payload.to_string())
         except ValueError:
             return
-        on_sample(key[len(root) + 1:] if key.startswith(root + "/") else key, payload)
+        stream = key[len(root) + 1:] if key.startswith(root + "/") else key
+        if on_timed is not None:
+            on_timed(stream, payload, sample_time_ns(sample))
+        else:
+            on_sample(stream, payload)
 
+    if history:
+        try:
+            return session, zenoh.ext.declare_advanced_subscriber(
+                session, f"{root}/**", callback, history=zenoh.ext.HistoryConfig(detect_late_publishers=True))
+        except zenoh.ZError as exc:
+            session.close()  # type: ignore[no-untyped-call]
+            raise TelemetryError(f"telemetry: cannot subscribe to {root}/**: {exc}") from exc
     return session, session.declare_subscriber(f"{root}/**", callback)
 
 

@@ -577,9 +577,9 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="ebplan optimum", description=__doc__.splitlines()[0] if __doc__ else None)
-    ap.add_argument("scenario", nargs="?", help="built-in scenario name or a .toml file")
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The arguments of ``ebplan optimum``."""
+    ap.add_argument("scenario", nargs="?", metavar="SCENARIO", help="built-in scenario name or a .toml file")
     ap.add_argument("--variant", default="optimal", help="scenario variant (default: optimal)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--nodes", type=int, default=2000, help="yardstick segments (default 2000)")
@@ -587,8 +587,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--table", action="store_true", help="the closed-loop ratio / budget table")
     ap.add_argument("--model-error", action="store_true", help="the unmodelled-payload closure table")
     ap.add_argument("--quick", action="store_true", help="--table: tetis-joint only, budgets 1.5 and 4")
-    ap.add_argument("--json", help="write the records to this file")
-    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    ap.add_argument("--json", metavar="FILE", help="write the records to this file")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``ebplan optimum``; exit 0, or 2 on a bad scenario (a missing extra: MissingExtraError)."""
     try:
         _cvxpy()
         if args.table:
@@ -606,11 +609,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                 Path(args.json).write_text(json.dumps(_jsonable([asdict(r) for r in mrows]), indent=1))
             return 0
         if not args.scenario:
-            ap.error("a SCENARIO, or --table / --model-error")
+            print("ebplan optimum: error: a SCENARIO, or --table / --model-error", file=sys.stderr)
+            return 2
         return _one(args)
     except OptimumError as exc:
         print(f"ebplan optimum: error: {exc}", file=sys.stderr)
         return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="ebplan optimum", description=__doc__.splitlines()[0] if __doc__ else None)
+    add_arguments(ap)
+    return run(ap.parse_args(list(sys.argv[1:] if argv is None else argv)))
 
 
 def _one(args: argparse.Namespace) -> int:

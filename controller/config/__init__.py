@@ -8,6 +8,7 @@ Every model is frozen, forbids unknown keys and rejects NaN/inf, so a typo or a 
 before anything starts, with the field's dotted name (:class:`ConfigError`).
 """
 
+from controller.config.daemon import CommandsConfig, CommissioningConfig
 from controller.config.guard import GuardConfig
 from controller.config.limits import LimitsConfig
 from controller.config.loading import (
@@ -30,6 +31,7 @@ from controller.config.service import (
     SimConfig,
     TelemetryConfig,
     VelocityControlConfig,
+    commissioning_problem,
     default_service_config_path,
     load_service_config,
 )
@@ -37,6 +39,8 @@ from controller.config.service import (
 __all__ = [
     "AxisModel",
     "BudgetSourceConfig",
+    "CommandsConfig",
+    "CommissioningConfig",
     "ConfigError",
     "DrivesConfig",
     "Frozen",
@@ -52,6 +56,7 @@ __all__ = [
     "SinusoidTermConfig",
     "TelemetryConfig",
     "VelocityControlConfig",
+    "commissioning_problem",
     "deep_merge",
     "default_service_config_path",
     "format_validation_error",

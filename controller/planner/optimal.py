@@ -544,6 +544,13 @@ class OptimalPlanner:
         for a plant that extends the setpoint to third order between ticks."""
         return float(self._fo.sddd)
 
+    def with_params(self, budget: float | None = None) -> OptimalPlanner:
+        """A new planner on the same path, tables and settings, its cold plan for ``budget``
+        (default: this planner's cold budget): the twin a tool steps beside this one."""
+        return OptimalPlanner(self.path, self.lifted, self.params, self.timing,
+                              budget=self.budget0 if budget is None else budget, dynamic=self._dynamic,
+                              torque_tables=self._torque_tables, energy_model=self._energy_model)
+
     # ---- export ---------------------------------------------------------------------------
     def kernel_block(self) -> KernelBlock:
         """The parameter block and tables the kernel runs on, read-only, by layout name."""

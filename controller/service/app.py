@@ -32,12 +32,14 @@ import math
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from controller.config import ServiceConfig
+from controller.logs import set_context as set_log_context
 from controller.planner import OptimalPlanner
 from controller.sdnotify import Notifier
 from controller.service.budget import ReservoirBudget, budget_source
@@ -89,10 +91,14 @@ class ControllerService:
     """
 
     def __init__(self, cfg: ServiceConfig, drives: DriveSetFactory, environ: dict[str, str] | None = None,
-                 out_dir: Path | None = None, out_base: Path | None = None) -> None:
+                 out_dir: Path | None = None, out_base: Path | None = None, config_file: str | None = None,
+                 overrides: Sequence[str] = ()) -> None:
         if out_dir is not None and out_base is not None:
             raise ValueError("give out_dir or out_base, not both")
         self.cfg = cfg
+        self.config_file = config_file  #: recorded in run.mcap, with its text
+        self.overrides = tuple(overrides)
+        self.started_at_ns = time.time_ns()
         self.drives = drives
         self.out_dir = out_dir  #: the run directory (set by run() when opened in out_base)
         self.out_base = out_base
@@ -101,7 +107,7 @@ class ControllerService:
         self.dt = cfg.lifted.dt_s
         self._stop_requested = asyncio.Event()
         self.axes_disabled = False  #: the shutdown ramp and disable completed
-        self.phase = "built"  #: built → starting → running (the loop ticks) → ended
+        self.phase = "built"  #: built → starting → running (the loop ticks) → stopping → ended
         self.output_error = ""  #: why an output could not be written (the run itself went on)
         try:
             self.motion: Motion = build_motion(cfg)
@@ -139,6 +145,17 @@ class ControllerService:
         self.start_verdict = start_check(self.planner, budget, guard.limits, self.motion.joint_path)
         return self.start_verdict.problem
 
+    @property
+    def phase(self) -> str:
+        """Where the run is: built → starting → running → stopping → ended; every log record
+        carries it (``EBPLAN_STATE`` in the journal, :mod:`controller.logs`)."""
+        return self._phase
+
+    @phase.setter
+    def phase(self, value: str) -> None:
+        self._phase = value
+        set_log_context(state=value)
+
     # -- lifecycle ---------------------------------------------------------------------------
     def request_stop(self) -> None:
         """SIGTERM/SIGINT: ramp down, disable, exit 0."""
@@ -164,6 +181,8 @@ class ControllerService:
         for sig in (signal.SIGTERM, signal.SIGINT):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.add_signal_handler(sig, self.request_stop)
+        ran = False
+        set_log_context(run_id=None)  # until the run directory names it
         self.phase = "starting"
         try:
             async with contextlib.AsyncExitStack() as stack:
@@ -190,6 +209,9 @@ class ControllerService:
                     reason = f"internal error: {type(exc).__name__}: {exc}"
                     logger.exception("internal error during %s", self.phase)
                 finally:  # before the stack unwinds: the ramp, disable and close come next
+                    ran = self.phase == "running"
+                    if ran:
+                        self.phase = "stopping"
                     self._completed_so_far, self._reason_so_far = completed, reason
                     self.notifier.stopping()
                     self.loop.publish_status(telemetry, "stopping", reason)
@@ -197,7 +219,8 @@ class ControllerService:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                     loop.remove_signal_handler(sig)
-            phase, self.phase = self.phase, "ended"
+            phase = "running" if ran else self.phase
+            self.phase = "ended"
         if completed or reason.startswith("stop requested"):
             code = ExitCode.OK
         elif internal:
@@ -210,6 +233,8 @@ class ControllerService:
             result = self._result(completed, reason, code, phase)
         finally:
             self._write_outputs_and_release(locals().get("result"))
+        logger.log(logging.INFO if code == ExitCode.OK else logging.ERROR, "run ended (exit %d): %s", int(code),
+                   reason, extra={"EBPLAN_EXIT_CODE": int(code), "EBPLAN_COMPLETED": int(completed)})
         return result
 
     def _write_outputs_and_release(self, result: RunResult | None) -> None:
@@ -225,8 +250,33 @@ class ControllerService:
                 except OSError as exc:
                     self.output_error = f"cannot write {run.path / 'summary.json'}: {exc.strerror or exc}"
                     logger.error("%s", self.output_error)
+                self._write_run_mcap(result, run.path)
         finally:
             run.close()
+
+    def _write_run_mcap(self, result: RunResult, out: Path) -> None:
+        """``run.mcap`` beside ``trace.csv``: the trace as recording channels, config, versions and
+        the run id inside (:mod:`controller.views.run_file`). A failure is logged: the CSV is the record."""
+        from controller.views.channels import INFO, WARNING, TaskView
+        from controller.views.run_file import RUN_MCAP, RunInfo, config_text, write_run_mcap
+
+        cfg = self.cfg
+        info = RunInfo(run_id=out.name, kind="service", robot_id=cfg.telemetry.robot_id,
+                       config_json=cfg.model_dump_json(), started_at_ns=self.started_at_ns,
+                       config_file=self.config_file, config_text=config_text(self.config_file),
+                       overrides=self.overrides, energy_unit=self.planner.kernel_block().energy_unit)
+        end_t = float(result.trace[-1, 0]) if result.trace.size else 0.0
+        log = [(0.0, INFO, f"run started: {self.motion.robot.name}, budget {self.budget.initial_planner_units:.4g} "
+                           f"{info.energy_unit}")]
+        if self.loop.stats.t_path_end is not None:
+            log.append((self.loop.stats.t_path_end, INFO, "path finished"))
+        log.append((end_t, INFO if result.completed else WARNING,
+                    f"{'completed' if result.completed else 'NOT completed'}: {result.reason}"))
+        try:
+            write_run_mcap(out / RUN_MCAP, result.columns, result.trace, info,
+                           TaskView.of(self.motion.robot, self.motion.joint_path), summary=result.summary, log=log)
+        except (OSError, ValueError) as exc:
+            logger.error("%s: cannot write %s: %s", out, RUN_MCAP, exc)
 
     def _open_outputs(self, stack: contextlib.AsyncExitStack) -> None:
         """The run directory (locked), ``trace.f64`` reserved and mapped, the ``trace.csv`` thread."""
@@ -243,6 +293,8 @@ class ControllerService:
         except RunDirError as exc:
             raise StartupError(f"output directory: {exc}") from None
         out = self.out_dir = self.run_dir.path
+        set_log_context(run_id=self.run_dir.run_id or out.name)
+        logger.info("run directory %s", out)
         try:
             trace = raw_trace(out, self.columns, self.max_ticks)
             self.run_dir.reserve()  # given back for summary.json at the end (a disk that filled mid-run)
@@ -282,6 +334,7 @@ class ControllerService:
         self.notifier.ready(f"running path, budget {self.budget.remaining(time.monotonic()):.4g}")
         self.loop.publish_status(telemetry, "running", "")
         self.phase = "running"
+        logger.info("running the path (budget %.4g)", self.budget.remaining(time.monotonic()))
         return await self.loop.run(axes, telemetry)
 
     async def _await_reservoir(self, axes: DriveSet, source: ReservoirBudget) -> None:
@@ -337,12 +390,13 @@ class ControllerService:
         tcfg = self.cfg.telemetry
         if not tcfg.enabled:
             return None
-        from controller.telemetry import Telemetry, TelemetryError, ZenohSettings
+        from controller.telemetry import Telemetry, TelemetryError, ZenohSettings, history_samples
 
         self.notifier.status("starting telemetry")
         settings = ZenohSettings(mode=tcfg.mode, listen=tuple(tcfg.listen), connect=tuple(tcfg.connect),
                                  extra=tcfg.zenoh)
-        telemetry = Telemetry(settings, tcfg.key_prefix, self.cfg.model_dump_json(), capacity=tcfg.capacity)
+        telemetry = Telemetry(settings, tcfg.key_prefix, self.cfg.model_dump_json(), capacity=tcfg.capacity,
+                              history=history_samples(tcfg.history_s, self.dt, tcfg.decimation))
         stack.callback(telemetry.stop)  # stop() also undoes a start() that failed halfway
         try:
             telemetry.start()
@@ -375,7 +429,7 @@ class ControllerService:
             "duration_s": float(rows[-1, 0]) if rows.size else 0.0,
             "path_end_s": stats.t_path_end,
             "budget_source": self.budget.kind,
-            "budget_unit": "planner unit",
+            "budget_unit": "J" if self.planner.kernel_block().energy_unit == "J" else "planner unit",
             "budget_initial": budget0,
             "budget_left": at_end,
             "budget_left_fraction": at_end / budget0 if budget0 else math.nan,
@@ -418,6 +472,9 @@ class ControllerService:
                                   "peak_tau_ratio_planned": cold.peak_tau_ratio,
                                   "peak_joint_speed_planned_rad_s": cold.peak_velocity}
         summary.update(self.drives.summary())
+        from controller.views.mcap_file import versions
+
+        summary["versions"] = versions()  # the software that ran (run.mcap carries them too)
         summary["null_reasons"] = _null_reasons(summary, reached_end=stats.t_path_end is not None, ticks=tick.rows)
         return RunResult(completed, reason, tick.rows, stats.overruns, self.columns, rows, summary, exit_code=code)
 

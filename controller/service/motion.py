@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from controller.config import ServiceConfig
 from controller.config.planner import build_planner
-from controller.planner import PathPlanner, ShortBudgetError, TabulatedPath
+from controller.planner import OptimalPlanner, PathPlanner, ShortBudgetError, TabulatedPath
 from controller.robot import RobotModel, builtin, dynamic_tables, joint_path_from_task, load_urdf
 
 logger = logging.getLogger("ebplan.service")
@@ -41,22 +41,14 @@ class Motion:
 
 
 def build_motion(cfg: ServiceConfig) -> Motion:
-    """Robot model → joint path (IK for task paths) → planner tables. Raises MotionError."""
-    robot = load_urdf(cfg.robot.urdf) if cfg.robot.urdf else builtin(cfg.robot.model)
-    n = len(cfg.drives.axes)
-    if robot.nq != n:
-        raise MotionError(f"drives.axes: {n} axes configured but robot {robot.name!r} has {robot.nq} joints")
-    path = cfg.path.build()
-    if path.space == "task":
-        seed = cfg.robot.q_seed or [0.0] * n
-        p0 = path.values([0.0], order=0)[0, 0]
-        q_start, residual = robot.inverse_kinematics(p0, seed)
-        if float(np.max(np.abs(residual))) > 1e-6:
-            raise MotionError(f"path: the start {p0.tolist()} is out of reach (IK residual {residual.tolist()})")
-        joint_path, worst = joint_path_from_task(robot, path, q_start, grid_n=cfg.path.grid_n or 2049)
-        logger.info("task path mapped to joints (worst IK residual %.2e)", worst)
-    else:
-        joint_path = path.tabulate(cfg.path.grid_n)
+    """Robot model → joint path (IK for task paths) → planner tables. Raises MotionError.
+
+    ``planner.timing = "optimal"``: the planner gets the joint limits (``[limits]`` over the robot's
+    built-in ones, the speed capped at ``control.max_joint_velocity_rad_s``) and makes its cold plan
+    for the initial budget here, before anything moves; a budget below the least energy under
+    ``planner.short_budget = "refuse"`` is a MotionError naming the least energy in the budget's unit."""
+    robot, joint_path = robot_and_joint_path(cfg)
+    n = robot.nq
     optimal = cfg.planner.timing == "optimal"
     limits = cfg.limits.resolve(cfg.robot.model if not cfg.robot.urdf else robot.name, n) if optimal else None
     if limits is not None and cfg.control.max_joint_velocity_rad_s > 0:
@@ -75,8 +67,8 @@ def build_motion(cfg: ServiceConfig) -> Motion:
         raise MotionError(f"budget.initial = {cfg.budget.initial:.6g} {unit} is below the least energy the path needs "
                           f"within the limits, {exc.least_energy * mpm:.6g} {unit} (planner.short_budget = "
                           f"\"refuse\"): not starting") from None
-    if optimal:
-        plan = planner.cold_plan  # type: ignore[union-attr]
+    if isinstance(planner, OptimalPlanner):
+        plan = planner.cold_plan
         logger.info("optimal timing: %.3f s to rest at s = 1 planned, %s binding; least energy %s",
                     plan.time, plan.binding, "not needed" if plan.energy_least < 0 else
                     f"{plan.energy_least * cfg.budget.measured_per_model:.6g} {budget_unit(cfg)}")
@@ -92,3 +84,43 @@ def budget_unit(cfg: ServiceConfig) -> str:
     if b.source == "reservoir":
         return "J"
     return "planner units" if b.measured_per_model == 1.0 else "units (model × measured_per_model)"
+
+
+def robot_and_joint_path(cfg: ServiceConfig) -> tuple[RobotModel, TabulatedPath]:
+    """The robot model and the tabulated joint path of a configuration (IK for task paths; no
+    planner tables: what a viewer needs to draw the end effector). Raises MotionError."""
+    robot = load_urdf(cfg.robot.urdf) if cfg.robot.urdf else builtin(cfg.robot.model)
+    n = len(cfg.drives.axes)
+    if robot.nq != n:
+        raise MotionError(f"drives.axes: {n} axes configured but robot {robot.name!r} has {robot.nq} joints")
+    path = cfg.path.build()
+    if path.space == "task":
+        seed = cfg.robot.q_seed or [0.0] * n
+        p0 = path.values([0.0], order=0)[0, 0]
+        q_start, residual = robot.inverse_kinematics(p0, seed)
+        if float(np.max(np.abs(residual))) > 1e-6:
+            raise MotionError(f"path: the start {p0.tolist()} is out of reach (IK residual {residual.tolist()})")
+        joint_path, worst = joint_path_from_task(robot, path, q_start, grid_n=cfg.path.grid_n or 2049)
+        logger.info("task path mapped to joints (worst IK residual %.2e)", worst)
+    else:
+        joint_path = path.tabulate(cfg.path.grid_n)
+    return robot, joint_path
+
+
+def restart(planner: PathPlanner, cfg: ServiceConfig, budget: float | None = None) -> None:
+    """Restarts a run's planner at the path start: the thesis timing at ``planner.v0``, the optimal
+    timing with its cold plan for ``budget`` (planner units; default the configured initial budget).
+    Raises MotionError when the budget is below the least energy under policy refuse."""
+    if isinstance(planner, OptimalPlanner):
+        units = cfg.budget.initial / cfg.budget.measured_per_model if budget is None else budget
+        try:
+            planner.reset(units)
+        except ShortBudgetError as exc:
+            unit = budget_unit(cfg)
+            raise MotionError(f"the budget {units * cfg.budget.measured_per_model:.6g} {unit} is below the least "
+                              f"energy the path needs within the limits, "
+                              f"{exc.least_energy * cfg.budget.measured_per_model:.6g} {unit}") from None
+        return
+    if cfg.planner.v0 is None:  # the config requires v0 with the thesis timing
+        raise MotionError('planner.v0: required with planner.timing = "thesis"')
+    planner.reset(cfg.planner.v0)

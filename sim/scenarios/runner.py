@@ -41,10 +41,11 @@ from controller.planner import (
     ShortBudgetError,
     StepStatus,
 )
-from controller.robot import RobotModel, builtin, rr_planar_payload, tetis_friction, tetis_payload
+from controller.robot import RobotModel, TaskSpec, builtin, rr_planar_payload, tetis_friction, tetis_payload
 from controller.robot.limits import JointLimits
 from controller.service.guard import GuardCode, GuardLimits, SetpointGuard, start_check
 from controller.trace import TraceSchema
+from controller.views.mcap_file import versions
 from sim.plants import BudgetMeter, ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
 from sim.scenarios.config import ROBOT_JOINTS, ScenarioConfig, ScenarioError, load_scenario
 
@@ -435,6 +436,8 @@ def _summary(cfg: ScenarioConfig, tr: dict[str, F64], err: F64, budget0: float, 
         "predictions": predictions,
         "last_prediction": last_pred,
         "error_unit": unit,
+        "budget_unit": "J" if cfg.planner.energy_model == "dynamic" else "planner unit",
+        "task_units": task_units(builtin(cfg.plant.robot).task_spec),
         "max_tracking_error": float(np.max(max_err[pos_idx])) if n_ticks else 0.0,
         "max_tracking_error_components": [float(x) for x in max_err],
         "max_tracking_error_settled": float(np.max(max_err_settled[pos_idx])) if n_ticks else 0.0,
@@ -443,11 +446,18 @@ def _summary(cfg: ScenarioConfig, tr: dict[str, F64], err: F64, budget0: float, 
         "current_energy": totals["currents"],
         "meter_totals": totals,
         "reported": dict(cfg.reported),
+        "versions": versions(),
     }
     if not kinematic:
         summary["max_tracking_error_deg"] = [float(np.degrees(x)) for x in max_err]
         summary["max_tracking_error_settled_deg"] = [float(np.degrees(x)) for x in max_err_settled]
     return summary
+
+
+def task_units(spec: TaskSpec) -> list[str]:
+    """The units of the task components x1 … xm: lengths (m or mm, by the spec's scale), then the angle."""
+    length = "mm" if spec.scale == 1000.0 else "m" if spec.scale == 1.0 else f"{1 / spec.scale:g} m"
+    return [length] * len(spec.axes) + (["rad"] if spec.angle_joints else [])
 
 
 # ---------------------------------------------------------------------------------- output
@@ -480,6 +490,7 @@ def write_outputs(result: Result, out_dir: FsPath, plot: bool = False) -> list[F
     summary_path.write_text(json.dumps(_jsonable(result.summary), indent=2, allow_nan=False) + "\n",
                             encoding="utf-8")
     written.append(summary_path)
+    written.append(write_run_file(result, out_dir, data))
     if plot:
         from sim.scenarios.plots import plot_result
 
@@ -487,6 +498,27 @@ def write_outputs(result: Result, out_dir: FsPath, plot: bool = False) -> list[F
     return written
 
 
+def write_run_file(result: Result, out_dir: FsPath, data: F64) -> FsPath:
+    """``run.mcap``: the trace as recording channels, the scenario's effective config, versions
+    (:mod:`controller.views.run_file`); the robot's end effector from the joint setpoints."""
+    from controller.views.channels import REFERENCE_POINTS, TaskView
+    from controller.views.run_file import RUN_MCAP, RunInfo, write_run_mcap
+
+    cfg = result.config
+    robot = builtin(cfg.plant.robot)
+    n = robot.nq
+    task = None
+    ref = np.column_stack([result.trace[f"q{i}_d"] for i in range(1, n + 1)]) if all(
+        f"q{i}_d" in result.trace for i in range(1, n + 1)) else None
+    if ref is not None and np.all(np.isfinite(ref)) and len(ref) > 1:
+        pick = np.linspace(0, len(ref) - 1, min(REFERENCE_POINTS, len(ref))).astype(int)
+        task = TaskView(placement=lambda q: np.asarray(robot.frame_placement(np.asarray(q, dtype=np.float64))),
+                        reference_q=ref[pick])
+    info = RunInfo(run_id=out_dir.name, kind="sim", robot_id=cfg.plant.robot, config_json=cfg.model_dump_json(),
+                   energy_unit=str(result.summary.get("budget_unit", "planner unit")), extra={"scenario": cfg.name})
+    path = out_dir / RUN_MCAP
+    write_run_mcap(path, result.columns, data, info, task, summary=_jsonable(result.summary))
+    return path
 def _check_writable(out_dir: FsPath) -> None:
     """``out_dir`` exists (created) and takes a file; ScenarioError naming it otherwise."""
     try:
@@ -498,15 +530,46 @@ def _check_writable(out_dir: FsPath) -> None:
         raise ScenarioError(f"--out {out_dir}: not a writable directory: {exc.strerror or exc}") from None
 
 
-def _progress_bar(stream: Any) -> Callable[[float], None]:
+def _progress(stream: Any) -> Callable[[float], None]:
+    """``s`` as a bar redrawn in place on a terminal; a plain line every 5 s into a pipe or the journal."""
+    from controller.progress import Progress, bar
+
+    progress = Progress(stream)
+
     def show(s: float) -> None:
-        width = 40
-        k = int(max(0.0, min(1.0, s)) * width)
-        stream.write(f"\r[{'#' * k}{'.' * (width - k)}] s = {s:5.3f}")
         if s >= 1.0:
-            stream.write("\n")
-        stream.flush()
+            progress.done(f"{bar(1.0)} s = 1.000")
+        else:
+            progress.update(f"{bar(s)} s = {s:5.3f}")
     return show
+
+
+def scenario_list() -> str:
+    """The built-in scenarios, their variants and what they are (``ebplan sim --list``)."""
+    from sim.scenarios.config import builtin_scenarios, variants_of
+
+    lines = []
+    for name in builtin_scenarios():
+        cfg = load_scenario(name)
+        desc = " ".join(str(cfg.description).split())
+        lines.append(f"{name:16} {desc[:100]}{'…' if len(desc) > 100 else ''}")
+        variants = variants_of(name)
+        lines.append(f"{'':16} variants: {', '.join(variants) if variants else 'none'}")
+    return "\n".join(lines) + "\n"
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options of ``ebplan sim`` (on the parser the CLI gives)."""
+    ap.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                    help="a built-in scenario (ebplan sim --list) or a scenario .toml file")
+    ap.add_argument("--list", action="store_true", help="list the built-in scenarios and their variants, then exit")
+    ap.add_argument("--variant", default=None, help="a [variants.NAME] table of the scenario (see --list)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario key, the value as TOML (repeatable; docs/config.md)")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="output directory: trace.csv, summary.json, run.mcap (default: sim-out/<scenario>)")
+    ap.add_argument("--plot", action="store_true", help="also write the figures (PNG; the plot extra)")
+    ap.add_argument("--quiet", action="store_true", help="no progress")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -516,17 +579,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     1 when the planner ended in an error status.
     """
     ap = argparse.ArgumentParser(prog="ebplan sim", description="Run a thesis scenario in closed loop.")
-    ap.add_argument("scenario", help="built-in scenario name or path to a .toml file")
-    ap.add_argument("--variant", default=None, help="a [variants.NAME] table of the scenario")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a configuration field (value parsed as TOML)")
-    ap.add_argument("--out", default=None, help="output directory (default: sim-out/<scenario>)")
-    ap.add_argument("--plot", action="store_true", help="write PNG figures")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_arguments(ap)
     try:
         args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else 2
+    return run(args)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``ebplan sim`` with parsed arguments (:func:`add_arguments`)."""
+    if args.list:
+        sys.stdout.write(scenario_list())
+        return 0
+    if not args.scenario:
+        sys.stderr.write("ebplan sim: error: which scenario? one of these (or a .toml file):\n" + scenario_list())
+        return 2
     if args.plot:  # before the run, not after it
         from controller.extras import require
 
@@ -535,7 +603,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = load_scenario(args.scenario, args.overrides, variant=args.variant)
         out_dir = FsPath(args.out) if args.out else FsPath("sim-out") / cfg.name.replace("@", "-")
         _check_writable(out_dir)  # before the run, not after it
-        result = run_scenario(cfg, None if args.quiet else _progress_bar(sys.stderr))
+        result = run_scenario(cfg, None if args.quiet else _progress(sys.stderr))
     except ScenarioError as exc:
         sys.stderr.write(f"ebplan sim: error: {exc}\n")
         return 2

@@ -73,8 +73,8 @@ def test_wheel_metadata_runtime_dependencies_and_extras(wheel: zipfile.ZipFile) 
     meta = email.parser.Parser().parsestr(wheel.read("ebplan-0.1.0.dist-info/METADATA").decode())
     reqs = [Requirement(r) for r in meta.get_all("Requires-Dist") or []]
     runtime = {canonicalize_name(r.name) for r in reqs if r.marker is None}
-    assert runtime == {"numpy", "scipy", "pydantic", "pin", "python-can", "canopen", "eclipse-zenoh"}
-    assert set(meta.get_all("Provides-Extra") or []) == {"plot", "fmu", "bench", "dev"}
+    assert runtime == {"numpy", "scipy", "pydantic", "pin", "python-can", "canopen", "eclipse-zenoh", "mcap"}
+    assert set(meta.get_all("Provides-Extra") or []) == {"plot", "fmu", "bench", "view", "dev"}
     entry = wheel.read("ebplan-0.1.0.dist-info/entry_points.txt").decode()
     assert "ebplan = controller.cli:main" in entry
 
