@@ -581,7 +581,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The arguments of ``ebplan optimum``."""
     ap.add_argument("scenario", nargs="?", metavar="SCENARIO", help="built-in scenario name or a .toml file")
     ap.add_argument("--variant", default="optimal", help="scenario variant (default: optimal)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario field (the value parsed as TOML; repeatable)")
     ap.add_argument("--nodes", type=int, default=2000, help="yardstick segments (default 2000)")
     ap.add_argument("--plot", metavar="DIR", help="write DIR/optimum.png: ṡ(s) of both, the limit curve")
     ap.add_argument("--table", action="store_true", help="the closed-loop ratio / budget table")

@@ -90,7 +90,7 @@ def test_sim_list_names_the_variants(capsys: pytest.CaptureFixture[str]) -> None
     assert main(["sim", "--list"]) == 0
     out = capsys.readouterr().out
     assert "rr-planar" in out
-    assert "variants: newton, plant-linearized, v0-10, v0-200" in out
+    assert "variants: newton, optimal, plant-linearized, v0-10, v0-200" in out
 
 
 def test_calibrate_says_what_it_needs(capsys: pytest.CaptureFixture[str]) -> None:
