@@ -51,7 +51,7 @@ from controller.sdnotify import Notifier
 from controller.service.budget import BudgetSource, ReservoirBudget, budget_source
 from controller.service.guard import SetpointGuard, StartVerdict, start_check
 from controller.service.loop import ControlLoop
-from controller.service.motion import Motion, MotionError, build_motion
+from controller.service.motion import Motion, MotionError, build_motion, restart
 from controller.service.protocols import DriveSet, DriveSetFactory, Feedback, TelemetrySink
 from controller.service.results import dumps_strict, jsonable
 from controller.service.tick import ControlTick, guard_limits
@@ -731,7 +731,10 @@ class Daemon:
             raise ValueError(f"the robot is {gap:.3f} rad from the start of path {name!r} "
                              f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad}): goto-start first")
         planner = motion.planner
-        planner.reset(cfg.planner.v0)
+        try:
+            restart(planner, cfg)
+        except MotionError as exc:
+            raise ValueError(f"budget: {exc}") from None
         budget: BudgetSource
         if cfg.budget.source == "reservoir":
             budget = self.reservoir
@@ -749,7 +752,10 @@ class Daemon:
             if tick.correction is not None:
                 units = tick.correction.planner_budget(units)
             verdict = await asyncio.to_thread(start_check, planner, units, tick.guard.limits, motion.joint_path)
-            planner.reset(cfg.planner.v0)
+            try:
+                restart(planner, cfg, units)
+            except MotionError as exc:
+                raise ValueError(f"budget: {exc}") from None
             if verdict.problem:
                 raise ValueError(f"guard: budget {budget.initial:g}: {verdict.problem}")
         stop = asyncio.Event()

@@ -7,6 +7,14 @@ in one C kernel (``kernel.c``) shared with the native FMU; its ABI is declared i
 from .correction import ModelCorrection
 from .errors import KernelBuildError, PathError, PlannerError, PlannerParameterError
 from .lifted import LiftedSystem, system_from_poles, thesis_system
+from .optimal import (
+    OptimalPlanner,
+    PlanResult,
+    ShortBudgetError,
+    TimingFlags,
+    TimingParams,
+    TimingStatus,
+)
 from .paths import (
     FourierPath,
     GeometricPath,
@@ -29,6 +37,9 @@ from .planner import (
     kernel_sources,
 )
 
+#: Either timing's planner (``planner.timing``): the same surface for the service, sim and FMU.
+PathPlanner = Planner | OptimalPlanner
+
 __all__ = [
     "DynamicTables",
     "FourierPath",
@@ -38,7 +49,10 @@ __all__ = [
     "LiftedSystem",
     "LinePath",
     "ModelCorrection",
+    "OptimalPlanner",
     "PathError",
+    "PathPlanner",
+    "PlanResult",
     "Planner",
     "PlannerError",
     "PlannerParameterError",
@@ -46,12 +60,16 @@ __all__ = [
     "Prediction",
     "PredictionProbe",
     "Setpoint",
+    "ShortBudgetError",
     "SinusoidPath",
     "SinusoidTerm",
     "SplinePath",
     "StepFlags",
     "StepStatus",
     "TabulatedPath",
+    "TimingFlags",
+    "TimingParams",
+    "TimingStatus",
     "kernel_sources",
     "system_from_poles",
     "thesis_system",

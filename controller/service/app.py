@@ -40,6 +40,7 @@ import numpy as np
 
 from controller.config import ServiceConfig
 from controller.logs import set_context as set_log_context
+from controller.planner import OptimalPlanner
 from controller.sdnotify import Notifier
 from controller.service.budget import ReservoirBudget, budget_source
 from controller.service.guard import StartVerdict, start_check
@@ -464,6 +465,12 @@ class ControllerService:
             "trace_complete": None if trace_file is None else trace_file.complete,
             "trace_error": None if trace_file is None or trace_file.complete else trace_file.message(),
         }
+        if isinstance(self.planner, OptimalPlanner):
+            cold = self.planner.cold_plan
+            summary["optimal"] = {"time_at_rest_s": self.planner.time_at_rest, "binding": self.planner.binding,
+                                  "planned_time_s": cold.time, "planned_binding": cold.binding,
+                                  "peak_tau_ratio_planned": cold.peak_tau_ratio,
+                                  "peak_joint_speed_planned_rad_s": cold.peak_velocity}
         summary.update(self.drives.summary())
         from controller.views.mcap_file import versions
 

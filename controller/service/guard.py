@@ -34,8 +34,8 @@ from enum import IntEnum
 import numpy as np
 import numpy.typing as npt
 
-from controller.planner import Planner, TabulatedPath
-from controller.planner.errors import PlannerParameterError
+from controller.planner import OptimalPlanner, PathPlanner, TabulatedPath
+from controller.planner.errors import PlannerError, PlannerParameterError
 from controller.planner.offline import plan_offline
 from controller.robot.limits import JointLimits
 
@@ -303,7 +303,7 @@ class StartVerdict:
         return not self.problem
 
 
-def start_check(planner: Planner, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None,
+def start_check(planner: PathPlanner, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None,
                 iterations: int = 40) -> StartVerdict:
     """The planner's own prediction at ``budget`` (planner units), checked against ``limits``.
 
@@ -312,6 +312,8 @@ def start_check(planner: Planner, budget: float, limits: GuardLimits, joint_path
     that ``v`` held, ``z_j = Γ_j v`` up to ``s = 1``, gives ``s, ṡ, s̈`` per tick and, on
     ``joint_path``, the joint speeds ``f'(s) ṡ`` and accelerations ``f''(s) ṡ² + f'(s) s̈``.
     ``joint_path`` None (a task-space path in ``sim``): only the path-speed step is checked.
+    The optimal timing (:class:`OptimalPlanner`): its own cold plan at ``budget`` (re-made if the
+    budget differs), sampled at the control period; ``v`` is then its energy price.
     Allocates (start-up only).
     """
     empty = np.zeros(0)
@@ -319,19 +321,36 @@ def start_check(planner: Planner, budget: float, limits: GuardLimits, joint_path
         return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
                             peak_acceleration=empty, peak_path_speed_step=math.inf,
                             problem=f"the budget is {budget:g} planner units, not a finite positive number")
-    try:
-        plan = plan_offline(planner, budget, planner.v, tol=1e-4, max_iterations=iterations)
-    except PlannerParameterError as exc:
-        return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
-                            peak_acceleration=empty, peak_path_speed_step=math.inf,
-                            problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
-    v = float(plan.v_final)
+    reach: int | None
+    if isinstance(planner, OptimalPlanner):
+        # the optimal timing's own plan at this budget (its cold plan, made before moving), sampled
+        # at the control period
+        try:
+            if budget != planner.budget0:
+                planner.reset(budget)
+        except PlannerError as exc:
+            return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
+                                peak_acceleration=empty, peak_path_speed_step=math.inf,
+                                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
+        prof = planner.profile()
+        v = planner.v
+        s, sd, sdd = np.minimum(prof.s, 1.0), prof.sd, prof.sdd
+        reach = max(1, prof.t.size - 1)
+    else:
+        try:
+            plan = plan_offline(planner, budget, planner.v, tol=1e-4, max_iterations=iterations)
+        except PlannerParameterError as exc:
+            return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
+                                peak_acceleration=empty, peak_path_speed_step=math.inf,
+                                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
+        v = float(plan.v_final)
+        lifted = planner.lifted
+        reach = lifted.time_to_reach(v)
+        m = lifted.horizon_max if reach is None else max(1, reach)
+        z = lifted.gamma[: m + 1] * v  # (m + 1, 3) from rest
+        s = np.minimum(z[:, 0], 1.0)
+        sd, sdd = z[:, 1], z[:, 2]
     lifted = planner.lifted
-    reach = lifted.time_to_reach(v)
-    m = lifted.horizon_max if reach is None else max(1, reach)
-    z = lifted.gamma[: m + 1] * v  # (m + 1, 3) from rest
-    s = np.minimum(z[:, 0], 1.0)
-    sd, sdd = z[:, 1], z[:, 2]
     steps = np.abs(np.diff(sd))
     peak_step = float(np.max(steps)) if steps.size else 0.0
     duration = math.inf if reach is None else reach * lifted.dt_s

@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.config import ServiceConfig
-from controller.planner import ModelCorrection, Planner, StepStatus
+from controller.planner import ModelCorrection, OptimalPlanner, PathPlanner, StepStatus
 from controller.service.budget import BudgetSource
 from controller.service.guard import GuardLimits, SetpointGuard
 from controller.service.protocols import Feedback
@@ -57,7 +57,7 @@ class ControlTick:
         trace: the preallocated trace array (rows × :attr:`schema` columns), NaN-filled.
     """
 
-    def __init__(self, cfg: ServiceConfig, planner: Planner, budget: BudgetSource, trace: F64) -> None:
+    def __init__(self, cfg: ServiceConfig, planner: PathPlanner, budget: BudgetSource, trace: F64) -> None:
         n = planner.dim
         self.planner = planner
         self.budget = budget
@@ -126,12 +126,20 @@ class ControlTick:
         np.maximum(cand, self._vmin, out=cand)
         guard = self.guard
         if guard is not None:
-            stopping = status == StepStatus.FINISHED
+            stopping = status in (StepStatus.FINISHED, StepStatus.STOPPED)
             if (guard.check_setpoint(out.q, out.qd, out.qdd, out.raw.s, out.raw.sd, stopping)
                     or guard.check_command(cand, stopping) or guard.check_tracking(out.q, self.q)):
                 return GUARD_TRIPPED
         np.copyto(self.cmd, cand)
         return status
+
+    def status_message(self) -> str:
+        """The planner's state in words for the status telemetry (the optimal timing: the limit that
+        binds in the plan being followed, e.g. ``"binding: energy+torque"``); allocates."""
+        p = self.planner
+        if isinstance(p, OptimalPlanner):
+            return f"binding: {p.binding}"
+        return ""
 
     def on_feedback(self, fb: Feedback) -> None:
         """The drives' answer to the tick's command: latest positions, the meter."""

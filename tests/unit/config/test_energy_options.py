@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 
 from controller.config import ConfigError, load_service_config
+from controller.planner import Planner
 from controller.service import build_motion
 from sim.scenarios.config import ScenarioError, load_scenario
 from sim.scenarios.runner import _planner, build_path
 
 DYNAMIC = ['planner.energy_model="dynamic"', 'planner.energy_sum="integral"', "planner.update=newton",
-           "planner.mu=1", "planner.armijo=true"]
+           "planner.newton_step=1", "planner.armijo=true"]
 COPPER = ('planner.energy.copper={resistance_ohm = [1.2, 1.2], torque_constant_nm_per_a = [0.03, 0.03], '
           'gear_ratio = [50.0, 50.0]}')
 
@@ -32,7 +33,10 @@ def test_regeneration_lowers_and_copper_losses_raise_the_predicted_work() -> Non
 
 def test_the_service_config_reaches_the_tables() -> None:
     def work(*sets: str) -> float:
-        return build_motion(load_service_config(None, ["telemetry.enabled=false", *sets])).planner.predict(40.0).J
+        planner = build_motion(load_service_config(None, ["telemetry.enabled=false", 'planner.timing="thesis"',
+                                                          *sets])).planner
+        assert isinstance(planner, Planner)
+        return planner.predict(40.0).J
 
     plain = work()
     assert work("planner.energy.regeneration=true", "planner.energy.regen_efficiency=0.5") < plain
