@@ -732,7 +732,9 @@ class Daemon:
                              f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad}): goto-start first")
         planner = motion.planner
         try:
-            restart(planner, cfg)
+            # In a thread: the optimal timing's cold plan takes 0.1-0.5 s, and the hold loop that
+            # keeps the drives' consumer heartbeat (0x1016) alive runs on this event loop.
+            await asyncio.to_thread(restart, planner, cfg)
         except MotionError as exc:
             raise ValueError(f"budget: {exc}") from None
         budget: BudgetSource
@@ -753,7 +755,7 @@ class Daemon:
                 units = tick.correction.planner_budget(units)
             verdict = await asyncio.to_thread(start_check, planner, units, tick.guard.limits, motion.joint_path)
             try:
-                restart(planner, cfg, units)
+                await asyncio.to_thread(restart, planner, cfg, units)
             except MotionError as exc:
                 raise ValueError(f"budget: {exc}") from None
             if verdict.problem:
