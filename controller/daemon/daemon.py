@@ -53,7 +53,7 @@ from controller.service.guard import SetpointGuard, StartVerdict, start_check
 from controller.service.loop import ControlLoop
 from controller.service.motion import Motion, MotionError, build_motion, restart
 from controller.service.protocols import DriveSet, DriveSetFactory, Feedback, TelemetrySink
-from controller.service.results import dumps_strict, jsonable
+from controller.service.results import dumps_strict, jsonable, timing_summary
 from controller.service.tick import ControlTick, guard_limits
 from controller.trace import RunDir, RunDirError, TraceFile, TraceSchema, open_run_dir, raw_trace, write_atomic
 
@@ -686,6 +686,7 @@ class Daemon:
                                                              "duration_s": run.verdict.duration_s},
             "run_dir": None if run.run_dir is None else str(run.run_dir.path),
             "trace_complete": None, "trace_error": None,
+            **timing_summary(run.motion.planner),
             **self.factory.summary(),
         })
         return summary

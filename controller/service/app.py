@@ -40,14 +40,13 @@ import numpy as np
 
 from controller.config import ServiceConfig
 from controller.logs import set_context as set_log_context
-from controller.planner import OptimalPlanner
 from controller.sdnotify import Notifier
 from controller.service.budget import ReservoirBudget, budget_source
 from controller.service.guard import StartVerdict, start_check
 from controller.service.loop import ControlLoop
 from controller.service.motion import Motion, MotionError, build_motion
 from controller.service.protocols import DriveSet, DriveSetFactory, TelemetrySink
-from controller.service.results import ExitCode, RunResult
+from controller.service.results import ExitCode, RunResult, timing_summary
 from controller.service.tick import ControlTick
 from controller.trace import RunDir, RunDirError, TraceFile, TraceSchema, claim_dir, open_run_dir, raw_trace
 
@@ -429,7 +428,6 @@ class ControllerService:
             "duration_s": float(rows[-1, 0]) if rows.size else 0.0,
             "path_end_s": stats.t_path_end,
             "budget_source": self.budget.kind,
-            "budget_unit": "J" if self.planner.kernel_block().energy_unit == "J" else "planner unit",
             "budget_initial": budget0,
             "budget_left": at_end,
             "budget_left_fraction": at_end / budget0 if budget0 else math.nan,
@@ -465,12 +463,7 @@ class ControllerService:
             "trace_complete": None if trace_file is None else trace_file.complete,
             "trace_error": None if trace_file is None or trace_file.complete else trace_file.message(),
         }
-        if isinstance(self.planner, OptimalPlanner):
-            cold = self.planner.cold_plan
-            summary["optimal"] = {"time_at_rest_s": self.planner.time_at_rest, "binding": self.planner.binding,
-                                  "planned_time_s": cold.time, "planned_binding": cold.binding,
-                                  "peak_tau_ratio_planned": cold.peak_tau_ratio,
-                                  "peak_joint_speed_planned_rad_s": cold.peak_velocity}
+        summary.update(timing_summary(self.planner))
         summary.update(self.drives.summary())
         from controller.views.mcap_file import versions
 

@@ -20,6 +20,25 @@ import numpy.typing as npt
 F64 = npt.NDArray[np.float64]
 
 
+def timing_summary(planner: Any) -> dict[str, Any]:
+    """The summary entries that say how the run was timed and in which unit its budget columns are
+    (``ebplan run`` and the daemon's runs alike; the figures read them): ``timing``, ``budget_unit``
+    (the planner's: ``J`` with the full-dynamics model) and, for the optimal timing, ``optimal``."""
+    from controller.planner import OptimalPlanner
+
+    out: dict[str, Any] = {
+        "timing": "optimal" if isinstance(planner, OptimalPlanner) else "thesis",
+        "budget_unit": "J" if planner.kernel_block().energy_unit == "J" else "planner unit",
+    }
+    if isinstance(planner, OptimalPlanner):
+        cold = planner.cold_plan
+        out["optimal"] = {"time_at_rest_s": planner.time_at_rest, "binding": planner.binding,
+                          "planned_time_s": cold.time, "planned_binding": cold.binding,
+                          "peak_tau_ratio_planned": cold.peak_tau_ratio,
+                          "peak_joint_speed_planned_rad_s": cold.peak_velocity}
+    return out
+
+
 class ExitCode(IntEnum):
     """The exit codes of ``ebplan run`` (docs/service.md; deploy/ebplan.service's
     ``RestartPreventExitStatus=`` lists those a restart cannot fix)."""

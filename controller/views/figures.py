@@ -6,7 +6,8 @@ Everything is read into the columns of the one trace schema (:mod:`controller.tr
 JSON-lines recording — and drawn the same way (matplotlib, Agg):
 
 * ``budget_v.png``: the remaining budget and the predicted energy in the budget's unit (J with
-  the full-dynamics model), v, and s; budget drops (disturbances) marked on every panel;
+  the full-dynamics model), the pace v (thesis timing) or the path speed ṡ (optimal timing: there
+  the trace's v is the plan's energy price), and s; budget drops (disturbances) marked on every panel;
 * ``joints.png``: per joint, one colour: position (solid) against its setpoint (dashed), the
   tracking error, velocity (solid) against its setpoint (dashed), the command (velocity [°/s] or
   torque [N·m]) and the motor current [A]; angles in degrees, as the thesis gives them; a panel
@@ -52,6 +53,8 @@ class RunData:
     task_units: list[str] = field(default_factory=list)
     #: (t [s], label) of the budget drops
     disturbances: list[tuple[float, str]] = field(default_factory=list)
+    #: planner.timing of the run: "thesis" (v is the pace) or "optimal" (v is the energy price)
+    timing: str = "thesis"
 
     @property
     def joints(self) -> int:
@@ -89,6 +92,23 @@ def _beside(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
+def _run_config(path: Path) -> dict[str, Any]:
+    """The config a run directory's ``run.json`` records (the service and the daemon write one)."""
+    try:
+        data = json.loads(path.with_name("run.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    config = data.get("config") if isinstance(data, dict) else None
+    return config if isinstance(config, dict) else {}
+
+
+def _timing(summary: dict[str, Any], config: dict[str, Any]) -> str:
+    timing = summary.get("timing") or config.get("planner", {}).get("timing")
+    if timing is None and isinstance(summary.get("optimal"), dict):  # sim summaries
+        timing = "optimal"
+    return str(timing or "thesis")
+
+
 def _from_csv(path: Path) -> RunData:
     with path.open(newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
@@ -101,10 +121,13 @@ def _from_csv(path: Path) -> RunData:
     data = np.asarray(rows, dtype=np.float64)
     if data.shape[1] != len(header):
         raise FigureError(f"{path}: rows of {data.shape[1]} values under a header of {len(header)}")
-    summary = _beside(path)
-    run = RunData({c: data[:, k] for k, c in enumerate(header)}, title=summary.get("scenario") or path.parent.name,
-                  energy_unit=str(summary.get("budget_unit") or summary.get("energy_unit") or "planner unit"),
-                  task_units=[str(u) for u in summary.get("task_units", [])])
+    summary, config = _beside(path), _run_config(path)
+    unit = summary.get("budget_unit") or summary.get("energy_unit") or (
+        "J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit")
+    # path.resolve(): a run read through BASE/latest is named by its own directory
+    run = RunData({c: data[:, k] for k, c in enumerate(header)},
+                  title=summary.get("scenario") or path.resolve().parent.name, energy_unit=str(unit),
+                  task_units=[str(u) for u in summary.get("task_units", [])], timing=_timing(summary, config))
     run.disturbances = budget_drops(run)
     return run
 
@@ -120,7 +143,7 @@ def _stack(samples: list[dict[str, Any]], key: str, width: int) -> F64:
 
 
 def from_samples(planner: list[dict[str, Any]], joints: list[dict[str, Any]], title: str,
-                 energy_unit: str = "planner unit") -> RunData:
+                 energy_unit: str = "planner unit", timing: str = "thesis") -> RunData:
     """Telemetry samples (``ebplan.planner/v1``, ``ebplan.joints/v2``) as trace columns."""
     if not planner:
         raise FigureError(f"{title}: nothing to plot: no planner samples")
@@ -141,7 +164,7 @@ def from_samples(planner: list[dict[str, Any]], joints: list[dict[str, Any]], ti
             for f, tpl in names.items():
                 cols[tpl.format(i=i + 1)] = np.interp(cols["t"], tj, stacked[f][:, i]) if len(tj) > 1 else (
                     np.full(len(cols["t"]), np.nan))
-    run = RunData(cols, title=title, energy_unit=energy_unit)
+    run = RunData(cols, title=title, energy_unit=energy_unit, timing=timing)
     run.disturbances = budget_drops(run)
     return run
 
@@ -160,19 +183,21 @@ def _from_mcap(path: Path) -> RunData:
     units = meta.get("ebplan.units", {})
     run_meta = meta.get("ebplan.run", {})
     title = run_meta.get("run_id") or path.stem
+    config = _config_attachment(path)
+    unit = "J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit"
     return from_samples(planner, joints, f"{title} ({run_meta.get('kind', 'recording')})",
-                        energy_unit=units.get("budget", _unit_of_config(path)))
+                        energy_unit=units.get("budget", unit), timing=_timing({}, config))
 
 
-def _unit_of_config(path: Path) -> str:
-    """The budget's unit from a recording's config attachment (J with the dynamic model)."""
+def _config_attachment(path: Path) -> dict[str, Any]:
+    """A recording's config attachment (``config.json``), or {}."""
     from controller.views.mcap_file import read_attachments
 
     try:
         config = json.loads(read_attachments(path).get("config.json", b"{}"))
     except ValueError:
-        return "planner unit"
-    return "J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit"
+        return {}
+    return config if isinstance(config, dict) else {}
 
 
 def _from_jsonl(path: Path) -> RunData:
@@ -264,15 +289,25 @@ def _budget_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
         axs[0].plot(t, budget, color=COLORS[0], label="budget left (given to the planner)")
         if e is not None:
             axs[0].plot(t, budget + e, color=COLORS[1], ls="--", lw=1.0,
-                        label="predicted energy of the rest of the path J")
+                        label="predicted energy of the rest of the path (the thesis's J)")
         top = float(np.nanmax(budget))
         if math.isfinite(top) and top > 0:  # the first predictions (v far off) would flatten the budget
             axs[0].set_ylim(min(0.0, float(np.nanmin(budget))) - 0.05 * top, 1.3 * top)
     axs[0].set_ylabel(energy_label(run.energy_unit))
-    v = run.get("v")
-    if v is not None:
-        axs[1].plot(t, v, color=COLORS[2])
-    axs[1].set_ylabel("v [1]\n(decision variable: the pace)")
+    sd, v = run.get("sd"), run.get("v")
+    if run.timing == "optimal" and sd is not None:  # v is the plan's energy price there, not a pace
+        axs[1].plot(t, sd, color=COLORS[2])
+        axs[1].set_ylabel("path speed ṡ [1/s]\n(optimal timing)")
+        middle = "path speed"
+    elif run.timing == "optimal" and v is not None:
+        axs[1].semilogy(t, np.where(v > 0, v, np.nan), color=COLORS[2])
+        axs[1].set_ylabel("energy price λ [s per unit]\n(optimal timing)")
+        middle = "energy price"
+    else:
+        if v is not None:
+            axs[1].plot(t, v, color=COLORS[2])
+        axs[1].set_ylabel("v [1]\n(decision variable: the pace)")
+        middle = "v"
     s = run.get("s")
     if s is not None:
         axs[2].plot(t, s, color=COLORS[4])
@@ -282,7 +317,7 @@ def _budget_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
     for ax in axs:
         ax.grid(True, alpha=0.4)
     axs[0].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"{run.title}: budget, v and path progress")
+    fig.suptitle(f"{run.title}: budget, {middle} and path progress")
     fig.tight_layout()
     path = out_dir / "budget_v.png"
     fig.savefig(path, dpi=110)

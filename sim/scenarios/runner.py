@@ -613,8 +613,15 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"ebplan sim: error: --out {out_dir}: cannot write the outputs: {exc}\n")
         return 1
     sm = result.summary
-    sys.stdout.write(f"{cfg.name}: {sm['status']} in {sm['duration_s']:.2f} s, v plateaus "
-          f"{', '.join(f'{x:.4g}' for x in sm['v_plateaus'])}, budget left {sm['budget_left']:.4g} "
+    opt = sm.get("optimal")
+    if opt:  # the optimal timing: v is the plan's energy price, not a pace
+        rest = opt.get("time_at_rest_s")
+        timing = f"at rest at {rest:.2f} s" if isinstance(rest, float) else "not at rest"
+        timing += f", binding {opt['binding']}"
+    else:
+        timing = f"v plateaus {', '.join(f'{x:.4g}' for x in sm['v_plateaus'])}"
+    sys.stdout.write(f"{cfg.name}: {sm['status']} in {sm['duration_s']:.2f} s, {timing}, "
+          f"budget left {sm['budget_left']:.4g} "
           f"({100 * sm['budget_left_fraction']:.3f} %), max error {sm['max_tracking_error']:.4g} "
           f"{sm['error_unit']}\n")
     for p in paths:

@@ -58,6 +58,26 @@ def test_a_trace_csv_is_drawn_with_units_and_the_drop_marked(tmp_path: Path) -> 
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+def test_a_daemon_run_read_through_latest_is_named_timed_and_unit_labelled(tmp_path: Path) -> None:
+    """A daemon's run directory: no budget_unit in an old summary, the config in run.json says the
+    optimal timing with the dynamic model; read through BASE/latest it keeps its own name."""
+    columns, rows = _trace()
+    rows[:, columns.index("sd")] = 0.1
+    rows[:, columns.index("v")] = 1e-3  # the energy price, not a pace
+    run_dir = tmp_path / "20261216T065200Z-95a4f5"
+    run_dir.mkdir()
+    (run_dir / "trace.csv").write_bytes(header_line(columns) + format_rows(rows))
+    (run_dir / "summary.json").write_text(json.dumps({"run_id": "95a4f5"}))
+    (run_dir / "run.json").write_text(json.dumps({"config": {"planner": {"timing": "optimal",
+                                                                          "energy_model": "dynamic"}}}))
+    (tmp_path / "latest").symlink_to(run_dir.name)
+    run = load(tmp_path / "latest" / "trace.csv")
+    assert (run.title, run.timing, run.energy_unit) == ("20261216T065200Z-95a4f5", "optimal", "J")
+    assert [p.name for p in plot(run, tmp_path / "fig")] == ["budget_v.png", "joints.png"]
+    (run_dir / "run.json").unlink()
+    assert load(run_dir / "trace.csv").timing == "thesis"  # nothing says otherwise: the thesis's v
+
+
 def test_steady_consumption_is_no_disturbance() -> None:
     t = np.arange(1000) * 0.01
     run = RunData({"t": t, "budget": 100.0 - 9.0 * t}, "x")
