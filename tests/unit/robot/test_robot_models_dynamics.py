@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from robot_model_oracles import dh_fk, newton_euler, siciliano_rr
 
 from controller.robot import (
     builtin,
@@ -13,6 +12,7 @@ from controller.robot import (
     tetis_friction,
     tetis_payload,
 )
+from tests.support.robot_model_oracles import dh_fk, newton_euler, siciliano_rr
 
 RNG_SEED = 20200101
 
