@@ -38,11 +38,13 @@ async def watch(url: str, seconds: float, until: Any = None) -> Session:
     ``until(session)`` is true), validating each message against its advertised JSON Schema."""
     import jsonschema
     import websockets
+    from websockets.typing import Subprotocol
 
     out = Session()
     subs: dict[int, int] = {}  # subscription id → channel id
     validators: dict[int, Any] = {}
-    async with websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=10) as ws:
+    subprotocols = [Subprotocol(p) for p in SUBPROTOCOLS]
+    async with websockets.connect(url, subprotocols=subprotocols, max_size=None, open_timeout=10) as ws:
         out.subprotocol = ws.subprotocol
         deadline = time.monotonic() + seconds
         while (left := deadline - time.monotonic()) > 0 and not (until is not None and until(out)):

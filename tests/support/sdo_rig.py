@@ -44,6 +44,7 @@ class SdoRig:
 
     def nmt(self, command: int) -> None:
         """An NMT command to the drive."""
+        assert self.node.id is not None  # canopen: None only for a node whose id comes from its EDS
         self.client.send_message(0, bytes([command, self.node.id]))
 
 
@@ -60,7 +61,8 @@ def sdo_rig(channel: str, axis: SimAxisConfig | None = None) -> Iterator[SdoRig]
     client.NOTIFIER_SHUTDOWN_TIMEOUT = 0.2
     try:
         client.connect()
-        node = canopen.RemoteNode(axis.node_id, canopen.ObjectDictionary())
+        od = canopen.ObjectDictionary()  # type: ignore[no-untyped-call]  # canopen leaves its __init__ unannotated
+        node = canopen.RemoteNode(axis.node_id, od)
         client.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = 0.5
         yield SdoRig(sim, sim.drive(axis.node_id), client, node)
