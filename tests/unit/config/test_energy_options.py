@@ -18,7 +18,9 @@ COPPER = ('planner.energy.copper={resistance_ohm = [1.2, 1.2], torque_constant_n
 
 def _predicted(*sets: str) -> float:
     cfg = load_scenario("rr-planar", [*DYNAMIC, *sets])
-    return _planner(cfg, build_path(cfg)).predict(60.0).J
+    planner = _planner(cfg, build_path(cfg))
+    assert isinstance(planner, Planner)  # the thesis timing (rr-planar's default)
+    return planner.predict(60.0).J
 
 
 def test_regeneration_lowers_and_copper_losses_raise_the_predicted_work() -> None:

@@ -59,6 +59,7 @@ def test_one_spelling_of_config_and_scenario() -> None:
         opts = _options(parser)
         cfg = opts.get("--config")
         if cfg is not None and cfg.help is not argparse.SUPPRESS:
+            assert cfg.help is not None, path
             assert "service configuration" in cfg.help, path
         positional = [a for a in parser._actions if not a.option_strings and a.dest == "scenario"]
         if positional:

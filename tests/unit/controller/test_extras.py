@@ -119,11 +119,15 @@ def test_every_module_imports_without_the_extras() -> None:
     assert proc.stdout.split() == ["sim.scenarios.plots"]
 
 
-def _optional_imports(tree: ast.AST) -> list[tuple[ast.stmt, str]]:
-    found = []
+def _optional_imports(tree: ast.AST) -> list[tuple[ast.Import | ast.ImportFrom, str]]:
+    found: list[tuple[ast.Import | ast.ImportFrom, str]] = []
     for node in ast.walk(tree):
-        names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                 else [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else [])
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names = [node.module or ""]
+        else:
+            continue
         found.extend((node, n) for n in names if n.partition(".")[0] in EXTRA_OF)
     return found
 
@@ -146,8 +150,8 @@ def test_extras_are_imported_only_after_require() -> None:
             funcs = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
             for node, name in _optional_imports(tree):
                 owner = [f for f in funcs if f.lineno <= node.lineno <= (f.end_lineno or f.lineno)]
-                required = owner and any(_requires(c) == name.partition(".")[0] and c.lineno < node.lineno
-                                         for c in ast.walk(owner[-1]))
+                required = owner and any(isinstance(c, ast.Call) and _requires(c) == name.partition(".")[0]
+                                         and c.lineno < node.lineno for c in ast.walk(owner[-1]))
                 if not required:
                     bad.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name}")
     assert bad == []

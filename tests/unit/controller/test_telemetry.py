@@ -122,7 +122,7 @@ def test_subscribe_json_is_latest_value_only_and_drained_at_a_low_rate() -> None
             assert wait_for(lambda: bool(got))
             assert got[-1][1] == {}
     finally:
-        peer.close()
+        peer.close()  # type: ignore[no-untyped-call]  # zenoh's Session.close is unannotated
         tele.stop()
     assert tele.received >= 5
 
@@ -142,7 +142,10 @@ def make_ca_and_cert(d: Path, name: str) -> tuple[Path, Path, Path]:
     """A CA and a server certificate for 127.0.0.1 / localhost (openssl, EC P-256)."""
     ca_key, ca = d / f"{name}-ca.key", d / f"{name}-ca.pem"
     key, csr, crt, ext = d / f"{name}.key", d / f"{name}.csr", d / f"{name}.pem", d / f"{name}.ext"
-    run = lambda *a: subprocess.run(["openssl", *a], check=True, capture_output=True)  # noqa: E731
+
+    def run(*a: str) -> subprocess.CompletedProcess[bytes]:
+        return subprocess.run(["openssl", *a], check=True, capture_output=True)
+
     run("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(ca_key))
     run("req", "-x509", "-new", "-key", str(ca_key), "-subj", f"/CN={name}-ca", "-days", "2", "-out", str(ca))
     run("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(key))

@@ -99,7 +99,9 @@ def test_the_template_eds_is_the_70_10_row_of_models_toml() -> None:
     identity = raw[0x1018]
     assert isinstance(identity, cod.ODRecord)
     assert identity[2].default == m.product_code == raw.device_information.product_number
-    assert canopen.LocalNode(1, load_od(1)).object_dictionary[0x6007].default == 0  # no action until written
+    abort_action = canopen.LocalNode(1, load_od(1)).object_dictionary[0x6007]
+    assert isinstance(abort_action, cod.ODVariable)
+    assert abort_action.default == 0  # no action until written
 
 
 def test_the_service_config_offers_exactly_the_supported_models() -> None:

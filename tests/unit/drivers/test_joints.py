@@ -40,9 +40,9 @@ def test_round_trips_positions_velocities_commands() -> None:
         for v in (-1.5, -0.01, 0.0, 0.3, 2.0):
             rpm = m.command_rpm(k, v)  # the velocity the drive is told, seen back through the feedback
             assert m.joint_rad_s(k, rpm) == pytest.approx(v, abs=abs(m.rad_s_per_rpm[k]))
-    rpm = np.array([100.0, -250.0, 3.0, 0.0])
-    qd = m.velocities(rpm, out=np.empty(4))
-    assert qd.tolist() == pytest.approx([m.joint_rad_s(k, rpm[k]) for k in range(4)])
+    rpms = np.array([100.0, -250.0, 3.0, 0.0])
+    qd = m.velocities(rpms, out=np.empty(4))
+    assert qd.tolist() == pytest.approx([m.joint_rad_s(k, rpms[k]) for k in range(4)])
     cur = m.currents(np.array([1000.0, 1000.0, -500.0, 0.0]), out=np.empty(4))
     assert cur.tolist() == pytest.approx([1.0, -1.0, 0.5, 0.0])  # positive: driving the joint positive
 

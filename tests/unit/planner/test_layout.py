@@ -10,6 +10,7 @@ import math
 import shutil
 import subprocess
 from pathlib import Path
+from typing import TypedDict, Unpack
 
 import numpy as np
 import pytest
@@ -28,10 +29,21 @@ from controller.planner import (
     thesis_system,
 )
 from controller.planner import _binding as binding
-from controller.planner.layout import LAYOUT, Field, Layout, LayoutError, Member, Struct, Table
+from controller.planner.layout import LAYOUT, Field, Layout, LayoutError, Member, Role, Struct, Table
 
 
-def _with_field(lay: Layout, struct: str, field: str, **changes: object) -> Layout:
+class _FieldChanges(TypedDict, total=False):
+    """The members of :class:`Field` a test may change."""
+
+    name: str
+    ctype: str
+    doc: str
+    length: int | str | None
+    role: Role
+    enum: str | None
+
+
+def _with_field(lay: Layout, struct: str, field: str, **changes: Unpack[_FieldChanges]) -> Layout:
     """``lay`` with one field of one struct changed (in memory only)."""
     structs = []
     for s in lay.structs:

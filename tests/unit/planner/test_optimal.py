@@ -122,7 +122,7 @@ def test_finish_reports_the_overspend_and_stop_rests_within_the_budget() -> None
     least = LENGTH * 0.3
     for policy in ("finish", "stop"):
         planner = OptimalPlanner(LinePath([0.0], [LENGTH]), LIFTED, PlannerParams(mu=1.0, predict_every=5),
-                                 TimingParams(nodes=200, short_budget=policy, tau_max=(TAU_MAX,)),  # type: ignore[arg-type]
+                                 TimingParams(nodes=200, short_budget=policy, tau_max=(TAU_MAX,)),
                                  budget=0.5 * least, dynamic=dyn, grid_n=257)
         cold = planner.cold_plan
         assert cold.energy_least >= least * 0.99

@@ -48,7 +48,7 @@ def test_integral_sum_does_not_depend_on_the_sampling_period(rr_path: SinusoidPa
     for dt in (0.02, 0.01, 0.005):
         lifted = LiftedSystem(a_z, b_z, dt, int(200 / dt))
         for mode in ("integral", "per-sample"):
-            planner = Planner(rr_path, lifted, PlannerParams(mu=1.0, energy_sum=mode), v0=40.0)  # type: ignore[arg-type]
+            planner = Planner(rr_path, lifted, PlannerParams(mu=1.0, energy_sum=mode), v0=40.0)
             energies[dt, mode] = planner.predict().J
     assert energies[0.005, "integral"] == pytest.approx(energies[0.02, "integral"], rel=5e-3)
     # the per-sample sum counts samples: it doubles when the period halves

@@ -36,7 +36,7 @@ TETIS_PATH = FourierPath(
 def hermite_row(table: np.ndarray, row: int, s: float) -> np.ndarray:
     """Hermite value of table row ``row`` (with its derivative row ``row + 1``) at s."""
     tab = TabulatedPath(np.stack([table[row], table[row + 1], np.zeros_like(table[row]), np.zeros_like(table[row])]))
-    return tab.values([s], order=0)[0, 0]
+    return np.asarray(tab.values([s], order=0)[0, 0])
 
 
 @pytest.mark.parametrize(("robot_name", "path"), [("rr-planar", RR_PATH), ("tetis", TETIS_PATH)])

@@ -120,7 +120,7 @@ def test_a_write_error_mid_run_is_recovered_by_a_full_rewrite_at_the_end(tmp_pat
             raise OSError(28, "No space left on device")
         real_fsync(fd)
 
-    monkeypatch.setattr(tracefile.os, "fsync", failing_fsync)
+    monkeypatch.setattr(os, "fsync", failing_fsync)  # the os module controller.trace.file calls
     tf.start()
     producer.thread.start()
     producer.thread.join()

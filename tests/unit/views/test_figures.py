@@ -79,7 +79,7 @@ def test_a_daemon_run_read_through_latest_is_named_timed_and_unit_labelled(tmp_p
 
 
 def test_steady_consumption_is_no_disturbance() -> None:
-    t = np.arange(1000) * 0.01
+    t = np.arange(1000, dtype=np.float64) * 0.01
     run = RunData({"t": t, "budget": 100.0 - 9.0 * t}, "x")
     assert budget_drops(run) == []
 
