@@ -21,6 +21,12 @@ VENV_PYTHON = "/opt/ebplan/current/bin/python"
 needs_analyze = pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed")
 
 
+def analyze(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """``systemd-analyze *args``, its output captured (only in tests marked ``needs_analyze``)."""
+    assert ANALYZE is not None
+    return subprocess.run([ANALYZE, *args], capture_output=True, text=True, check=False, env=env)
+
+
 def rendered_unit(tmp_path: Path) -> Path:
     """The shipped unit with ExecStart pointing at this environment's interpreter (verify checks it exists)."""
     text = (DEPLOY / "ebplan.service").read_text()
@@ -60,8 +66,7 @@ def test_unit_restarts_a_crash_but_not_a_configuration_error() -> None:
 
 @needs_analyze
 def test_unit_passes_systemd_analyze_verify_without_any_output(tmp_path: Path) -> None:
-    proc = subprocess.run([ANALYZE, "verify", str(rendered_unit(tmp_path))], capture_output=True, text=True,
-                          check=False, env=dict(os.environ, SYSTEMD_LOG_COLOR="0"))
+    proc = analyze("verify", str(rendered_unit(tmp_path)), env=dict(os.environ, SYSTEMD_LOG_COLOR="0"))
     assert proc.returncode == 0
     assert proc.stdout + proc.stderr == ""  # warnings alone keep rc 0: any output is a failure
 
@@ -70,7 +75,7 @@ def test_unit_passes_systemd_analyze_verify_without_any_output(tmp_path: Path) -
 def test_a_broken_unit_is_caught(tmp_path: Path) -> None:
     unit = tmp_path / "ebplan.service"
     unit.write_text((DEPLOY / "ebplan.service").read_text().replace("Type=notify", "Type=notfy"))
-    proc = subprocess.run([ANALYZE, "verify", str(unit)], capture_output=True, text=True, check=False)
+    proc = analyze("verify", str(unit))
     assert proc.stdout + proc.stderr != ""
 
 
@@ -92,8 +97,7 @@ ACCEPTED_EXPOSURES = {
 
 @needs_analyze
 def test_security_exposure_is_low(tmp_path: Path) -> None:
-    proc = subprocess.run([ANALYZE, "security", "--offline=yes", str(rendered_unit(tmp_path))],
-                          capture_output=True, text=True, check=False)
+    proc = analyze("security", "--offline=yes", str(rendered_unit(tmp_path)))
     match = re.search(r"Overall exposure level for \S+: ([0-9.]+)", proc.stdout + proc.stderr)
     assert match, proc.stdout + proc.stderr
     assert float(match.group(1)) <= 1.3, proc.stdout  # 1.8 before PrivateUsers, PrivateMounts, RemoveIPC, IP, MDWE

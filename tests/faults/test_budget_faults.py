@@ -86,8 +86,9 @@ def test_readings_stop_mid_path_stale_source_stops(rig: Rig) -> None:
     try:
         rig.wait_s(0.15)
         state["silent"] = True
-        assert rig.watcher is not None
-        assert wait_for(lambda: any(p["state"] == "stopping" for p in rig.watcher.stream("status")), 10)
+        watcher = rig.watcher
+        assert watcher is not None
+        assert wait_for(lambda: any(p["state"] == "stopping" for p in watcher.stream("status")), 10)
         stopped = time.monotonic()
         code, out = rig.finish(30)
     finally:

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -43,8 +44,9 @@ def test_only_the_authenticated_operator_can_command(tmp_path: Path) -> None:
         try:
             assert viewer.wait(10)
             assert viewer.state()["state"] == "idle"
-            for command, args in (("lease", {"action": "acquire"}), ("enable", {}), ("run", {}), ("stop", {}),
-                                  ("shutdown", {})):
+            commands: list[tuple[str, dict[str, Any]]] = [("lease", {"action": "acquire"}), ("enable", {}), ("run", {}),
+                                                          ("stop", {}), ("shutdown", {})]
+            for command, args in commands:  # args: the command's JSON arguments (Source.send's **args)
                 assert viewer.send(command, timeout=1.0, **args) is None, command
         finally:
             viewer.close()

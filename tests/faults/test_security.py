@@ -114,7 +114,7 @@ def test_router_acl_denies_the_command_put_and_passes_telemetry(tmp_path: Path) 
         assert "ebplan/tetis/ui/ping" in seen  # telemetry-like traffic passes
         assert "ebplan/tetis/cmd/stop" not in seen  # the command put is denied at the router
     finally:
-        sub.undeclare()
+        sub.undeclare()  # type: ignore[no-untyped-call]
         client.close()  # type: ignore[no-untyped-call]
         robot.close()  # type: ignore[no-untyped-call]
         router.close()  # type: ignore[no-untyped-call]

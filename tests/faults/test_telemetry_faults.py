@@ -86,7 +86,8 @@ def test_unthrottled_battery_flood_keeps_the_period_and_the_latest_reading_is_us
     t_start = time.monotonic()
     rig.start("--set", 'budget.source="reservoir"', "--set", "budget.measured_per_model=1.0",
               "--set", "budget.initial=4.0", "--set", "budget.reservoir_timeout_s=2.0")
-    assert rig.watcher is not None
+    watcher = rig.watcher
+    assert watcher is not None
     assert rig.proc is not None
     key = f"{PREFIX}/battery"
     flooder = open_session(tool_settings([f"tcp/127.0.0.1:{rig.zport}"]))
@@ -108,13 +109,13 @@ def test_unthrottled_battery_flood_keeps_the_period_and_the_latest_reading_is_us
         n0, t_flood = sent[0], time.monotonic()
         time.sleep(3.0)
         rate = (sent[0] - n0) / (time.monotonic() - t_flood)
-        n_flood = len(rig.watcher.stream("planner"))
+        n_flood = len(watcher.stream("planner"))
         flood_stop.set()
         thread.join(5)
         last = 3.5  # the last reading: a value the flood never sent
         flooder.put(key, json.dumps({"joules": last}).encode(), congestion_control=zenoh.CongestionControl.BLOCK)
         t_last = time.monotonic()
-        assert wait_for(lambda: len(rig.watcher.stream("planner")) > n_flood + 10, 2.0)
+        assert wait_for(lambda: len(watcher.stream("planner")) > n_flood + 10, 2.0)
         time.sleep(0.3)
         assert rig.proc.poll() is None, "the service stopped under the flood"
         rig.proc.terminate()
@@ -138,7 +139,7 @@ def test_unthrottled_battery_flood_keeps_the_period_and_the_latest_reading_is_us
     assert summary["lateness_p50_ms"] < 0.25 * PERIOD_MS, summary
     assert summary["overruns"] <= max(3, 0.1 * ticks), summary
     # the budget followed the flood (a new reading almost every tick, never one from the past)
-    planner = rig.watcher.stream("planner")
+    planner = watcher.stream("planner")
     during = [p["budget"] for p in planner[:n_flood] if p["budget"] != 4.0]
     assert len(during) > 50, len(during)
     assert len(set(during)) > 0.5 * len(during), "the budget did not follow the readings"

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.planner import Planner, StepStatus
+from controller.planner import PathPlanner, StepStatus
 from fmu.build import planner_for
 from fmu.cosim import PlannerFmu
 
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.fmu
 RTOL = 1e-9
 
 
-def _reference(p: Planner) -> list[float]:
+def _reference(p: PathPlanner) -> list[float]:
     o = p.out
     return [o.s, o.sd, o.sdd, o.v, o.energy_tick, *o.q, *o.qd, *o.qdd]
 
@@ -28,7 +28,7 @@ def _fmu_values(f: PlannerFmu) -> list[float]:
     return [out[i] for i in keep]
 
 
-def lockstep(planner: Planner, fmu: PlannerFmu, budget0: float, drop_at_s: float | None = 0.3,
+def lockstep(planner: PathPlanner, fmu: PlannerFmu, budget0: float, drop_at_s: float | None = 0.3,
              drop_fraction: float = 0.2, max_ticks: int = 100_000) -> tuple[int, float, float]:
     """Steps both with their own model budget meters; returns (ticks, max rel error, max abs error).
 
@@ -115,7 +115,7 @@ def test_tetis_kinematic_scenario_agrees(tmp_path: Path) -> None:
     assert rel <= RTOL
 
 
-def _dynamic_tetis_planner() -> Planner:
+def _dynamic_tetis_planner() -> PathPlanner:
     """tetis-friction with the full-dynamics model: payload and smoothed Coulomb friction tabulated
     (resources dyn.f64 and coulomb.f64), newton, integral sum."""
     from sim.scenarios.config import load_scenario

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -12,7 +13,7 @@ from sim.scenarios.runner import build_plant_model, energy_model_robot, run_scen
 from tools.energy_table import BASE, prediction_cost
 
 
-def _dynamic(scenario: str, *extra: str) -> dict[str, object]:
+def _dynamic(scenario: str, *extra: str) -> dict[str, Any]:
     cfg = load_scenario(scenario, [*BASE, 'planner.energy_model="dynamic"', "energy_tables_payload=true",
                                    *extra])
     assert cfg.budget.measured_per_model == 1.0

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from controller.config import load_service_config
+from controller.planner import Planner
 from controller.service import ControllerService
 from sim.embedded import EmbeddedDrives
 from tests.support.processes import free_port
@@ -52,6 +53,7 @@ def _pace(soak_s: float) -> tuple[float, float]:
     probe = ControllerService(load_service_config(None, [*_overrides(soak_s), "telemetry.enabled=false"]),
                               EmbeddedDrives())
     planner = probe.planner
+    assert isinstance(planner, Planner)  # planner.timing = "thesis", the default
     lo, hi = planner.v_min, 1e4
     for _ in range(60):  # the horizon length falls as v grows
         mid = (lo * hi) ** 0.5
