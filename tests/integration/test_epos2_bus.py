@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Sequence
 
 import can
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from drivers import od
 from drivers.bus import BusSpec, open_bus
 from drivers.cia402 import State
+from drivers.epos2 import Epos2Axes
 from drivers.errors import DriveFaultError, SdoAbortError
 from tests.support.can_rig import GEAR, NODE_IDS, Sniffer, axes_config, rig, run
 
@@ -127,7 +130,7 @@ STARTUP_TRANSCRIPT = [  # NMT reset comm, SDO configuration of node 1 (request, 
 ]
 
 
-async def ticks(axes, velocities, n: int) -> None:  # type: ignore[no-untyped-def]
+async def ticks(axes: Epos2Axes, velocities: Sequence[float] | npt.NDArray[np.float64], n: int) -> None:
     """``n`` control ticks at 50 Hz on absolute due times."""
     due = time.monotonic()
     for _ in range(n):

@@ -8,6 +8,7 @@ import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TextIO
 
 import pytest
 
@@ -35,7 +36,7 @@ def _restore_root_logger() -> Iterator[None]:
     logs.set_context(run_id=None, state=None)
 
 
-def stream_env(path: Path, socket_path: Path | None) -> tuple[object, dict[str, str]]:
+def stream_env(path: Path, socket_path: Path | None) -> tuple[TextIO, dict[str, str]]:
     f = path.open("w", encoding="utf-8")
     st = os.fstat(f.fileno())
     env = {"JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}"}
@@ -55,18 +56,18 @@ def wait_records(j: FakeJournal, n: int) -> list[dict[str, str]]:
 
 def test_stderr_is_the_journal_only_when_journal_stream_names_it(tmp_path: Path) -> None:
     f, env = stream_env(tmp_path / "stderr", None)
-    assert logs.stderr_is_journal(f, env)  # type: ignore[arg-type]
+    assert logs.stderr_is_journal(f, env)
     other = (tmp_path / "other").open("w")
     assert not logs.stderr_is_journal(other, env)  # a redirected stderr is not the journal
-    assert not logs.stderr_is_journal(f, {})  # type: ignore[arg-type]
-    assert not logs.stderr_is_journal(f, {"JOURNAL_STREAM": "garbage"})  # type: ignore[arg-type]
-    f.close()  # type: ignore[attr-defined]
+    assert not logs.stderr_is_journal(f, {})
+    assert not logs.stderr_is_journal(f, {"JOURNAL_STREAM": "garbage"})
+    f.close()
     other.close()
 
 
 def test_records_go_to_the_journal_with_fields_and_no_timestamp(tmp_path: Path, journal: FakeJournal) -> None:
     f, env = stream_env(tmp_path / "stderr", journal.path)
-    handler = logs.setup_logging("debug", stream=f, environ=env)  # type: ignore[arg-type]
+    handler = logs.setup_logging("debug", stream=f, environ=env)
     assert isinstance(handler, logs.JournalHandler)
     log = logging.getLogger("ebplan.test")
     logs.set_context(run_id="20261216T041417Z-b8667e", state="running")
@@ -89,41 +90,41 @@ def test_records_go_to_the_journal_with_fields_and_no_timestamp(tmp_path: Path, 
     assert "RuntimeError: boom" in second["MESSAGE"]
     assert third["PRIORITY"] == "7"
     assert not re.search(r"\d{4}-\d\d-\d\d", first["MESSAGE"])
-    f.close()  # type: ignore[attr-defined]
+    f.close()
     assert (tmp_path / "stderr").read_text() == ""  # nothing duplicated on the stream
 
 
 def test_a_record_too_large_for_a_datagram_goes_through_a_memfd(tmp_path: Path, journal: FakeJournal) -> None:
     f, env = stream_env(tmp_path / "stderr", journal.path)
-    logs.setup_logging("info", stream=f, environ=env)  # type: ignore[arg-type]
+    logs.setup_logging("info", stream=f, environ=env)
     big = "x" * 400_000  # above the AF_UNIX datagram limit (net.core.wmem_default)
     logging.getLogger("ebplan.test").info("%s", big)
     (rec,) = wait_records(journal, 1)
     assert rec["MESSAGE"] == big
     assert journal.memfd_records == 1
-    f.close()  # type: ignore[attr-defined]
+    f.close()
 
 
 def test_no_journal_socket_falls_back_to_priority_prefixed_lines(tmp_path: Path) -> None:
     f, env = stream_env(tmp_path / "stderr", tmp_path / "absent.socket")
-    handler = logs.setup_logging("info", stream=f, environ=env)  # type: ignore[arg-type]
+    handler = logs.setup_logging("info", stream=f, environ=env)
     assert isinstance(handler, logs.PriorityPrefixHandler)
     log = logging.getLogger("ebplan.test")
     log.error("drive fault\nsecond line")
     log.info("started")
-    f.close()  # type: ignore[attr-defined]
+    f.close()
     assert (tmp_path / "stderr").read_text() == "<3>drive fault\n<3>second line\n<6>started\n"
 
 
 def test_a_journal_that_goes_away_falls_back_per_record(tmp_path: Path) -> None:
     j = FakeJournal(tmp_path / "journal.socket")
     f, env = stream_env(tmp_path / "stderr", j.path)
-    handler = logs.setup_logging("info", stream=f, environ=env)  # type: ignore[arg-type]
+    handler = logs.setup_logging("info", stream=f, environ=env)
     assert isinstance(handler, logs.JournalHandler)
     j.close()
     (tmp_path / "journal.socket").unlink()
     logging.getLogger("ebplan.test").warning("journald restarted")
-    f.close()  # type: ignore[attr-defined]
+    f.close()
     assert (tmp_path / "stderr").read_text() == "<4>journald restarted\n"
     assert handler.fell_back == 1
 
