@@ -45,6 +45,7 @@ def _overrides(soak_s: float) -> list[str]:
         f"{{component = 1, amplitude = 0.15, omega_pi = {2.0 * SWINGS}}}]", "path.grid_n=32769",
         f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]', 'budget.source="model"', "budget.measured_per_model=1.0",
         f"loops.max_duration_s={1.5 * soak_s + 30.0}", f'drives.channel="soak-{os.getpid()}"',
+        'planner.timing="thesis"',  # paced by v0 to last soak_s (the shipped config's timing is "optimal")
     ]
 
 
@@ -53,7 +54,7 @@ def _pace(soak_s: float) -> tuple[float, float]:
     probe = ControllerService(load_service_config(None, [*_overrides(soak_s), "telemetry.enabled=false"]),
                               EmbeddedDrives())
     planner = probe.planner
-    assert isinstance(planner, Planner)  # planner.timing = "thesis", the default
+    assert isinstance(planner, Planner)  # planner.timing = "thesis" (above)
     lo, hi = planner.v_min, 1e4
     for _ in range(60):  # the horizon length falls as v grows
         mid = (lo * hi) ** 0.5
