@@ -14,8 +14,10 @@ import os
 import sys
 from collections.abc import Sequence
 
-DESCRIPTION = ("ebplan: follow a robot's path as fast as its remaining energy allows, and finish with that energy "
-               "used (Cunha 2020, RHPC-Newton).")
+DESCRIPTION = (
+    "ebplan: follow a robot's path as fast as its remaining energy allows, and finish with that energy "
+    "used (Cunha 2020, RHPC-Newton)."
+)
 EPILOG = """the robot:
   serve / ctl        the controller daemon (the systemd unit) and the commands it takes
   run                one path, then exit (no --config: the embedded demo)
@@ -64,8 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     from controller.commands import completion, daemon, files, service, sim, telemetry, tools
     from fmu.cli import add_parsers as add_fmu
 
-    parser = argparse.ArgumentParser(prog="ebplan", description=DESCRIPTION, epilog=EPILOG,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="ebplan", description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     daemon.register(sub)
@@ -87,13 +90,15 @@ def _renamed(argv: list[str]) -> list[str]:
     for old, new in RENAMED:
         if argv[: len(old)] == old:
             sys.stderr.write(f"ebplan: `ebplan {' '.join(old)}` is now `ebplan {' '.join(new)}`\n")
-            return new + argv[len(old):]
+            return new + argv[len(old) :]
     if argv[:2] in (["fmu", "build"], ["fmu", "plant"]) and "--config" in argv:
         k = argv.index("--config")  # the former --config SCENARIO: the scenario is the argument now
         if k + 1 < len(argv) and not any(a for a in argv[2:k] if not a.startswith("-")):
-            sys.stderr.write(f"ebplan: `{' '.join(argv[:2])} --config SCENARIO` is now `ebplan {' '.join(argv[:2])} "
-                             "SCENARIO` (--config is a service configuration everywhere)\n")
-            return [*argv[:2], argv[k + 1], *argv[2:k], *argv[k + 2:]]
+            sys.stderr.write(
+                f"ebplan: `{' '.join(argv[:2])} --config SCENARIO` is now `ebplan {' '.join(argv[:2])} "
+                "SCENARIO` (--config is a service configuration everywhere)\n"
+            )
+            return [*argv[:2], argv[k + 1], *argv[2:k], *argv[k + 2 :]]
     return argv
 
 
@@ -104,8 +109,7 @@ def _pin_install() -> None:
     prefix = sys.prefix
     real = os.path.realpath(prefix)
     if real != prefix:
-        sys.path[:] = [real + p[len(prefix):] if p == prefix or p.startswith(prefix + os.sep) else p
-                       for p in sys.path]
+        sys.path[:] = [real + p[len(prefix) :] if p == prefix or p.startswith(prefix + os.sep) else p for p in sys.path]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -39,22 +39,35 @@ Factory = Callable[[ServiceConfig], Any]
 
 def add_parsers(sub: Any, factory: Factory) -> None:
     """Register ``home`` and ``drives scan`` on the CLI's subparsers; ``factory`` picks the drive set."""
-    home = sub.add_parser("home", help="home the axes that have a reference (EPOS2 Homing Mode), then stop",
-                          description=__doc__.split("\n\n")[1] if __doc__ else None,
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    home = sub.add_parser(
+        "home",
+        help="home the axes that have a reference (EPOS2 Homing Mode), then stop",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _common(home)
-    home.add_argument("--axis", type=int, action="append", metavar="N",
-                      help="home this axis (1-based, as in drivers.axes); repeatable; default every axis with homing")
-    home.add_argument("--at", type=float, metavar="RAD",
-                      help="the joint angle of the home position on the robot: print the zero_offset_rad that gives it")
+    home.add_argument(
+        "--axis",
+        type=int,
+        action="append",
+        metavar="N",
+        help="home this axis (1-based, as in drivers.axes); repeatable; default every axis with homing",
+    )
+    home.add_argument(
+        "--at",
+        type=float,
+        metavar="RAD",
+        help="the joint angle of the home position on the robot: print the zero_offset_rad that gives it",
+    )
     home.set_defaults(func=lambda a: home_command(a, factory))
     drives = sub.add_parser("drives", help="commissioning tools for the drives: scan")
     dsub = drives.add_subparsers(dest="drives_command", required=True)
     sc = dsub.add_parser("scan", help="list the CANopen nodes on the configured bus: id, identity, firmware")
     _common(sc)
     sc.add_argument("--listen", type=float, default=1.0, help="listen this long for boot-ups and heartbeats [s]")
-    sc.add_argument("--no-reset", action="store_true",
-                    help="do not send NMT reset communication: only nodes that beat are found")
+    sc.add_argument(
+        "--no-reset", action="store_true", help="do not send NMT reset communication: only nodes that beat are found"
+    )
     sc.set_defaults(func=scan_command)
 
 
@@ -74,8 +87,9 @@ def _load(args: argparse.Namespace, name: str, err: TextIO) -> ServiceConfig | N
 
 
 # ---------------------------------------------------------------------------------------- home
-def home_command(args: argparse.Namespace, factory: Factory, out: TextIO | None = None,
-                 err: TextIO | None = None) -> int:
+def home_command(
+    args: argparse.Namespace, factory: Factory, out: TextIO | None = None, err: TextIO | None = None
+) -> int:
     """``ebplan home`` (module docstring); returns the exit code."""
     out, err = out or sys.stdout, err or sys.stderr
     cfg = _load(args, "home", err)
@@ -92,14 +106,18 @@ def home_command(args: argparse.Namespace, factory: Factory, out: TextIO | None 
         chosen = [k - 1 for k in dict.fromkeys(args.axis)]
         missing = [k + 1 for k in chosen if k not in homing]
         if missing:
-            err.write(f"ebplan home: axis {missing[0]} has no drives.axes[{missing[0] - 1}].homing (no reference "
-                      "configured): set its zero_offset_rad instead (docs/commissioning.md)\n")
+            err.write(
+                f"ebplan home: axis {missing[0]} has no drives.axes[{missing[0] - 1}].homing (no reference "
+                "configured): set its zero_offset_rad instead (docs/commissioning.md)\n"
+            )
             return 2
     else:
         chosen = homing
     if not chosen:
-        err.write("ebplan home: no axis has drives.axes[].homing: nothing to home (set zero_offset_rad instead, "
-                  "docs/commissioning.md)\n")
+        err.write(
+            "ebplan home: no axis has drives.axes[].homing: nothing to home (set zero_offset_rad instead, "
+            "docs/commissioning.md)\n"
+        )
         return 2
     if args.at is not None and len(chosen) != 1:
         err.write("ebplan home: --at needs exactly one --axis\n")
@@ -111,8 +129,9 @@ def home_command(args: argparse.Namespace, factory: Factory, out: TextIO | None 
         return 1
 
 
-async def _home(cfg: ServiceConfig, factory: Factory, chosen: Sequence[int], at: float | None, out: TextIO,
-                err: TextIO) -> int:
+async def _home(
+    cfg: ServiceConfig, factory: Factory, chosen: Sequence[int], at: float | None, out: TextIO, err: TextIO
+) -> int:
     from controller.service.motion import MotionError, build_motion
     from drivers.errors import DriveError, HomingError
 
@@ -150,8 +169,10 @@ async def _home(cfg: ServiceConfig, factory: Factory, chosen: Sequence[int], at:
         if at is not None and a.homing is not None:
             # at the home position 0x6064 reads -home_offset_qc: sign · θ / G there, θ the encoder angle
             encoder_rad = a.sign * -a.homing.home_offset_qc * 2 * math.pi / (4 * a.encoder_lines * a.gear_ratio)
-            out.write(f"axis {r.axis + 1}: for joint {at:.6g} rad at the home position, set "
-                      f"drives.axes[{r.axis}].zero_offset_rad = {at - encoder_rad:.6f}\n")
+            out.write(
+                f"axis {r.axis + 1}: for joint {at:.6g} rad at the home position, set "
+                f"drives.axes[{r.axis}].zero_offset_rad = {at - encoder_rad:.6f}\n"
+            )
     out.flush()
     return 0
 
@@ -173,16 +194,31 @@ def scan_command(args: argparse.Namespace, out: TextIO | None = None, err: TextI
 
     d = cfg.drives
     if cfg.sim.enabled:
-        err.write("ebplan drives scan: sim.enabled: the embedded simulation has no bus to scan "
-                  "(scan the simulated drives of another process through socketcand instead)\n")
+        err.write(
+            "ebplan drives scan: sim.enabled: the embedded simulation has no bus to scan "
+            "(scan the simulated drives of another process through socketcand instead)\n"
+        )
         return 2
     where = f"{d.interface} {d.channel}" + (f" at {d.host}:{d.port}" if d.interface == "socketcand" else "")
     out.write(f"bus: {where}; {_link(d.interface, d.channel)}\n")
     try:
-        bus = open_bus(BusSpec(d.interface, d.channel, bitrate=d.bitrate, host=d.host, port=d.port,
-                               connect_timeout_s=d.connect_timeout_s))
-        nodes = scan(bus, listen_s=args.listen, master_listen_s=d.master_listen_s, reset=not args.no_reset,
-                     host_node_id=d.host_node_id)
+        bus = open_bus(
+            BusSpec(
+                d.interface,
+                d.channel,
+                bitrate=d.bitrate,
+                host=d.host,
+                port=d.port,
+                connect_timeout_s=d.connect_timeout_s,
+            )
+        )
+        nodes = scan(
+            bus,
+            listen_s=args.listen,
+            master_listen_s=d.master_listen_s,
+            reset=not args.no_reset,
+            host_node_id=d.host_node_id,
+        )
     except DriveError as exc:
         err.write(f"ebplan drives scan: {exc}\n")
         return 3
@@ -194,11 +230,15 @@ def scan_command(args: argparse.Namespace, out: TextIO | None = None, err: TextI
     for k, a in enumerate(d.axes):
         n = found.get(a.node_id)
         if n is None:
-            problems.append(f"drives.axes[{k}] (node {a.node_id}): not on the bus (node id set on the drive's DIP "
-                            "switches? powered? wired? same bitrate?)")
+            problems.append(
+                f"drives.axes[{k}] (node {a.node_id}): not on the bus (node id set on the drive's DIP "
+                "switches? powered? wired? same bitrate?)"
+            )
         elif n.model != a.model:
-            problems.append(f"drives.axes[{k}] (node {a.node_id}): configured as EPOS2 {a.model}, the drive is "
-                            f"{('EPOS2 ' + n.model) if n.model else 'another device'}")
+            problems.append(
+                f"drives.axes[{k}] (node {a.node_id}): configured as EPOS2 {a.model}, the drive is "
+                f"{('EPOS2 ' + n.model) if n.model else 'another device'}"
+            )
     configured = {a.node_id for a in d.axes}
     problems += [f"node {n.node_id}: on the bus but not in drives.axes" for n in nodes if n.node_id not in configured]
     for p in problems:
@@ -214,8 +254,9 @@ def _link(interface: str, channel: str) -> str:
     ip = shutil.which("ip")
     if ip is None:
         return "bitrate: unknown (no `ip` command)"
-    proc = subprocess.run([ip, "-details", "-json", "link", "show", channel], capture_output=True, text=True,
-                          check=False, timeout=5)
+    proc = subprocess.run(
+        [ip, "-details", "-json", "link", "show", channel], capture_output=True, text=True, check=False, timeout=5
+    )
     if proc.returncode != 0:
         return f"link: {proc.stderr.strip() or 'not found'}"
     try:

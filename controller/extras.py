@@ -12,8 +12,14 @@ import importlib
 from types import ModuleType
 
 #: the extra that provides each optional top-level module
-EXTRA_OF = {"matplotlib": "plot", "fmpy": "fmu", "cvxpy": "bench", "clarabel": "bench", "toppra": "bench",
-            "foxglove": "view"}
+EXTRA_OF = {
+    "matplotlib": "plot",
+    "fmpy": "fmu",
+    "cvxpy": "bench",
+    "clarabel": "bench",
+    "toppra": "bench",
+    "foxglove": "view",
+}
 
 
 class MissingExtraError(ImportError):

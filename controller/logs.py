@@ -120,8 +120,9 @@ class JournalHandler(logging.Handler):
         until the socket answers again.
     """
 
-    def __init__(self, path: str = JOURNAL_SOCKET, fallback: TextIO | None = None,
-                 identifier: str = IDENTIFIER) -> None:
+    def __init__(
+        self, path: str = JOURNAL_SOCKET, fallback: TextIO | None = None, identifier: str = IDENTIFIER
+    ) -> None:
         super().__init__()
         self.path = path
         self.identifier = identifier
@@ -187,8 +188,11 @@ class JournalHandler(logging.Handler):
             with contextlib.suppress(OSError, AttributeError):
                 import fcntl
 
-                fcntl.fcntl(fd, fcntl.F_ADD_SEALS, fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE
-                            | fcntl.F_SEAL_SEAL)
+                fcntl.fcntl(
+                    fd,
+                    fcntl.F_ADD_SEALS,
+                    fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE | fcntl.F_SEAL_SEAL,
+                )
             self._sock.sendmsg([], [(socket.SOL_SOCKET, socket.SCM_RIGHTS, struct.pack("i", fd))], 0, self.path)
         finally:
             os.close(fd)
@@ -211,8 +215,12 @@ class PriorityPrefixHandler(logging.StreamHandler):  # type: ignore[type-arg]
         return "\n".join(prefix + line for line in text.splitlines() or [""])
 
 
-def setup_logging(level: str = "info", stream: TextIO | None = None, environ: Mapping[str, str] | None = None,
-                  identifier: str = IDENTIFIER) -> logging.Handler:
+def setup_logging(
+    level: str = "info",
+    stream: TextIO | None = None,
+    environ: Mapping[str, str] | None = None,
+    identifier: str = IDENTIFIER,
+) -> logging.Handler:
     """Route the root logger to the journal, a prefixed stream or plain lines (module docstring),
     at ``level`` (one of :data:`LEVELS`); replaces handlers an earlier call installed. Returns the
     handler."""

@@ -57,9 +57,16 @@ def waiting_line(prefix: str, connect: list[str], wait_s: float | None) -> str:
     return f"waiting for telemetry on {prefix}/** from {', '.join(connect) or 'any peer'}{limit}\n"
 
 
-def record(prefix: str, out: FsPath, connect: list[str], duration_s: float | None, mode: str = "peer",
-           until_stopped: Callable[[], bool] | None = None, wait_s: float | None = None,
-           arrivals: Arrivals | None = None) -> int:
+def record(
+    prefix: str,
+    out: FsPath,
+    connect: list[str],
+    duration_s: float | None,
+    mode: str = "peer",
+    until_stopped: Callable[[], bool] | None = None,
+    wait_s: float | None = None,
+    arrivals: Arrivals | None = None,
+) -> int:
     """Writes every sample under ``prefix`` to ``out`` until ``duration_s`` or a ``stopping`` status,
     or until ``wait_s`` passed with nothing seen; returns the samples written."""
     lock = threading.Lock()
@@ -67,6 +74,7 @@ def record(prefix: str, out: FsPath, connect: list[str], duration_s: float | Non
     done = threading.Event()
     seen = arrivals or Arrivals()
     with out.open("w") as fh:
+
         def on_sample(stream: str, payload: dict[str, Any]) -> None:
             nonlocal count
             line = json.dumps({"stream": stream, "t_recv": time.time(), "payload": payload})
@@ -94,9 +102,16 @@ def record(prefix: str, out: FsPath, connect: list[str], duration_s: float | Non
     return count
 
 
-def monitor(prefix: str, connect: list[str], duration_s: float | None, stream: TextIO = sys.stdout,
-            mode: str = "peer", every_s: float = 0.5, wait_s: float | None = None,
-            arrivals: Arrivals | None = None) -> int:
+def monitor(
+    prefix: str,
+    connect: list[str],
+    duration_s: float | None,
+    stream: TextIO = sys.stdout,
+    mode: str = "peer",
+    every_s: float = 0.5,
+    wait_s: float | None = None,
+    arrivals: Arrivals | None = None,
+) -> int:
     """Prints the planner state (at most every ``every_s``) and every status message, until
     ``duration_s``, or until ``wait_s`` passed with nothing seen; returns the samples seen."""
     last = 0.0
@@ -107,12 +122,16 @@ def monitor(prefix: str, connect: list[str], duration_s: float | None, stream: T
         seen.add(name)
         now = time.monotonic()
         if name == "status":
-            stream.write(f"[status] {payload.get('state')} overruns={payload.get('overruns')} "
-                         f"dropped={payload.get('dropped')} {payload.get('message', '')}\n")
+            stream.write(
+                f"[status] {payload.get('state')} overruns={payload.get('overruns')} "
+                f"dropped={payload.get('dropped')} {payload.get('message', '')}\n"
+            )
         elif name == "planner" and now - last >= every_s:
             last = now
-            stream.write("t={t:8.2f}s s={s:.4f} sd={sd:.4f} v={v:9.4f} budget={budget:.5g} "
-                         "e={error:+.3g} step={step_us:.0f}us\n".format(**payload))
+            stream.write(
+                "t={t:8.2f}s s={s:.4f} sd={sd:.4f} v={v:9.4f} budget={budget:.5g} "
+                "e={error:+.3g} step={step_us:.0f}us\n".format(**payload)
+            )
         stream.flush()
 
     session, sub = subscribe(_settings(connect, mode), prefix, on_sample)

@@ -54,13 +54,24 @@ logger = logging.getLogger(__name__)
 PLANNER, JOINTS, STATUS = 0, 1, 2
 STREAMS = ("planner", "joints", "status")
 SCHEMAS = ("ebplan.planner/v1", "ebplan.joints/v2", "ebplan.status/v1")
-PLANNER_FIELDS = ("t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us",
-                  "horizon", "status")
+PLANNER_FIELDS = ("t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us", "horizon", "status")
 JOINTS_FIELDS = ("t", "q", "qd", "current", "command", "q_ref", "qd_ref", "e")
 #: ``ebplan run`` sends the first seven; the daemon adds the transition it reports (``previous``,
 #: ``seq``: transitions so far), the run in progress, the lease holder and its monotonic clock
-STATUS_FIELDS = ("t", "state", "faults", "overruns", "dropped", "ticks", "message", "previous", "seq", "run_id",
-                 "lease", "mono")
+STATUS_FIELDS = (
+    "t",
+    "state",
+    "faults",
+    "overruns",
+    "dropped",
+    "ticks",
+    "message",
+    "previous",
+    "seq",
+    "run_id",
+    "lease",
+    "mono",
+)
 FIELDS = (PLANNER_FIELDS, JOINTS_FIELDS, STATUS_FIELDS)
 
 
@@ -117,9 +128,16 @@ def session_config(settings: ZenohSettings) -> zenoh.Config:
         # a session that connects (ebplan record/monitor, a battery publisher, a peer started
         # before the service) retries every 100 ms, not Zenoh's default 1 s doubling to 4 s: a
         # subscriber started first then misses ~0.1 s of a run, not up to 3 s (measured)
-        "connect": {"endpoints": list(settings.connect), "timeout_ms": -1, "exit_on_failure": False,
-                    "retry": {"period_init_ms": CONNECT_RETRY_MS, "period_max_ms": CONNECT_RETRY_MS,
-                              "period_increase_factor": 1.0}},
+        "connect": {
+            "endpoints": list(settings.connect),
+            "timeout_ms": -1,
+            "exit_on_failure": False,
+            "retry": {
+                "period_init_ms": CONNECT_RETRY_MS,
+                "period_max_ms": CONNECT_RETRY_MS,
+                "period_increase_factor": 1.0,
+            },
+        },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
         "timestamping": {"enabled": True},  # the advanced publishers' cache needs timestamps
     }
@@ -178,8 +196,15 @@ class Telemetry:
             subscribers that arrive late (0: a plain publisher, no cache).
     """
 
-    def __init__(self, settings: ZenohSettings, prefix: str, config_json: str, capacity: int = 1024,
-                 poll_s: float = 0.01, history: tuple[int, int, int] = (0, 0, 0)) -> None:
+    def __init__(
+        self,
+        settings: ZenohSettings,
+        prefix: str,
+        config_json: str,
+        capacity: int = 1024,
+        poll_s: float = 0.01,
+        history: tuple[int, int, int] = (0, 0, 0),
+    ) -> None:
         self.settings = settings
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
@@ -200,8 +225,7 @@ class Telemetry:
         self._served: list[zenoh.Queryable[None]] = []
         self.poll_s = poll_s
         self.received = 0  #: samples taken from the latest-value subscriptions
-        self._latest: list[tuple[zenoh.Subscriber[zenoh.Handler[zenoh.Sample]],
-                                 Callable[[dict[str, Any]], None]]] = []
+        self._latest: list[tuple[zenoh.Subscriber[zenoh.Handler[zenoh.Sample]], Callable[[dict[str, Any]], None]]] = []
         self._sub_thread: threading.Thread | None = None
 
     # -- lifecycle (not from the control loop) ----------------------------------------------
@@ -216,14 +240,28 @@ class Telemetry:
                 key = f"{self.prefix}/{stream}"
                 encoding = zenoh.Encoding.APPLICATION_JSON.with_schema(schema)
                 if keep > 0:  # late subscribers query this cache (see the module docstring)
-                    self._publishers.append(zenoh.ext.declare_advanced_publisher(
-                        self._session, key, encoding=encoding, congestion_control=zenoh.CongestionControl.DROP,
-                        priority=zenoh.Priority.DATA, express=False, cache=zenoh.ext.CacheConfig(max_samples=keep),
-                        publisher_detection=True))
+                    self._publishers.append(
+                        zenoh.ext.declare_advanced_publisher(
+                            self._session,
+                            key,
+                            encoding=encoding,
+                            congestion_control=zenoh.CongestionControl.DROP,
+                            priority=zenoh.Priority.DATA,
+                            express=False,
+                            cache=zenoh.ext.CacheConfig(max_samples=keep),
+                            publisher_detection=True,
+                        )
+                    )
                 else:
-                    self._publishers.append(self._session.declare_publisher(
-                        key, encoding=encoding, congestion_control=zenoh.CongestionControl.DROP,
-                        priority=zenoh.Priority.DATA, express=False))
+                    self._publishers.append(
+                        self._session.declare_publisher(
+                            key,
+                            encoding=encoding,
+                            congestion_control=zenoh.CongestionControl.DROP,
+                            priority=zenoh.Priority.DATA,
+                            express=False,
+                        )
+                    )
             self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
             self._queryable = self._session.declare_queryable(f"{self.prefix}/config", self._on_query)
         except zenoh.ZError as exc:
@@ -288,8 +326,9 @@ class Telemetry:
             raise TelemetryError(f"telemetry: cannot subscribe to {key!r}: {exc}") from exc
         self._latest.append((sub, on_value))
         if self._sub_thread is None:
-            self._sub_thread = threading.Thread(target=self._run_subscriptions, name="ebplan-subscriptions",
-                                                daemon=True)
+            self._sub_thread = threading.Thread(
+                target=self._run_subscriptions, name="ebplan-subscriptions", daemon=True
+            )
             self._sub_thread.start()
 
     def _run_subscriptions(self) -> None:
@@ -333,8 +372,11 @@ class Telemetry:
 
     # -- publisher thread --------------------------------------------------------------------
     def _on_query(self, query: zenoh.Query) -> None:
-        query.reply(f"{self.prefix}/config", self.config_json,
-                    encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("ebplan.config/v1"))
+        query.reply(
+            f"{self.prefix}/config",
+            self.config_json,
+            encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("ebplan.config/v1"),
+        )
 
     def _run(self) -> None:
         while True:
@@ -435,6 +477,7 @@ class CommandClient:
 
 # ---- subscribers: ebplan monitor / record ---------------------------------------------------
 
+
 def sample_time_ns(sample: zenoh.Sample) -> int | None:
     """The publisher's timestamp of a sample [ns since the epoch], or None (timestamping off)."""
     ts = sample.timestamp
@@ -443,9 +486,13 @@ def sample_time_ns(sample: zenoh.Sample) -> int | None:
     return round(ts.get_time().timestamp() * 1e9)
 
 
-def subscribe(settings: ZenohSettings, prefix: str, on_sample: Callable[[str, dict[str, Any]], None],
-              history: bool = True, on_timed: Callable[[str, dict[str, Any], int | None], None] | None = None,
-              ) -> tuple[zenoh.Session, zenoh.ext.AdvancedSubscriber[None] | zenoh.Subscriber[None]]:
+def subscribe(
+    settings: ZenohSettings,
+    prefix: str,
+    on_sample: Callable[[str, dict[str, Any]], None],
+    history: bool = True,
+    on_timed: Callable[[str, dict[str, Any], int | None], None] | None = None,
+) -> tuple[zenoh.Session, zenoh.ext.AdvancedSubscriber[None] | zenoh.Subscriber[None]]:
     """Subscribes to ``<prefix>/**``; ``on_sample(stream, payload)`` runs in a Zenoh thread
     (``on_timed(stream, payload, publisher_time_ns)`` instead, when given).
 
@@ -462,7 +509,7 @@ def subscribe(settings: ZenohSettings, prefix: str, on_sample: Callable[[str, di
             payload = json.loads(sample.payload.to_string())
         except ValueError:
             return
-        stream = key[len(root) + 1:] if key.startswith(root + "/") else key
+        stream = key[len(root) + 1 :] if key.startswith(root + "/") else key
         if on_timed is not None:
             on_timed(stream, payload, sample_time_ns(sample))
         else:
@@ -471,7 +518,8 @@ def subscribe(settings: ZenohSettings, prefix: str, on_sample: Callable[[str, di
     if history:
         try:
             return session, zenoh.ext.declare_advanced_subscriber(
-                session, f"{root}/**", callback, history=zenoh.ext.HistoryConfig(detect_late_publishers=True))
+                session, f"{root}/**", callback, history=zenoh.ext.HistoryConfig(detect_late_publishers=True)
+            )
         except zenoh.ZError as exc:
             session.close()  # type: ignore[no-untyped-call]
             raise TelemetryError(f"telemetry: cannot subscribe to {root}/**: {exc}") from exc

@@ -119,8 +119,9 @@ def _probe_tcp(host: str, port: int, timeout_s: float) -> None:
                 return
         except OSError as exc:
             if time.monotonic() + 0.1 >= deadline:
-                raise BusError(f"no socketcand server at {host}:{port} within {timeout_s:g} s: "
-                               f"{exc.strerror or exc}") from exc
+                raise BusError(
+                    f"no socketcand server at {host}:{port} within {timeout_s:g} s: {exc.strerror or exc}"
+                ) from exc
             time.sleep(0.1)
 
 

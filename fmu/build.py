@@ -116,95 +116,307 @@ def variables(planner: PathPlanner, budget0: float, units: Units) -> list[Var]:
     rule = "fixed-gain: [v per energy unit]; newton: dimensionless (1 = full Newton step)"
     out: list[Var] = [
         # parameters users tune (tunable: may change between steps; checked by ebp_check_params)
-        Var("mu", 1, "Real", "parameter", "tunable", f"step gain of the update of v ({rule})",
-            start=b.float_param("mu"), initial="exact", min=0.0, c_name="MU"),
-        Var("update_rule", 10, "Integer", "parameter", "tunable",
+        Var(
+            "mu",
+            1,
+            "Real",
+            "parameter",
+            "tunable",
+            f"step gain of the update of v ({rule})",
+            start=b.float_param("mu"),
+            initial="exact",
+            min=0.0,
+            c_name="MU",
+        ),
+        Var(
+            "update_rule",
+            10,
+            "Integer",
+            "parameter",
+            "tunable",
             "update of v: 0 fixed-gain v <- v - mu e (eq. 4.5), 1 newton v <- v - mu e/(dJ/dv) (eq. 3.25)",
-            start=b.int_param("update_rule"), initial="exact", min=0, max=_enum_max("update_rule"),
-            c_name="UPDATE_RULE"),
-        Var("energy_sum", 11, "Integer", "parameter", "tunable",
+            start=b.int_param("update_rule"),
+            initial="exact",
+            min=0,
+            max=_enum_max("update_rule"),
+            c_name="UPDATE_RULE",
+        ),
+        Var(
+            "energy_sum",
+            11,
+            "Integer",
+            "parameter",
+            "tunable",
             "energy sum: 0 per-sample J = sum E_j (eq. 4.2), 1 integral J = sum sd_j E_j dt (eq. 3.21)",
-            start=b.int_param("energy_sum"), initial="exact", min=0, max=_enum_max("energy_sum"), c_name="ENERGY_SUM"),
-        Var("armijo", 16, "Boolean", "parameter", "tunable",
+            start=b.int_param("energy_sum"),
+            initial="exact",
+            min=0,
+            max=_enum_max("energy_sum"),
+            c_name="ENERGY_SUM",
+        ),
+        Var(
+            "armijo",
+            16,
+            "Boolean",
+            "parameter",
+            "tunable",
             "Armijo backtracking on the predicted error (eq. 3.27-3.28)",
-            start=bool(b.int_param("armijo")), initial="exact", c_name="ARMIJO"),
-        Var("armijo_delta", 5, "Real", "parameter", "tunable", "Armijo delta (eq. 3.27)",
-            start=b.float_param("armijo_delta"), initial="exact", min=0.0, c_name="ARMIJO_DELTA"),
-        Var("armijo_sigma", 6, "Real", "parameter", "tunable", "Armijo step reduction sigma in (0, 1) (eq. 3.28)",
-            start=b.float_param("armijo_sigma"), initial="exact", min=0.0, max=1.0, c_name="ARMIJO_SIGMA"),
-        Var("armijo_max_backtracks", 14, "Integer", "parameter", "tunable", "at most this many Armijo halvings",
-            start=b.int_param("armijo_max_backtracks"), initial="exact", min=0, c_name="ARMIJO_MAX_BACKTRACKS"),
-        Var("derivative", 13, "Integer", "parameter", "tunable",
+            start=bool(b.int_param("armijo")),
+            initial="exact",
+            c_name="ARMIJO",
+        ),
+        Var(
+            "armijo_delta",
+            5,
+            "Real",
+            "parameter",
+            "tunable",
+            "Armijo delta (eq. 3.27)",
+            start=b.float_param("armijo_delta"),
+            initial="exact",
+            min=0.0,
+            c_name="ARMIJO_DELTA",
+        ),
+        Var(
+            "armijo_sigma",
+            6,
+            "Real",
+            "parameter",
+            "tunable",
+            "Armijo step reduction sigma in (0, 1) (eq. 3.28)",
+            start=b.float_param("armijo_sigma"),
+            initial="exact",
+            min=0.0,
+            max=1.0,
+            c_name="ARMIJO_SIGMA",
+        ),
+        Var(
+            "armijo_max_backtracks",
+            14,
+            "Integer",
+            "parameter",
+            "tunable",
+            "at most this many Armijo halvings",
+            start=b.int_param("armijo_max_backtracks"),
+            initial="exact",
+            min=0,
+            c_name="ARMIJO_MAX_BACKTRACKS",
+        ),
+        Var(
+            "derivative",
+            13,
+            "Integer",
+            "parameter",
+            "tunable",
             "newton dJ/dv: 0 total (horizon end moves with v), 1 fixed-horizon (thesis ex. 1-3)",
-            start=b.int_param("derivative"), initial="exact", min=0, max=_enum_max("derivative"), c_name="DERIVATIVE"),
-        Var("v_min", 2, "Real", "parameter", "tunable", "lower bound of v (above 1/K_dc so that s reaches 1)",
-            start=b.float_param("v_min"), initial="exact", c_name="V_MIN"),
-        Var("v_max", 3, "Real", "parameter", "tunable", "upper bound of v",
-            start=b.float_param("v_max"), initial="exact", c_name="V_MAX"),
-        Var("predict_every", 12, "Integer", "parameter", "tunable",
+            start=b.int_param("derivative"),
+            initial="exact",
+            min=0,
+            max=_enum_max("derivative"),
+            c_name="DERIVATIVE",
+        ),
+        Var(
+            "v_min",
+            2,
+            "Real",
+            "parameter",
+            "tunable",
+            "lower bound of v (above 1/K_dc so that s reaches 1)",
+            start=b.float_param("v_min"),
+            initial="exact",
+            c_name="V_MIN",
+        ),
+        Var(
+            "v_max",
+            3,
+            "Real",
+            "parameter",
+            "tunable",
+            "upper bound of v",
+            start=b.float_param("v_max"),
+            initial="exact",
+            c_name="V_MAX",
+        ),
+        Var(
+            "predict_every",
+            12,
+            "Integer",
+            "parameter",
+            "tunable",
             "a prediction and update of v every N control ticks (Remark 7)",
-            start=b.int_param("predict_every"), initial="exact", min=1, c_name="PREDICT_EVERY"),
-        Var("stride_nodes", 15, "Integer", "parameter", "tunable",
+            start=b.int_param("predict_every"),
+            initial="exact",
+            min=1,
+            c_name="PREDICT_EVERY",
+        ),
+        Var(
+            "stride_nodes",
+            15,
+            "Integer",
+            "parameter",
+            "tunable",
             "0: exact prediction over every sample; P > 0: about P quadrature nodes over the horizon",
-            start=b.int_param("stride_nodes"), initial="exact", min=0, c_name="STRIDE_NODES"),
-        Var("v0", 4, "Real", "parameter", "fixed", "initial decision variable v (clamped to [v_min, v_max])",
-            start=float(planner.v), initial="exact", c_name="V0"),
+            start=b.int_param("stride_nodes"),
+            initial="exact",
+            min=0,
+            c_name="STRIDE_NODES",
+        ),
+        Var(
+            "v0",
+            4,
+            "Real",
+            "parameter",
+            "fixed",
+            "initial decision variable v (clamped to [v_min, v_max])",
+            start=float(planner.v),
+            initial="exact",
+            c_name="V0",
+        ),
         # fixed by the exported tables
-        Var("dt", 20, "Real", "local", "constant",
+        Var(
+            "dt",
+            20,
+            "Real",
+            "local",
+            "constant",
             "control period: every doStep is a whole number n >= 1 of ticks of dt (n ticks on the same "
             "inputs; the lifted system is discretized at dt)",
-            start=b.float_param("dt"), initial="exact", unit="s", c_name="DT"),
-        Var("dim", 21, "Integer", "local", "constant", "path dimension n (entries of q_d, qd_d, qdd_d)",
-            start=n, initial="exact", c_name="DIM"),
+            start=b.float_param("dt"),
+            initial="exact",
+            unit="s",
+            c_name="DT",
+        ),
+        Var(
+            "dim",
+            21,
+            "Integer",
+            "local",
+            "constant",
+            "path dimension n (entries of q_d, qd_d, qdd_d)",
+            start=n,
+            initial="exact",
+            c_name="DIM",
+        ),
         # inputs
-        Var("budget", 30, "Real", "input", "continuous",
+        Var(
+            "budget",
+            30,
+            "Real",
+            "input",
+            "continuous",
             "remaining energy budget (planner units); NaN, inf or negative -> status -1, safe setpoint",
-            start=float(budget0), unit=units.energy, c_name="BUDGET"),
-        Var("v_override", 31, "Real", "input", "discrete",
+            start=float(budget0),
+            unit=units.energy,
+            c_name="BUDGET",
+        ),
+        Var(
+            "v_override",
+            31,
+            "Real",
+            "input",
+            "discrete",
             "value v is reset to (clamped to [v_min, v_max]) at every step where v_reset is true",
-            start=float(planner.v), c_name="V_OVERRIDE"),
-        Var("v_reset", 32, "Boolean", "input", "discrete",
+            start=float(planner.v),
+            c_name="V_OVERRIDE",
+        ),
+        Var(
+            "v_reset",
+            32,
+            "Boolean",
+            "input",
+            "discrete",
             "when true at a doStep, v starts that tick from v_override (the tick's update then applies)",
-            start=False, c_name="V_RESET"),
+            start=False,
+            c_name="V_RESET",
+        ),
         # outputs (the setpoint of the tick just stepped, as Planner.step() writes planner.out)
-        Var("s", 40, "Real", "output", "discrete", "path parameter s in [0, 1] of this tick's setpoint",
-            c_name="S"),
+        Var("s", 40, "Real", "output", "discrete", "path parameter s in [0, 1] of this tick's setpoint", c_name="S"),
         Var("sd", 41, "Real", "output", "discrete", "ds/dt", unit="1/s", c_name="SD"),
         Var("sdd", 42, "Real", "output", "discrete", "d2s/dt2", unit="1/s2", c_name="SDD"),
-        Var("v", 43, "Real", "output", "discrete", "decision variable v after this tick's update",
-            c_name="V"),
-        Var("error", 44, "Real", "output", "discrete",
-            "e = J - budget of the last prediction (held between predictions)", unit=units.energy,
-            c_name="ERROR"),
-        Var("predicted_energy", 45, "Real", "output", "discrete",
-            "J: predicted energy of the remaining path at the last prediction", unit=units.energy,
-            c_name="PREDICTED_ENERGY"),
-        Var("dJ_dv", 46, "Real", "output", "discrete", "dJ/dv of the last prediction (newton only)",
-            c_name="DJ_DV"),
-        Var("energy_tick", 47, "Real", "output", "discrete",
+        Var("v", 43, "Real", "output", "discrete", "decision variable v after this tick's update", c_name="V"),
+        Var(
+            "error",
+            44,
+            "Real",
+            "output",
+            "discrete",
+            "e = J - budget of the last prediction (held between predictions)",
+            unit=units.energy,
+            c_name="ERROR",
+        ),
+        Var(
+            "predicted_energy",
+            45,
+            "Real",
+            "output",
+            "discrete",
+            "J: predicted energy of the remaining path at the last prediction",
+            unit=units.energy,
+            c_name="PREDICTED_ENERGY",
+        ),
+        Var("dJ_dv", 46, "Real", "output", "discrete", "dJ/dv of the last prediction (newton only)", c_name="DJ_DV"),
+        Var(
+            "energy_tick",
+            47,
+            "Real",
+            "output",
+            "discrete",
             "energy this tick counts for in the planner's model (the model budget meter subtracts it)",
-            unit=units.energy, c_name="ENERGY_TICK"),
-        Var("energy_step", 48, "Real", "output", "discrete",
+            unit=units.energy,
+            c_name="ENERGY_TICK",
+        ),
+        Var(
+            "energy_step",
+            48,
+            "Real",
+            "output",
+            "discrete",
             "energy the ticks of the last doStep count for in the planner's model (= energy_tick when the "
             "step is one tick; a model budget meter stepping n*dt subtracts this)",
-            unit=units.energy, c_name="ENERGY_STEP"),
-        Var("status", 50, "Integer", "output", "discrete",
-            f"< 0: error with a safe setpoint; {LAYOUT.group('status').describe()}", c_name="STATUS"),
-        Var("flags", 51, "Integer", "output", "discrete", f"bits: {LAYOUT.group('flags').describe()}",
-            c_name="FLAGS"),
-        Var("horizon", 52, "Integer", "output", "discrete", "horizon length m (samples) of the last prediction",
-            c_name="HORIZON"),
+            unit=units.energy,
+            c_name="ENERGY_STEP",
+        ),
+        Var(
+            "status",
+            50,
+            "Integer",
+            "output",
+            "discrete",
+            f"< 0: error with a safe setpoint; {LAYOUT.group('status').describe()}",
+            c_name="STATUS",
+        ),
+        Var("flags", 51, "Integer", "output", "discrete", f"bits: {LAYOUT.group('flags').describe()}", c_name="FLAGS"),
+        Var(
+            "horizon",
+            52,
+            "Integer",
+            "output",
+            "discrete",
+            "horizon length m (samples) of the last prediction",
+            c_name="HORIZON",
+        ),
         Var("tick", 53, "Integer", "output", "discrete", "control ticks done", c_name="TICK"),
-        Var("finished", 54, "Boolean", "output", "discrete", "s reached 1: holding the end of the path",
-            c_name="FINISHED"),
+        Var(
+            "finished",
+            54,
+            "Boolean",
+            "output",
+            "discrete",
+            "s reached 1: holding the end of the path",
+            c_name="FINISHED",
+        ),
     ]
     space = " (task space, the path's units)" if units.q is None else ""
-    vectors = (("q_d", Q_BASE, "setpoint position f_{k}(s)" + space, units.q),
-               ("qd_d", QD_BASE, "setpoint velocity f'_{k}(s) sd", units.qd),
-               ("qdd_d", QDD_BASE, "setpoint acceleration f''_{k}(s) sd^2 + f'_{k}(s) sdd", units.qdd))
+    vectors = (
+        ("q_d", Q_BASE, "setpoint position f_{k}(s)" + space, units.q),
+        ("qd_d", QD_BASE, "setpoint velocity f'_{k}(s) sd", units.qd),
+        ("qdd_d", QDD_BASE, "setpoint acceleration f''_{k}(s) sd^2 + f'_{k}(s) sdd", units.qdd),
+    )
     for name, base, desc, unit in vectors:
-        out.extend(Var(f"{name}[{i + 1}]", base + i, "Real", "output", "discrete", desc.format(k=i + 1), unit=unit)
-                   for i in range(n))
+        out.extend(
+            Var(f"{name}[{i + 1}]", base + i, "Real", "output", "discrete", desc.format(k=i + 1), unit=unit)
+            for i in range(n)
+        )
     for v in out:
         if v.causality == "output":
             object.__setattr__(v, "initial", "calculated")
@@ -273,38 +485,64 @@ def default_experiment(planner: PathPlanner, budget0: float, max_ticks: int = 2_
     return DefaultExperiment(dt, total * dt, ticks)
 
 
-def model_description(planner: PathPlanner, model_name: str, guid: str, budget0: float,
-                      description: str) -> bytes:
+def model_description(planner: PathPlanner, model_name: str, guid: str, budget0: float, description: str) -> bytes:
     """The modelDescription.xml of the planner FMU."""
     block = planner.kernel_block()
     exp = default_experiment(planner, budget0)
-    return model_xml(model_name, guid, description, variables(planner, budget0, units_for(planner)),
-                     step_size=block.float_param("dt"), variable_step=False,
-                     source_files=("kernel.c", "timing.c", "ebplan_fmu.c"),
-                     tool=f"ebplan fmu build (kernel {block.kernel_digest})", stop_time=exp.stop_time)
+    return model_xml(
+        model_name,
+        guid,
+        description,
+        variables(planner, budget0, units_for(planner)),
+        step_size=block.float_param("dt"),
+        variable_step=False,
+        source_files=("kernel.c", "timing.c", "ebplan_fmu.c"),
+        tool=f"ebplan fmu build (kernel {block.kernel_digest})",
+        stop_time=exp.stop_time,
+    )
 
 
-def model_xml(model_name: str, guid: str, description: str, vars_: list[Var], step_size: float,
-              variable_step: bool, source_files: tuple[str, ...], tool: str,
-              stop_time: float | None = None) -> bytes:
+def model_xml(
+    model_name: str,
+    guid: str,
+    description: str,
+    vars_: list[Var],
+    step_size: float,
+    variable_step: bool,
+    source_files: tuple[str, ...],
+    tool: str,
+    stop_time: float | None = None,
+) -> bytes:
     """A Co-Simulation modelDescription.xml of scalar variables (outputs are initial unknowns)."""
-    root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": model_name, "guid": guid, "description": description,
-        "generationTool": tool, "variableNamingConvention": "structured", "numberOfEventIndicators": "0",
-    })
-    cs = ET.SubElement(root, "CoSimulation", {
-        "modelIdentifier": model_name,
-        "needsExecutionTool": "false",
-        "canHandleVariableCommunicationStepSize": "true" if variable_step else "false",
-        "canInterpolateInputs": "false",
-        "maxOutputDerivativeOrder": "0",
-        "canRunAsynchronuously": "false",
-        "canBeInstantiatedOnlyOncePerProcess": "false",
-        "canNotUseMemoryManagementFunctions": "false",
-        "canGetAndSetFMUstate": "false",
-        "canSerializeFMUstate": "false",
-        "providesDirectionalDerivative": "false",
-    })
+    root = ET.Element(
+        "fmiModelDescription",
+        {
+            "fmiVersion": "2.0",
+            "modelName": model_name,
+            "guid": guid,
+            "description": description,
+            "generationTool": tool,
+            "variableNamingConvention": "structured",
+            "numberOfEventIndicators": "0",
+        },
+    )
+    cs = ET.SubElement(
+        root,
+        "CoSimulation",
+        {
+            "modelIdentifier": model_name,
+            "needsExecutionTool": "false",
+            "canHandleVariableCommunicationStepSize": "true" if variable_step else "false",
+            "canInterpolateInputs": "false",
+            "maxOutputDerivativeOrder": "0",
+            "canRunAsynchronuously": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "false",
+            "canGetAndSetFMUstate": "false",
+            "canSerializeFMUstate": "false",
+            "providesDirectionalDerivative": "false",
+        },
+    )
     files = ET.SubElement(cs, "SourceFiles")
     for f in source_files:
         ET.SubElement(files, "File", {"name": f})
@@ -316,8 +554,11 @@ def model_xml(model_name: str, guid: str, description: str, vars_: list[Var], st
         if exps:
             ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in exps.items()})
     cats = ET.SubElement(root, "LogCategories")
-    for name, desc in (("logStatusError", "errors"), ("logStatusWarning", "warnings (e.g. planner error status)"),
-                       ("logInfo", "information (only with debug logging on)")):
+    for name, desc in (
+        ("logStatusError", "errors"),
+        ("logStatusWarning", "warnings (e.g. planner error status)"),
+        ("logInfo", "information (only with debug logging on)"),
+    ):
         ET.SubElement(cats, "Category", {"name": name, "description": desc})
     experiment = {"startTime": "0.0", "stepSize": repr(float(step_size))}
     if stop_time is not None:
@@ -325,8 +566,13 @@ def model_xml(model_name: str, guid: str, description: str, vars_: list[Var], st
     ET.SubElement(root, "DefaultExperiment", experiment)
     mv = ET.SubElement(root, "ModelVariables")
     for v in vars_:
-        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
-                 "causality": v.causality, "variability": v.variability}
+        attrs = {
+            "name": v.name,
+            "valueReference": str(v.vr),
+            "description": v.description,
+            "causality": v.causality,
+            "variability": v.variability,
+        }
         if v.initial:
             attrs["initial"] = v.initial
         sv = ET.SubElement(mv, "ScalarVariable", attrs)
@@ -354,11 +600,17 @@ def model_xml(model_name: str, guid: str, description: str, vars_: list[Var], st
 
 def config_header(planner: PathPlanner, guid: str, model_name: str) -> str:
     """``ebplan_fmu_config.h``: GUID, dimension and value references shared with the XML."""
-    lines = ["/* generated by fmu/build.py: GUID and value references of this FMU */",
-             "#ifndef EBPLAN_FMU_CONFIG_H", "#define EBPLAN_FMU_CONFIG_H",
-             f'#define EBP_FMU_GUID "{guid}"', f'#define EBP_FMU_MODEL "{model_name}"',
-             f"#define EBP_FMU_DIM {planner.dim}",
-             f"#define VR_Q_BASE {Q_BASE}", f"#define VR_QD_BASE {QD_BASE}", f"#define VR_QDD_BASE {QDD_BASE}"]
+    lines = [
+        "/* generated by fmu/build.py: GUID and value references of this FMU */",
+        "#ifndef EBPLAN_FMU_CONFIG_H",
+        "#define EBPLAN_FMU_CONFIG_H",
+        f'#define EBP_FMU_GUID "{guid}"',
+        f'#define EBP_FMU_MODEL "{model_name}"',
+        f"#define EBP_FMU_DIM {planner.dim}",
+        f"#define VR_Q_BASE {Q_BASE}",
+        f"#define VR_QD_BASE {QD_BASE}",
+        f"#define VR_QDD_BASE {QDD_BASE}",
+    ]
     lines.extend(f"#define VR_{v.c_name} {v.vr}" for v in variables(planner, 0.0, units_for(planner)) if v.c_name)
     lines.append("#endif")
     return "\n".join(lines) + "\n"
@@ -377,8 +629,12 @@ def params_text(planner: PathPlanner, budget0: float) -> str:
         if isinstance(value, tuple):  # one key per element: ad0 ... ad8
             value = value[pk.index or 0]
         lines.append(f"{pk.key} {_key_value(pk.field.ctype, value)}")
-    meta: dict[str, float] = {"kernel_version": block.kernel_version, "little_endian": 1, "v0": block.v,
-                              "budget": budget0}
+    meta: dict[str, float] = {
+        "kernel_version": block.kernel_version,
+        "little_endian": 1,
+        "v0": block.v,
+        "budget": budget0,
+    }
     meta.update({f"has_{name}": int(arr is not None) for name, arr in block.tables.items()})
     for mk in LAYOUT.meta_keys():
         if mk.name not in meta:
@@ -430,8 +686,17 @@ def compile_binary(sources_dir: Path, files: tuple[str, ...], out: Path) -> None
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise FmuBuildError("no C compiler found (set CC or install gcc)")
-    cmd = [cc, *CFLAGS, *EXTRA_CFLAGS, f"-I{fmi_headers_dir()}", f"-I{sources_dir}",
-           *(str(sources_dir / f) for f in files), "-o", str(out), "-lm"]
+    cmd = [
+        cc,
+        *CFLAGS,
+        *EXTRA_CFLAGS,
+        f"-I{fmi_headers_dir()}",
+        f"-I{sources_dir}",
+        *(str(sources_dir / f) for f in files),
+        "-o",
+        str(out),
+        "-lm",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise FmuBuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr}")
@@ -444,8 +709,13 @@ def guid_of(parts: Iterator[bytes]) -> str:
     return "{" + str(uuid.UUID(bytes=h.digest()[:16], version=4)) + "}"
 
 
-def build_fmu(planner: PathPlanner, out_path: str | os.PathLike[str], model_name: str = "EbplanPlanner",
-              budget0: float = 0.0, description: str = "ebplan energy-budget trajectory planner (RHPC-Newton)") -> Path:
+def build_fmu(
+    planner: PathPlanner,
+    out_path: str | os.PathLike[str],
+    model_name: str = "EbplanPlanner",
+    budget0: float = 0.0,
+    description: str = "ebplan energy-budget trajectory planner (RHPC-Newton)",
+) -> Path:
     """Writes the planner FMU to ``out_path`` and returns its path.
 
     Args:
@@ -488,6 +758,7 @@ def build_fmu(planner: PathPlanner, out_path: str | os.PathLike[str], model_name
 
 # ---- scenarios ----------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class MeterSpec:
     """The "model" budget meter of a scenario: budget -= energy_tick, one drop of the remainder."""
@@ -498,15 +769,22 @@ class MeterSpec:
 
 
 SCENARIOS: dict[str, tuple[str, MeterSpec]] = {
-    "rr-planar": ("thesis §4.3.1 RR planar circle, fixed-gain mu = 1e-5, per-sample energy, dt = 10 ms",
-                  MeterSpec(2e5, drop_at_s=0.3, drop_fraction=0.2)),
-    "one-joint": ("thesis §3.3 one joint, line path s*q_f, newton (fixed horizon), dt = 1 ms",
-                  MeterSpec(1.3e5)),
+    "rr-planar": (
+        "thesis §4.3.1 RR planar circle, fixed-gain mu = 1e-5, per-sample energy, dt = 10 ms",
+        MeterSpec(2e5, drop_at_s=0.3, drop_fraction=0.2),
+    ),
+    "one-joint": ("thesis §3.3 one joint, line path s*q_f, newton (fixed horizon), dt = 1 ms", MeterSpec(1.3e5)),
 }
 
 
-def planner_for(name: str, v0: float | None = None, update: str | None = None, mu: float | None = None,
-                energy_sum: str | None = None, armijo: bool | None = None) -> Planner:
+def planner_for(
+    name: str,
+    v0: float | None = None,
+    update: str | None = None,
+    mu: float | None = None,
+    energy_sum: str | None = None,
+    armijo: bool | None = None,
+) -> Planner:
     """The planner of a named scenario (thesis objects of ``sim.thesis``), with optional overrides."""
     from sim import thesis
 
@@ -515,10 +793,12 @@ def planner_for(name: str, v0: float | None = None, update: str | None = None, m
         a_z, b_z = thesis_system(3e-4)
         lifted = LiftedSystem(a_z, b_z, 0.01, 60_000)
         upd = update or "fixed-gain"
-        params = PlannerParams(mu=mu if mu is not None else (1e-5 if upd == "fixed-gain" else 1.0),
-                               update=upd,  # type: ignore[arg-type]
-                               energy_sum=energy_sum or "per-sample",  # type: ignore[arg-type]
-                               armijo=bool(armijo) if armijo is not None else False)
+        params = PlannerParams(
+            mu=mu if mu is not None else (1e-5 if upd == "fixed-gain" else 1.0),
+            update=upd,  # type: ignore[arg-type]
+            energy_sum=energy_sum or "per-sample",  # type: ignore[arg-type]
+            armijo=bool(armijo) if armijo is not None else False,
+        )
         return Planner(thesis.rr_planar_path(), lifted, params, v0=200.0 if v0 is None else v0)
     if name == "one-joint":
         if update not in (None, "newton") or energy_sum not in (None, "per-sample"):
@@ -536,8 +816,9 @@ def meter_for(name: str) -> MeterSpec:
     return SCENARIOS[name][1]
 
 
-def from_scenario_file(scenario: str, variant: str | None = None,
-                       overrides: tuple[str, ...] = ()) -> tuple[PathPlanner, MeterSpec, str]:
+def from_scenario_file(
+    scenario: str, variant: str | None = None, overrides: tuple[str, ...] = ()
+) -> tuple[PathPlanner, MeterSpec, str]:
     """Planner, model budget meter and description of a TOML scenario (``sim/scenarios``: a
     built-in name or a ``.toml`` file), as ``ebplan sim`` configures it."""
     from controller.config import ConfigError
@@ -562,6 +843,7 @@ def from_scenario_file(scenario: str, variant: str | None = None,
     if drop is not None and drop.at_s is None:
         raise FmuBuildError(f"{scenario}: the co-simulation meter supports a budget drop at s, not at t")
     at_s = None if drop is None or drop.at_s is None else float(drop.at_s)  # at_t was refused above
-    meter = MeterSpec(float(cfg.budget.initial), drop_at_s=at_s,
-                      drop_fraction=0.0 if drop is None else float(drop.drop_fraction))
+    meter = MeterSpec(
+        float(cfg.budget.initial), drop_at_s=at_s, drop_fraction=0.0 if drop is None else float(drop.drop_fraction)
+    )
     return planner, meter, str(cfg.description)

@@ -49,8 +49,14 @@ class Fmu2:
         logging_on: debug logging (info messages).
     """
 
-    def __init__(self, fmu_path: str | Path, start_values: dict[str, float | int | bool] | None = None,
-                 log: LogSink | None = None, logging_on: bool = False, instance_name: str = "fmu") -> None:
+    def __init__(
+        self,
+        fmu_path: str | Path,
+        start_values: dict[str, float | int | bool] | None = None,
+        log: LogSink | None = None,
+        logging_on: bool = False,
+        instance_name: str = "fmu",
+    ) -> None:
         from controller.extras import require
 
         require("fmpy.fmi2", "ebplan cosim")  # one clear line without the fmu extra
@@ -87,8 +93,12 @@ class Fmu2:
                 pass
             self._callbacks = cb  # keep the ctypes objects alive as long as the instance
             self._logger_ref = _logger
-            slave = FMU2Slave(guid=self.md.guid, unzipDirectory=unzip,
-                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+            slave = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=unzip,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=instance_name,
+            )
             slave.instantiate(callbacks=cb, loggingOn=logging_on)
             self._slave = slave
             slave.setupExperiment(startTime=0.0)
@@ -162,14 +172,28 @@ class Fmu2:
 class PlannerFmu(Fmu2):
     """One instance of the planner FMU, ready to step (see :class:`Fmu2` for the arguments)."""
 
-    def __init__(self, fmu_path: str | Path, start_values: dict[str, float | int | bool] | None = None,
-                 log: LogSink | None = None, logging_on: bool = False, instance_name: str = "planner") -> None:
+    def __init__(
+        self,
+        fmu_path: str | Path,
+        start_values: dict[str, float | int | bool] | None = None,
+        log: LogSink | None = None,
+        logging_on: bool = False,
+        instance_name: str = "planner",
+    ) -> None:
         super().__init__(fmu_path, start_values, log, logging_on, instance_name)
         self._budget_vr = [self.vr("budget")]
-        self.out_names = ["s", "sd", "sdd", "v", "error", "predicted_energy", "energy_tick",
-                          *[f"q_d[{i + 1}]" for i in range(self.dim)],
-                          *[f"qd_d[{i + 1}]" for i in range(self.dim)],
-                          *[f"qdd_d[{i + 1}]" for i in range(self.dim)]]
+        self.out_names = [
+            "s",
+            "sd",
+            "sdd",
+            "v",
+            "error",
+            "predicted_energy",
+            "energy_tick",
+            *[f"q_d[{i + 1}]" for i in range(self.dim)],
+            *[f"qd_d[{i + 1}]" for i in range(self.dim)],
+            *[f"qdd_d[{i + 1}]" for i in range(self.dim)],
+        ]
         self._out_vrs = [self.vr(n) for n in self.out_names]
         self._int_vrs = [self.vr("status"), self.vr("flags")]
 
@@ -212,9 +236,15 @@ class CosimSummary:
     energy_used: float
 
 
-def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None = None,
-              start_values: dict[str, float | int | bool] | None = None, max_ticks: int | None = None,
-              log: LogSink | None = None, plant_path: str | Path | None = None) -> CosimSummary:
+def run_cosim(
+    fmu_path: str | Path,
+    meter: MeterSpec,
+    out_dir: str | Path | None = None,
+    start_values: dict[str, float | int | bool] | None = None,
+    max_ticks: int | None = None,
+    log: LogSink | None = None,
+    plant_path: str | Path | None = None,
+) -> CosimSummary:
     """Runs the planner FMU against a budget meter until it finishes or fails.
 
     The trace has the columns of :mod:`controller.trace.schema` (the FMU's ``error`` output is
@@ -241,8 +271,11 @@ def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None
         try:
             v0 = float(fmu.get("v"))
             n = fmu.dim
-            set_names = [*(f"q_d[{i + 1}]" for i in range(n)), *(f"qd_d[{i + 1}]" for i in range(n)),
-                         *(f"qdd_d[{i + 1}]" for i in range(n))]
+            set_names = [
+                *(f"q_d[{i + 1}]" for i in range(n)),
+                *(f"qd_d[{i + 1}]" for i in range(n)),
+                *(f"qdd_d[{i + 1}]" for i in range(n)),
+            ]
             plant_names = [*(f"q[{i + 1}]" for i in range(n)), "energy"]
             sp_idx = [fmu.out_names.index(nm) for nm in set_names]
             if plant_path is not None:
@@ -254,8 +287,9 @@ def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None
             limit = max_ticks if max_ticks is not None else 10_000_000
             status = 0
             energy = 0.0
-            s_idx, sd_idx, sdd_idx, v_idx, err_idx, e_idx = (fmu.out_names.index(nm) for nm in (
-                "s", "sd", "sdd", "v", "error", "energy_tick"))
+            s_idx, sd_idx, sdd_idx, v_idx, err_idx, e_idx = (
+                fmu.out_names.index(nm) for nm in ("s", "sd", "sdd", "v", "error", "energy_tick")
+            )
             while fmu.ticks < limit:
                 status = fmu.step(max(budget, 0.0))
                 if status < 0 or status == FINISHED:
@@ -279,18 +313,41 @@ def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None
                 q_meas = extra[:n] if plant is not None else [math.nan] * n
                 q_set = [out[i] for i in sp_idx]
                 tracking = max(abs(a - b) for a, b in zip(q_set[:n], q_meas, strict=True)) if plant else math.nan
-                row: list[float] = [fmu.t, out[s_idx], out[sd_idx], out[sdd_idx], out[v_idx], budget, out[err_idx],
-                                    float(st), float(fl), out[e_idx], used, energy, tracking]
+                row: list[float] = [
+                    fmu.t,
+                    out[s_idx],
+                    out[sd_idx],
+                    out[sdd_idx],
+                    out[v_idx],
+                    budget,
+                    out[err_idx],
+                    float(st),
+                    float(fl),
+                    out[e_idx],
+                    used,
+                    energy,
+                    tracking,
+                ]
                 for i in range(n):
                     row += [q_meas[i], q_set[i], math.nan, q_set[n + i], math.nan, math.nan, math.nan]
                 rows.append(row)
             header = TraceSchema(joints=n).columns
             summary = CosimSummary(
-                fmu=str(fmu_path), meter="model" if plant is None else f"plant:{plant_path}", ticks=len(rows),
-                dt_s=fmu.dt, duration_s=float(rows[-1][0]) if rows else 0.0, status=StepStatus(status).name,
-                status_code=int(status), finished=status == FINISHED, v0=v0, v_before_drop=v_before,
+                fmu=str(fmu_path),
+                meter="model" if plant is None else f"plant:{plant_path}",
+                ticks=len(rows),
+                dt_s=fmu.dt,
+                duration_s=float(rows[-1][0]) if rows else 0.0,
+                status=StepStatus(status).name,
+                status_code=int(status),
+                finished=status == FINISHED,
+                v0=v0,
+                v_before_drop=v_before,
                 v_final=float(rows[-1][header.index("v")]) if rows else v0,
-                budget_initial=meter.budget0, budget_left=budget, energy_used=energy)
+                budget_initial=meter.budget0,
+                budget_left=budget,
+                energy_used=energy,
+            )
         finally:
             if plant is not None:
                 plant.close()
@@ -305,11 +362,21 @@ def run_cosim(fmu_path: str | Path, meter: MeterSpec, out_dir: str | Path | None
         (d / "summary.json").write_text(json.dumps(_jsonable(asdict(summary)), indent=2) + "\n")
         from controller.views.run_file import RUN_MCAP, RunInfo, write_run_mcap
 
-        info = RunInfo(run_id=d.name, kind="cosim", robot_id=Path(fmu_path).stem,
-                       config_json=json.dumps({"fmu": str(fmu_path), "meter": asdict(meter),
-                                               "plant": None if plant_path is None else str(plant_path)}))
-        write_run_mcap(d / RUN_MCAP, header, np.asarray(rows, dtype=np.float64).reshape(len(rows), len(header)), info,
-                       summary=_jsonable(asdict(summary)))
+        info = RunInfo(
+            run_id=d.name,
+            kind="cosim",
+            robot_id=Path(fmu_path).stem,
+            config_json=json.dumps(
+                {"fmu": str(fmu_path), "meter": asdict(meter), "plant": None if plant_path is None else str(plant_path)}
+            ),
+        )
+        write_run_mcap(
+            d / RUN_MCAP,
+            header,
+            np.asarray(rows, dtype=np.float64).reshape(len(rows), len(header)),
+            info,
+            summary=_jsonable(asdict(summary)),
+        )
     return summary
 
 

@@ -43,20 +43,39 @@ class EmbeddedDrives:
         axes = cfg.drives.axes
         robot = motion.robot
         true_robot = robot.with_payload(cfg.sim.payload_kg, (0.0, 0.0, 0.0)) if cfg.sim.payload_kg else robot
-        self.plant = VelocityDrivenRobot(true_robot, [a.gear_ratio for a in axes], cfg.sim.kt_nm_per_a,
-                                         cfg.sim.velocity_lag_s, motion.q_start,
-                                         stuck=[j - 1 for j in cfg.sim.stuck_joints])
+        self.plant = VelocityDrivenRobot(
+            true_robot,
+            [a.gear_ratio for a in axes],
+            cfg.sim.kt_nm_per_a,
+            cfg.sim.velocity_lag_s,
+            motion.q_start,
+            stuck=[j - 1 for j in cfg.sim.stuck_joints],
+        )
         # the drives stay in motor coordinates: the robot is mounted as the configuration says
         plant = MountedPlant(self.plant, [a.sign for a in axes], [a.zero_offset_rad for a in axes])
-        homes = {h.joint - 1: HomeReference(switch_qc=h.switch_qc, switch_width_qc=h.switch_width_qc,
-                                            index_qc=h.index_qc) for h in cfg.sim.home}
+        homes = {
+            h.joint - 1: HomeReference(switch_qc=h.switch_qc, switch_width_qc=h.switch_width_qc, index_qc=h.index_qc)
+            for h in cfg.sim.home
+        }
         bus = open_bus(BusSpec("virtual", cfg.drives.channel))
         try:
-            sim = SimEpos2Set(bus, [SimAxisConfig(a.node_id, a.gear_ratio, a.encoder_lines, model=a.model,
-                                                  sensor_type=a.sensor_type, sensor_polarity=a.sensor_polarity,
-                                                  home=homes.get(k, HomeReference(has_index=a.sensor_type == 1)))
-                                    for k, a in enumerate(axes)],
-                              step_s=cfg.sim.step_s, plant=plant)
+            sim = SimEpos2Set(
+                bus,
+                [
+                    SimAxisConfig(
+                        a.node_id,
+                        a.gear_ratio,
+                        a.encoder_lines,
+                        model=a.model,
+                        sensor_type=a.sensor_type,
+                        sensor_polarity=a.sensor_polarity,
+                        home=homes.get(k, HomeReference(has_index=a.sensor_type == 1)),
+                    )
+                    for k, a in enumerate(axes)
+                ],
+                step_s=cfg.sim.step_s,
+                plant=plant,
+            )
         except BaseException:
             bus.shutdown()
             raise

@@ -35,13 +35,13 @@ ONE_JOINT_QF = 30.0
 ONE_JOINT_DT = 1e-3
 
 
-def one_joint_planner(mu: float, armijo: bool, dt_s: float = ONE_JOINT_DT,
-                      q_f: float = ONE_JOINT_QF) -> Planner:
+def one_joint_planner(mu: float, armijo: bool, dt_s: float = ONE_JOINT_DT, q_f: float = ONE_JOINT_QF) -> Planner:
     """The §3.3 setting: ``a = 3e-4``, line path ``s·q_f``, per-sample energy, thesis Newton."""
     a_z, b_z = thesis_system(3e-4)
     lifted = LiftedSystem(a_z, b_z, dt_s, round(60.0 / dt_s))
-    params = PlannerParams(mu=mu, update="newton", derivative="fixed-horizon", armijo=armijo,
-                           energy_sum="per-sample", v_min=1.01)
+    params = PlannerParams(
+        mu=mu, update="newton", derivative="fixed-horizon", armijo=armijo, energy_sum="per-sample", v_min=1.01
+    )
     return Planner(LinePath([0.0], [q_f]), lifted, params, v0=1000.0)
 
 
@@ -74,9 +74,16 @@ class PlannerRun:
     duration_s: float
 
 
-def rr_planar_planner(v0: float, update: str = "fixed-gain", mu: float = 1e-5,
-                      energy_sum: str = "per-sample", budget0: float = 2e5, drop_at_s: float = 0.3,
-                      drop_fraction: float = 0.2, armijo: bool = False) -> PlannerRun:
+def rr_planar_planner(
+    v0: float,
+    update: str = "fixed-gain",
+    mu: float = 1e-5,
+    energy_sum: str = "per-sample",
+    budget0: float = 2e5,
+    drop_at_s: float = 0.3,
+    drop_fraction: float = 0.2,
+    armijo: bool = False,
+) -> PlannerRun:
     """§4.3.1 printed parameters: Δt = 0.01, predictions every tick, a = 3e-4, μ = 1e-5."""
     a_z, b_z = thesis_system(3e-4)
     lifted = LiftedSystem(a_z, b_z, 0.01, 60_000)
@@ -104,6 +111,14 @@ def rr_planar_planner(v0: float, update: str = "fixed-gain", mu: float = 1e-5,
         s.append(out.s)
         v.append(out.v)
         b.append(budget)
-    return PlannerRun(t=t, s=s, v=v, budget=b, status=status, v_before_drop=v_before,
-                      v_after_drop=v[-1] if v else math.nan, budget_left=budget,
-                      duration_s=t[-1] if t else 0.0)
+    return PlannerRun(
+        t=t,
+        s=s,
+        v=v,
+        budget=b,
+        status=status,
+        v_before_drop=v_before,
+        v_after_drop=v[-1] if v else math.nan,
+        budget_left=budget,
+        duration_s=t[-1] if t else 0.0,
+    )

@@ -92,6 +92,7 @@ def run(nodes: int = 1024, repeats: int = 300, naive_repeats: int = 3) -> list[B
     for horizon in HORIZONS:
         lifted = LiftedSystem(a_z, b_z, 0.01, horizon + 16)
         v = v_for_horizon(lifted, horizon)
+
         def naive(v: float = v, lifted: LiftedSystem = lifted) -> None:
             naive_energy(v, lifted, 20 * math.pi)
 
@@ -117,18 +118,26 @@ def run(nodes: int = 1024, repeats: int = 300, naive_repeats: int = 3) -> list[B
                 diff = abs(energy - e_naive) / abs(e_naive)
             else:
                 diff = abs(energy - exact_energy) / abs(exact_energy)
-            records.append(BenchRecord(
-                mode=mode, horizon=horizon, median_us=float(np.median(samples)),
-                p99_us=float(np.percentile(samples, 99)), naive_median_us=float(np.median(naive_us)),
-                energy_rel_diff=float(diff), nodes=stride if stride else horizon,
-                with_armijo_update_median_us=float(np.median(upd_us)),
-            ))
+            records.append(
+                BenchRecord(
+                    mode=mode,
+                    horizon=horizon,
+                    median_us=float(np.median(samples)),
+                    p99_us=float(np.percentile(samples, 99)),
+                    naive_median_us=float(np.median(naive_us)),
+                    energy_rel_diff=float(diff),
+                    nodes=stride if stride else horizon,
+                    with_armijo_update_median_us=float(np.median(upd_us)),
+                )
+            )
     return records
 
 
 def format_table(records: list[BenchRecord]) -> str:
-    head = (f"{'mode':8} {'horizon':>8} {'nodes':>7} {'median µs':>10} {'p99 µs':>9} "
-            f"{'python loop µs':>15} {'speed-up':>9} {'energy rel diff':>16} {'update µs':>10}")
+    head = (
+        f"{'mode':8} {'horizon':>8} {'nodes':>7} {'median µs':>10} {'p99 µs':>9} "
+        f"{'python loop µs':>15} {'speed-up':>9} {'energy rel diff':>16} {'update µs':>10}"
+    )
     rows = [head, "-" * len(head)]
     rows.extend(
         f"{r.mode:8} {r.horizon:>8} {r.nodes:>7} {r.median_us:>10.1f} {r.p99_us:>9.1f} "
@@ -139,16 +148,24 @@ def format_table(records: list[BenchRecord]) -> str:
     return "\n".join(rows)
 
 
-def main(json_path: str | None = None, nodes: int = 1024, repeats: int = 300, mode: str = "all",
-         rounds: int = 5, optimal_nodes: int = 1000) -> int:
+def main(
+    json_path: str | None = None,
+    nodes: int = 1024,
+    repeats: int = 300,
+    mode: str = "all",
+    rounds: int = 5,
+    optimal_nodes: int = 1000,
+) -> int:
     """``ebplan bench``: the thesis planner's prediction cost (mode ``thesis``), the optimal
     timing's re-plan cost beside TOPP-RA and the yardstick (mode ``optimal``), or both. The JSON
     holds ``{"thesis": [...], "optimal": {...}}``."""
     out: dict[str, Any] = {}
     if mode in ("all", "thesis"):
         records = run(nodes=nodes, repeats=repeats)
-        print("one prediction (energy + dJ/dv) on the rr-planar path, from rest; "
-              "update = prediction + Newton step + Armijo trial")
+        print(
+            "one prediction (energy + dJ/dv) on the rr-planar path, from rest; "
+            "update = prediction + Newton step + Armijo trial"
+        )
         print(format_table(records))
         out["thesis"] = [asdict(r) for r in records]
     if mode in ("all", "optimal"):
@@ -168,10 +185,10 @@ class OptimalBench:
     scenario: str
     nodes: int
     rounds: int
-    warm: dict[str, float]          #: re-plan ticks of closed loops without a budget jump
-    after_jump: dict[str, float]    #: the re-plan ticks after a 5 % budget cut until a plan is taken (per call)
-    follow: dict[str, float]        #: ticks without a re-plan (the follower only)
-    iterations: dict[str, float]    #: Newton iterations per finished re-plan
+    warm: dict[str, float]  #: re-plan ticks of closed loops without a budget jump
+    after_jump: dict[str, float]  #: the re-plan ticks after a 5 % budget cut until a plan is taken (per call)
+    follow: dict[str, float]  #: ticks without a re-plan (the follower only)
+    iterations: dict[str, float]  #: Newton iterations per finished re-plan
     cold: dict[str, float]
     toppra: dict[str, float] | None
     yardstick_wall: dict[str, float] | None
@@ -183,8 +200,13 @@ def _stats(a: list[float]) -> dict[str, float]:
     x = np.asarray(a, dtype=float)
     if not x.size:
         return {"calls": 0.0}
-    return {"calls": float(x.size), "median": float(np.median(x)), "p90": float(np.percentile(x, 90)),
-            "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
+    return {
+        "calls": float(x.size),
+        "median": float(np.median(x)),
+        "p90": float(np.percentile(x, 90)),
+        "p99": float(np.percentile(x, 99)),
+        "max": float(np.max(x)),
+    }
 
 
 def _toppra_solver(planner: Any, robot: Any, nodes: int) -> Callable[[], object] | None:
@@ -201,8 +223,12 @@ def _toppra_solver(planner: Any, robot: Any, nodes: int) -> Callable[[], object]
     path = ta.SplineInterpolator(s, q)
     tau = np.array([float(x) for x in planner.timing.tau_max])
     lim = np.stack([-tau, tau], axis=1)
-    tc = constraint.JointTorqueConstraint(robot.inverse_dynamics, lim, np.zeros(tau.size),
-                                          discretization_scheme=constraint.DiscretizationType.Interpolation)
+    tc = constraint.JointTorqueConstraint(
+        robot.inverse_dynamics,
+        lim,
+        np.zeros(tau.size),
+        discretization_scheme=constraint.DiscretizationType.Interpolation,
+    )
     grid = np.linspace(0, 1, nodes + 1)
 
     def solve() -> object:
@@ -223,8 +249,9 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     from controller.robot import builtin
     from tools.optimum import Problem, scenario_optimal_planner, solve
 
-    pl, cfg = scenario_optimal_planner("tetis-joint", [f"planner.optimal.nodes={nodes}",
-                                                       'planner.short_budget="finish"'], budget=1e12)
+    pl, cfg = scenario_optimal_planner(
+        "tetis-joint", [f"planner.optimal.nodes={nodes}", 'planner.short_budget="finish"'], budget=1e12
+    )
     assert isinstance(pl, OptimalPlanner)
     pr = Problem.of(pl)
     floor = pr.floor()
@@ -276,30 +303,49 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
             y = solve(pr, 1.5 * floor, nodes=nodes)
             yw.append((time.perf_counter() - t0) * 1e3)
             ys.append(y.solve_s * 1e3)
-    return OptimalBench(scenario=cfg.name, nodes=nodes, rounds=rounds, warm=_stats(warm), after_jump=_stats(jump),
-                        follow=_stats(follow), iterations=_stats(its), cold=_stats(cold),
-                        toppra=_stats(tp) if tp else None, yardstick_wall=_stats(yw) if yw else None,
-                        yardstick_solve=_stats(ys) if ys else None, notes=notes)
+    return OptimalBench(
+        scenario=cfg.name,
+        nodes=nodes,
+        rounds=rounds,
+        warm=_stats(warm),
+        after_jump=_stats(jump),
+        follow=_stats(follow),
+        iterations=_stats(its),
+        cold=_stats(cold),
+        toppra=_stats(tp) if tp else None,
+        yardstick_wall=_stats(yw) if yw else None,
+        yardstick_solve=_stats(ys) if ys else None,
+        notes=notes,
+    )
 
 
 def format_optimal(b: OptimalBench) -> str:
     base = b.warm.get("median", math.nan)
-    lines = [f"optimal timing, {b.scenario}, dynamic model, Tetis torque limits, N = {b.nodes} segments, "
-             f"{b.rounds} rounds", "| call | calls | median [ms] | p90 | p99 | max | ÷ warm median |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
-    for name, st in (("re-plan tick, warm (no budget jump)", b.warm),
-                     ("re-plan tick after a 5 % budget cut (anytime, per call)", b.after_jump),
-                     ("tick without a re-plan (follower)", b.follow), ("cold plan (reset, before moving)", b.cold),
-                     ("TOPP-RA, torque limits, no energy", b.toppra),
-                     ("yardstick, cvxpy + Clarabel (wall)", b.yardstick_wall),
-                     ("yardstick, Clarabel solve_time", b.yardstick_solve)):
+    lines = [
+        f"optimal timing, {b.scenario}, dynamic model, Tetis torque limits, N = {b.nodes} segments, {b.rounds} rounds",
+        "| call | calls | median [ms] | p90 | p99 | max | ÷ warm median |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, st in (
+        ("re-plan tick, warm (no budget jump)", b.warm),
+        ("re-plan tick after a 5 % budget cut (anytime, per call)", b.after_jump),
+        ("tick without a re-plan (follower)", b.follow),
+        ("cold plan (reset, before moving)", b.cold),
+        ("TOPP-RA, torque limits, no energy", b.toppra),
+        ("yardstick, cvxpy + Clarabel (wall)", b.yardstick_wall),
+        ("yardstick, Clarabel solve_time", b.yardstick_solve),
+    ):
         if st is None or not st.get("calls"):
             lines.append(f"| {name} | 0 | — | — | — | — | — |")
             continue
-        lines.append(f"| {name} | {st['calls']:.0f} | {st['median']:.3f} | {st['p90']:.3f} | {st['p99']:.3f} | "
-                     f"{st['max']:.3f} | {st['median'] / base:.1f} |")
+        lines.append(
+            f"| {name} | {st['calls']:.0f} | {st['median']:.3f} | {st['p90']:.3f} | {st['p99']:.3f} | "
+            f"{st['max']:.3f} | {st['median'] / base:.1f} |"
+        )
     if b.iterations.get("calls"):
-        lines.append(f"Newton iterations per finished re-plan: median {b.iterations['median']:.0f}, "
-                     f"p99 {b.iterations['p99']:.0f}, max {b.iterations['max']:.0f}")
+        lines.append(
+            f"Newton iterations per finished re-plan: median {b.iterations['median']:.0f}, "
+            f"p99 {b.iterations['p99']:.0f}, max {b.iterations['max']:.0f}"
+        )
     lines.extend(b.notes)
     return "\n".join(lines)

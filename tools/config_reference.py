@@ -42,19 +42,27 @@ field's (in its name, `dt_s`, or in brackets at the end of its meaning).
   `--set 'telemetry.listen=["tcp/127.0.0.1:7448"]'`).
 """
 
-SERVICE_INTRO = ("The file `ebplan run --config` reads (TOML). Tables may be left out where every key has a "
-                 "default.")
-SCENARIO_INTRO = ("A closed-loop thesis scenario of `ebplan sim` (TOML in `sim/scenarios/`); "
-                  "`[variants.NAME]` tables hold partial overrides selected with `--variant NAME`.")
+SERVICE_INTRO = "The file `ebplan run --config` reads (TOML). Tables may be left out where every key has a default."
+SCENARIO_INTRO = (
+    "A closed-loop thesis scenario of `ebplan sim` (TOML in `sim/scenarios/`); "
+    "`[variants.NAME]` tables hold partial overrides selected with `--variant NAME`."
+)
 
 
 def generated() -> dict[Path, str]:
     """Every generated file and its text."""
-    doc = "\n".join([HEADER, markdown(ServiceConfig, "Service configuration (`ebplan run --config`)", SERVICE_INTRO),
-                     markdown(ScenarioConfig, "Scenario files (`ebplan sim SCENARIO`)", SCENARIO_INTRO)])
-    return {DOC: doc.rstrip() + "\n",
-            SERVICE_SCHEMA: json_schema(ServiceConfig, "ebplan service configuration (ebplan run --config)"),
-            SCENARIO_SCHEMA: json_schema(ScenarioConfig, "ebplan scenario (ebplan sim)")}
+    doc = "\n".join(
+        [
+            HEADER,
+            markdown(ServiceConfig, "Service configuration (`ebplan run --config`)", SERVICE_INTRO),
+            markdown(ScenarioConfig, "Scenario files (`ebplan sim SCENARIO`)", SCENARIO_INTRO),
+        ]
+    )
+    return {
+        DOC: doc.rstrip() + "\n",
+        SERVICE_SCHEMA: json_schema(ServiceConfig, "ebplan service configuration (ebplan run --config)"),
+        SCENARIO_SCHEMA: json_schema(ScenarioConfig, "ebplan scenario (ebplan sim)"),
+    }
 
 
 def stale() -> list[str]:
@@ -64,8 +72,10 @@ def stale() -> list[str]:
         old = path.read_text(encoding="utf-8") if path.exists() else ""
         if old != text:
             diff = list(difflib.unified_diff(old.splitlines(), text.splitlines(), lineterm="", n=0))[2:8]
-            out.append(f"{path.relative_to(ROOT)} is stale: run python -m tools.config_reference --write\n  "
-                       + "\n  ".join(diff))
+            out.append(
+                f"{path.relative_to(ROOT)} is stale: run python -m tools.config_reference --write\n  "
+                + "\n  ".join(diff)
+            )
     return out
 
 

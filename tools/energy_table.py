@@ -53,9 +53,16 @@ from sim.scenarios.config import ScenarioConfig, load_scenario
 
 __all__ = ["Case", "Row", "main", "prediction_cost", "run_table"]
 
-BASE = ('budget.disturbances=[]', 'planner.update="newton"', "planner.newton_step=1.0", "planner.armijo=true",
-        'planner.energy_sum="integral"', 'budget.meter="plant-work"', "budget.measured_per_model=1.0",
-        "budget.calibrate=false")
+BASE = (
+    "budget.disturbances=[]",
+    'planner.update="newton"',
+    "planner.newton_step=1.0",
+    "planner.armijo=true",
+    'planner.energy_sum="integral"',
+    'budget.meter="plant-work"',
+    "budget.measured_per_model=1.0",
+    "budget.calibrate=false",
+)
 #: how the joint plant's control law extends the tick's setpoint between ticks (sim/plants/joint.py):
 #: "cubic" follows the planned jerk (the table's default), "quadratic" is the thesis-style extension
 EXTRAPOLATIONS = ("cubic", "quadratic")
@@ -69,8 +76,8 @@ class Case:
     label: str
     scenario: str
     friction_modelled: bool
-    budgets: tuple[float, ...]          # multiples of W_ref for the dynamic model
-    extra_v0: tuple[float, ...] = ()    # further starting v0 for the dynamic runs
+    budgets: tuple[float, ...]  # multiples of W_ref for the dynamic model
+    extra_v0: tuple[float, ...] = ()  # further starting v0 for the dynamic runs
 
 
 CASES = (
@@ -104,10 +111,15 @@ def _run(scenario: str, overrides: Sequence[str]) -> dict[str, Any]:
 
     cfg = load_scenario(scenario, [*BASE, *overrides])
     sm = run_scenario(cfg).summary
-    return {"finished": bool(sm["finished"]), "left": float(sm["budget_left"]),
-            "initial": float(sm["budget_initial"]), "duration": float(sm["duration_s"]),
-            "v_final": float(sm["v_final"]), "err": float(sm["max_tracking_error"]),
-            "totals": dict(sm["meter_totals"])}
+    return {
+        "finished": bool(sm["finished"]),
+        "left": float(sm["budget_left"]),
+        "initial": float(sm["budget_initial"]),
+        "duration": float(sm["duration_s"]),
+        "v_final": float(sm["v_final"]),
+        "err": float(sm["max_tracking_error"]),
+        "totals": dict(sm["meter_totals"]),
+    }
 
 
 def _extrapolation(name: str) -> str:
@@ -119,46 +131,93 @@ def _reference(args: tuple[Case, str]) -> dict[str, Any]:
     return _run(case.scenario, [*REFERENCE, _extrapolation(extrapolation)])
 
 
-def _jobs(case: Case, ref: dict[str, Any], quick: bool, extrapolation: str = "cubic"
-          ) -> list[tuple[dict[str, Any], list[str]]]:
+def _jobs(
+    case: Case, ref: dict[str, Any], quick: bool, extrapolation: str = "cubic"
+) -> list[tuple[dict[str, Any], list[str]]]:
     w, t_ref = ref["totals"]["plant-work"], ref["duration"]
     cfg: ScenarioConfig = load_scenario(case.scenario)
-    bound = [f"run.max_time_s={3.0 * t_ref:.6g}", f"energy_tables_friction={str(case.friction_modelled).lower()}",
-             _extrapolation(extrapolation)]
+    bound = [
+        f"run.max_time_s={3.0 * t_ref:.6g}",
+        f"energy_tables_friction={str(case.friction_modelled).lower()}",
+        _extrapolation(extrapolation),
+    ]
     out: list[tuple[dict[str, Any], list[str]]] = []
     budgets = case.budgets[:2] if quick else case.budgets
     for v0 in (cfg.planner.v0, *case.extra_v0):
         for k in budgets:
-            for payload in ((True,) if quick else (False, True)):
+            for payload in (True,) if quick else (False, True):
                 for corr in CORRECTIONS:
-                    meta = {"case": case.label, "model": "dynamic", "payload": payload, "v0": v0, "k": k,
-                            "budget": k * w, "correction": corr}
-                    out.append((meta, [*bound, 'planner.energy_model="dynamic"', f"planner.v0={v0}",
-                                       f"budget.initial={k * w!r}", f"energy_tables_payload={str(payload).lower()}",
-                                       f'planner.model_correction="{corr}"']))
+                    meta = {
+                        "case": case.label,
+                        "model": "dynamic",
+                        "payload": payload,
+                        "v0": v0,
+                        "k": k,
+                        "budget": k * w,
+                        "correction": corr,
+                    }
+                    out.append(
+                        (
+                            meta,
+                            [
+                                *bound,
+                                'planner.energy_model="dynamic"',
+                                f"planner.v0={v0}",
+                                f"budget.initial={k * w!r}",
+                                f"energy_tables_payload={str(payload).lower()}",
+                                f'planner.model_correction="{corr}"',
+                            ],
+                        )
+                    )
     ratio = w / ref["totals"]["model"]
     for k in (1.0, 1.5):
         for corr in CORRECTIONS:
-            meta = {"case": case.label, "model": f"linearized, ratio {ratio:.4g} J/unit", "payload": None,
-                    "v0": cfg.planner.v0, "k": k, "budget": k * w, "correction": corr}
+            meta = {
+                "case": case.label,
+                "model": f"linearized, ratio {ratio:.4g} J/unit",
+                "payload": None,
+                "v0": cfg.planner.v0,
+                "k": k,
+                "budget": k * w,
+                "correction": corr,
+            }
             # the sim budget is in model units (budget -= reading / ratio): W joules = W / ratio units
-            out.append((meta, [*bound, f"budget.initial={k * w / ratio!r}", f"budget.measured_per_model={ratio!r}",
-                               f'planner.model_correction="{corr}"']))
+            out.append(
+                (
+                    meta,
+                    [
+                        *bound,
+                        f"budget.initial={k * w / ratio!r}",
+                        f"budget.measured_per_model={ratio!r}",
+                        f'planner.model_correction="{corr}"',
+                    ],
+                )
+            )
     return out
 
 
 def _one(args: tuple[str, dict[str, Any], list[str]]) -> Row:
     scenario, meta, overrides = args
     r = _run(scenario, overrides)
-    return Row(case=meta["case"], model=meta["model"], payload_modelled=meta["payload"],
-               correction=meta["correction"], v0=meta["v0"],
-               budget_j=meta["budget"], factor=meta["k"], finished=r["finished"],
-               left_pct=100.0 * r["left"] / r["initial"], duration_s=r["duration"], v_final=r["v_final"],
-               max_error=r["err"])
+    return Row(
+        case=meta["case"],
+        model=meta["model"],
+        payload_modelled=meta["payload"],
+        correction=meta["correction"],
+        v0=meta["v0"],
+        budget_j=meta["budget"],
+        factor=meta["k"],
+        finished=r["finished"],
+        left_pct=100.0 * r["left"] / r["initial"],
+        duration_s=r["duration"],
+        v_final=r["v_final"],
+        max_error=r["err"],
+    )
 
 
-def run_table(cases: Sequence[Case] = CASES, jobs: int = 2, quick: bool = False, extrapolation: str = "cubic"
-              ) -> tuple[list[dict[str, Any]], list[Row]]:
+def run_table(
+    cases: Sequence[Case] = CASES, jobs: int = 2, quick: bool = False, extrapolation: str = "cubic"
+) -> tuple[list[dict[str, Any]], list[Row]]:
     """Reference runs, then every table run (in ``jobs`` processes); returns (references, rows)."""
     if extrapolation not in EXTRAPOLATIONS:
         raise ValueError(f"extrapolation: one of {list(EXTRAPOLATIONS)}, got {extrapolation!r}")
@@ -180,16 +239,21 @@ def format_table(cases: Sequence[Case], refs: Sequence[dict[str, Any]], rows: Se
     lines = ["| case | W_ref [J] (v0 held) | T_ref [s] |", "|---|---:|---:|"]
     for c, ref in zip(cases, refs, strict=True):
         lines.append(f"| {c.label} | {ref['totals']['plant-work']:.6g} | {ref['duration']:.2f} |")
-    lines += ["", "| case | energy model | payload in model | correction | v0 | budget [J] | × W_ref | result | "
-              "budget left [% of initial] | duration [s] | v final | max error [rad] |",
-              "|---|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|"]
+    lines += [
+        "",
+        "| case | energy model | payload in model | correction | v0 | budget [J] | × W_ref | result | "
+        "budget left [% of initial] | duration [s] | v final | max error [rad] |",
+        "|---|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|",
+    ]
     for r in rows:
         pay = "—" if r.payload_modelled is None else ("yes" if r.payload_modelled else "no")
         result = "finished" if r.finished else "did not finish (crawl)"
         ok = " ✓" if r.finished and abs(r.left_pct) <= 0.5 else ""
-        lines.append(f"| {r.case} | {r.model} | {pay} | {r.correction} | {r.v0:g} | {r.budget_j:.6g} | "
-                     f"{r.factor:g} | {result} | "
-                     f"{r.left_pct:+.3f}{ok} | {r.duration_s:.2f} | {r.v_final:.4g} | {r.max_error:.3g} |")
+        lines.append(
+            f"| {r.case} | {r.model} | {pay} | {r.correction} | {r.v0:g} | {r.budget_j:.6g} | "
+            f"{r.factor:g} | {result} | "
+            f"{r.left_pct:+.3f}{ok} | {r.duration_s:.2f} | {r.v_final:.4g} | {r.max_error:.3g} |"
+        )
     return "\n".join(lines)
 
 
@@ -237,12 +301,15 @@ def prediction_cost(horizon: int = 10_000, repeats: int = 200) -> dict[str, floa
     v = v_for_horizon(lifted, horizon)
     path = build_path(cfg)
     tab = path.tabulate(cfg.path.grid_n)
-    params = cfg.planner.model_copy(update={"energy_sum": "integral", "update": "newton", "mu": 1.0,
-                                            "stride_nodes": 0}).to_params()
+    params = cfg.planner.model_copy(
+        update={"energy_sum": "integral", "update": "newton", "mu": 1.0, "stride_nodes": 0}
+    ).to_params()
     dyn = Planner(tab, lifted, params, v0=v, dynamic=dynamic_tables(builtin("rr-planar"), tab, source=path))
     lin = Planner(tab, lifted, params, v0=v)
-    preds = {"dynamic": dyn.prediction_probe((0.0, 0.0, 0.0), horizon),
-             "linearized": lin.prediction_probe((0.0, 0.0, 0.0), horizon)}
+    preds = {
+        "dynamic": dyn.prediction_probe((0.0, 0.0, 0.0), horizon),
+        "linearized": lin.prediction_probe((0.0, 0.0, 0.0), horizon),
+    }
     times: dict[str, list[float]] = {k: [] for k in preds}
     for _ in range(repeats):
         for name, probe in preds.items():
@@ -250,10 +317,16 @@ def prediction_cost(horizon: int = 10_000, repeats: int = 200) -> dict[str, floa
             probe.predict(v)
             times[name].append(time.perf_counter() - t0)
     med = {k: 1e6 * float(np.median(t)) for k, t in times.items()}
-    return {"horizon_samples": float(preds["dynamic"].m), "v": v, "dynamic_us": med["dynamic"],
-            "linearized_us": med["linearized"], "ratio": med["dynamic"] / med["linearized"],
-            "dynamic_J": float(preds["dynamic"].J), "dynamic_dJ": float(preds["dynamic"].dJ),
-            "linearized_J": float(preds["linearized"].J)}
+    return {
+        "horizon_samples": float(preds["dynamic"].m),
+        "v": v,
+        "dynamic_us": med["dynamic"],
+        "linearized_us": med["linearized"],
+        "ratio": med["dynamic"] / med["linearized"],
+        "dynamic_J": float(preds["dynamic"].J),
+        "dynamic_dJ": float(preds["dynamic"].dJ),
+        "linearized_J": float(preds["linearized"].J),
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -268,8 +341,12 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="two budgets, payload modelled only")
     ap.add_argument("--cost-only", action="store_true", help="only the prediction cost")
-    ap.add_argument("--extrapolation", choices=EXTRAPOLATIONS, default="cubic",
-                    help="the joint plant's setpoint between ticks (default cubic: the planned jerk)")
+    ap.add_argument(
+        "--extrapolation",
+        choices=EXTRAPOLATIONS,
+        default="cubic",
+        help="the joint plant's setpoint between ticks (default cubic: the planned jerk)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -277,9 +354,11 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     cost = prediction_cost()
     out = sys.stdout
-    out.write(f"prediction cost (exact, energy + dJ/dv, rr-planar path and robot, {cost['horizon_samples']:.0f} "
-              f"samples, median, interleaved): dynamic {cost['dynamic_us']:.1f} µs, linearized "
-              f"{cost['linearized_us']:.1f} µs, ratio {cost['ratio']:.2f}x\n\n")
+    out.write(
+        f"prediction cost (exact, energy + dJ/dv, rr-planar path and robot, {cost['horizon_samples']:.0f} "
+        f"samples, median, interleaved): dynamic {cost['dynamic_us']:.1f} µs, linearized "
+        f"{cost['linearized_us']:.1f} µs, ratio {cost['ratio']:.2f}x\n\n"
+    )
     if not args.cost_only:
         refs, rows = run_table(CASES, jobs=max(1, args.jobs), quick=args.quick, extrapolation=args.extrapolation)
         out.write(f"setpoint extrapolation between ticks: {args.extrapolation}\n\n")
@@ -289,8 +368,10 @@ def run(args: argparse.Namespace) -> int:
             n_ok = sum(1 for r in ok if r.finished and abs(r.left_pct) <= 0.5)
             claim = [r for r in ok if "not modelled" not in r.case]
             n_claim = sum(1 for r in claim if r.finished and abs(r.left_pct) <= 0.5)
-            out.write(f"\ndynamic, payload modelled, correction {corr}: {n_ok}/{len(ok)} runs within 0.5 %; "
-                      f"{n_claim}/{len(claim)} without the friction-not-modelled rows")
+            out.write(
+                f"\ndynamic, payload modelled, correction {corr}: {n_ok}/{len(ok)} runs within 0.5 %; "
+                f"{n_claim}/{len(claim)} without the friction-not-modelled rows"
+            )
         out.write("\n(✓ marks every run within 0.5 %)\n")
         out.write(NOTES)
     out.write(f"wall time {time.perf_counter() - t0:.1f} s\n")

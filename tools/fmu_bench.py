@@ -41,13 +41,22 @@ def _us(ns: list[int], q: float = 0.5) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))] / 1e3
 
 
-def run(v0: float = 10.0, max_ticks: int | None = None, update: str | None = None,
-        predict_every: int = 1, workdir: str | Path | None = None) -> BenchResult:
+def run(
+    v0: float = 10.0,
+    max_ticks: int | None = None,
+    update: str | None = None,
+    predict_every: int = 1,
+    workdir: str | Path | None = None,
+) -> BenchResult:
     """Builds the rr-planar FMU and times both implementations tick by tick in one run."""
     meter = meter_for("rr-planar")
     with tempfile.TemporaryDirectory(prefix="ebplan-bench-") as tmp:
-        fmu_path = build_fmu(planner_for("rr-planar", update=update), Path(workdir or tmp) / "bench.fmu",
-                             model_name="RRPlanarBench", budget0=meter.budget0)
+        fmu_path = build_fmu(
+            planner_for("rr-planar", update=update),
+            Path(workdir or tmp) / "bench.fmu",
+            model_name="RRPlanarBench",
+            budget0=meter.budget0,
+        )
         planner = planner_for("rr-planar", v0=v0, update=update)
         start: dict[str, float | int | bool] = {"v0": v0}
         if update == "newton":
@@ -98,11 +107,20 @@ def run(v0: float = 10.0, max_ticks: int | None = None, update: str | None = Non
                     budget *= 1.0 - meter.drop_fraction
                     dropped = True
     do_med, py_med = statistics.median(t_do) / 1e3, statistics.median(t_py) / 1e3
-    return BenchResult(scenario="rr-planar", v0=v0, update=update or "fixed-gain", predict_every=predict_every,
-                       ticks=ticks, fmu_dostep_median_us=do_med,
-                       fmu_tick_median_us=statistics.median(t_tick) / 1e3, python_step_median_us=py_med,
-                       fmu_dostep_p90_us=_us(t_do, 0.9), python_step_p90_us=_us(t_py, 0.9),
-                       ratio_dostep_over_python=do_med / py_med, max_abs_diff_v=max_dv)
+    return BenchResult(
+        scenario="rr-planar",
+        v0=v0,
+        update=update or "fixed-gain",
+        predict_every=predict_every,
+        ticks=ticks,
+        fmu_dostep_median_us=do_med,
+        fmu_tick_median_us=statistics.median(t_tick) / 1e3,
+        python_step_median_us=py_med,
+        fmu_dostep_p90_us=_us(t_do, 0.9),
+        python_step_p90_us=_us(t_py, 0.9),
+        ratio_dostep_over_python=do_med / py_med,
+        max_abs_diff_v=max_dv,
+    )
 
 
 def c_host(v0: float = 10.0) -> dict[str, float]:
@@ -119,38 +137,65 @@ def c_host(v0: float = 10.0) -> dict[str, float]:
         raise RuntimeError("no C compiler for the C host")
     with tempfile.TemporaryDirectory(prefix="ebplan-host-") as tmp:
         d = Path(tmp)
-        fmu_path = build_fmu(planner_for("rr-planar"), d / "host.fmu", model_name="RRPlanarHost",
-                             budget0=meter.budget0)
+        fmu_path = build_fmu(planner_for("rr-planar"), d / "host.fmu", model_name="RRPlanarHost", budget0=meter.budget0)
         with zipfile.ZipFile(fmu_path) as zf:
             zf.extractall(d / "unz")
             guid = zf.read("modelDescription.xml").decode().split('guid="', 1)[1].split('"', 1)[0]
         exe = d / "host"
-        cmd = [cc, *[f for f in CFLAGS if f not in ("-shared", "-fPIC")], f"-I{fmi_headers_dir()}",
-               str(HERE / "c" / "host.c"), "-o", str(exe), "-ldl"]
+        cmd = [
+            cc,
+            *[f for f in CFLAGS if f not in ("-shared", "-fPIC")],
+            f"-I{fmi_headers_dir()}",
+            str(HERE / "c" / "host.c"),
+            "-o",
+            str(exe),
+            "-ldl",
+        ]
         subprocess.run(cmd, check=True, capture_output=True, text=True)
-        proc = subprocess.run([str(exe), str(d / "unz"), "RRPlanarHost", guid, repr(v0), repr(meter.budget0),
-                               repr(meter.drop_at_s), repr(meter.drop_fraction)],
-                              check=True, capture_output=True, text=True)
+        proc = subprocess.run(
+            [
+                str(exe),
+                str(d / "unz"),
+                "RRPlanarHost",
+                guid,
+                repr(v0),
+                repr(meter.budget0),
+                repr(meter.drop_at_s),
+                repr(meter.drop_fraction),
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         result: dict[str, float] = json.loads(proc.stdout)
         return result
 
 
 def main(json_path: str | None = None, v0: float = 10.0, max_ticks: int | None = None) -> int:
     """Prints the doStep and planner.step() medians (µs) of interleaved runs, and the C host's."""
-    rows = [run(v0=v0, max_ticks=max_ticks), run(v0=v0, max_ticks=max_ticks, update="newton"),
-            run(v0=v0, max_ticks=max_ticks, predict_every=100)]
+    rows = [
+        run(v0=v0, max_ticks=max_ticks),
+        run(v0=v0, max_ticks=max_ticks, update="newton"),
+        run(v0=v0, max_ticks=max_ticks, predict_every=100),
+    ]
     host = c_host(v0)
     w = sys.stdout.write
     w("planner FMU doStep (FMPy FMU2Slave) vs Python Planner.step(), interleaved per tick, rr-planar\n")
-    w(f"{'update':>10} {'pred/N':>6} {'ticks':>6} {'doStep med':>11} {'p90':>8} {'FMU tick med':>13} "
-      f"{'step() med':>11} {'p90':>8} {'doStep/step':>12} {'max|dv|':>8}\n")
+    w(
+        f"{'update':>10} {'pred/N':>6} {'ticks':>6} {'doStep med':>11} {'p90':>8} {'FMU tick med':>13} "
+        f"{'step() med':>11} {'p90':>8} {'doStep/step':>12} {'max|dv|':>8}\n"
+    )
     for r in rows:
-        w(f"{r.update:>10} {r.predict_every:>6} {r.ticks:>6} {r.fmu_dostep_median_us:>9.2f}us "
-          f"{r.fmu_dostep_p90_us:>6.1f}us {r.fmu_tick_median_us:>11.2f}us {r.python_step_median_us:>9.2f}us "
-          f"{r.python_step_p90_us:>6.1f}us {r.ratio_dostep_over_python:>12.3f} {r.max_abs_diff_v:>8.1e}\n")
-    w(f"C host (fmu/c/host.c), fixed-gain, 1 prediction/tick: {int(host['ticks'])} ticks, doStep median "
-      f"{host['dostep_median_ns'] / 1e3:.2f}us, p90 {host['dostep_p90_ns'] / 1e3:.1f}us, "
-      f"v_final {host['v_final']:.6f}\n")
+        w(
+            f"{r.update:>10} {r.predict_every:>6} {r.ticks:>6} {r.fmu_dostep_median_us:>9.2f}us "
+            f"{r.fmu_dostep_p90_us:>6.1f}us {r.fmu_tick_median_us:>11.2f}us {r.python_step_median_us:>9.2f}us "
+            f"{r.python_step_p90_us:>6.1f}us {r.ratio_dostep_over_python:>12.3f} {r.max_abs_diff_v:>8.1e}\n"
+        )
+    w(
+        f"C host (fmu/c/host.c), fixed-gain, 1 prediction/tick: {int(host['ticks'])} ticks, doStep median "
+        f"{host['dostep_median_ns'] / 1e3:.2f}us, p90 {host['dostep_p90_ns'] / 1e3:.1f}us, "
+        f"v_final {host['v_final']:.6f}\n"
+    )
     if json_path:
         Path(json_path).write_text(json.dumps({"fmpy": [asdict(r) for r in rows], "c_host": host}, indent=2) + "\n")
     return 0

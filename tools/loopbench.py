@@ -59,10 +59,16 @@ async def bare_loop(period_s: float, duration_s: float) -> np.ndarray:
 def service_run(rate_hz: float, telemetry_port: int) -> tuple[ControllerService, bool]:
     dt = 1.0 / rate_hz
     per_pred = max(1, round(rate_hz / 5.0))  # predictions stay at 5 Hz
-    cfg = load_service_config(None, [
-        f"lifted.dt_s={dt}", f"lifted.horizon_max={int(400 / dt)}", f"planner.predict_every={per_pred}",
-        f"planner.freeze_ticks={int(0.5 / dt)}", f'telemetry.listen=["tcp/127.0.0.1:{telemetry_port}"]',
-    ])
+    cfg = load_service_config(
+        None,
+        [
+            f"lifted.dt_s={dt}",
+            f"lifted.horizon_max={int(400 / dt)}",
+            f"planner.predict_every={per_pred}",
+            f"planner.freeze_ticks={int(0.5 / dt)}",
+            f'telemetry.listen=["tcp/127.0.0.1:{telemetry_port}"]',
+        ],
+    )
     service = ControllerService(cfg, EmbeddedDrives())
     result = asyncio.run(service.run())
     return service, result.completed
@@ -81,26 +87,30 @@ def run(rates: tuple[float, ...] = RATES_HZ, telemetry_port: int = 7449) -> list
         per_pred = service.cfg.planner.predict_every
         pred_steps = steps[::per_pred]
         dt = 1.0 / rate
-        records.append(LoopRecord(
-            rate_hz=rate,
-            bare_late_p50_ms=float(np.percentile(bare, 50) * 1e3),
-            bare_late_p99_ms=float(np.percentile(bare, 99) * 1e3),
-            bare_overruns=int(np.sum(bare > 1.0 / rate)),
-            service_late_p50_ms=float(np.percentile(late, 50) * 1e3),
-            service_late_p99_ms=float(np.percentile(late, 99) * 1e3),
-            service_overruns=stats.overruns,
-            ticks=len(late),
-            planner_p50_fraction=float(np.percentile(steps, 50) / dt),
-            planner_p99_fraction=float(np.percentile(steps, 99) / dt),
-            prediction_tick_p50_fraction=float(np.percentile(pred_steps, 50) / dt),
-            completed=completed,
-        ))
+        records.append(
+            LoopRecord(
+                rate_hz=rate,
+                bare_late_p50_ms=float(np.percentile(bare, 50) * 1e3),
+                bare_late_p99_ms=float(np.percentile(bare, 99) * 1e3),
+                bare_overruns=int(np.sum(bare > 1.0 / rate)),
+                service_late_p50_ms=float(np.percentile(late, 50) * 1e3),
+                service_late_p99_ms=float(np.percentile(late, 99) * 1e3),
+                service_overruns=stats.overruns,
+                ticks=len(late),
+                planner_p50_fraction=float(np.percentile(steps, 50) / dt),
+                planner_p99_fraction=float(np.percentile(steps, 99) / dt),
+                prediction_tick_p50_fraction=float(np.percentile(pred_steps, 50) / dt),
+                completed=completed,
+            )
+        )
     return records
 
 
 def format_table(records: list[LoopRecord]) -> str:
-    head = ("| rate | bare loop late p50 / p99 | bare overruns | service late p50 / p99 | service overruns / ticks | "
-            "planner step / period p50 / p99 | prediction tick / period p50 |")
+    head = (
+        "| rate | bare loop late p50 / p99 | bare overruns | service late p50 / p99 | service overruns / ticks | "
+        "planner step / period p50 / p99 | prediction tick / period p50 |"
+    )
     rows = [head, "|---|---|---|---|---|---|---|"]
     rows.extend(
         f"| {r.rate_hz:.0f} Hz | {r.bare_late_p50_ms:.2f} / {r.bare_late_p99_ms:.1f} ms | {r.bare_overruns} | "

@@ -92,13 +92,19 @@ class Problem:
             return out
 
         dynamic = block.int_param("energy_model") == 1
-        return cls(path=path, dyn=dyn, energy_model="dynamic" if dynamic else "linearized",
-                   regeneration=bool(block.int_param("regeneration")),
-                   regen_efficiency=block.float_param("regen_efficiency"),
-                   copper=None if t["copper"] is None else np.array(t["copper"]),
-                   coulomb=None if t["coulomb"] is None else np.array(t["coulomb"]),
-                   coulomb_velocity=block.float_param("coulomb_velocity"),
-                   tau_max=lim("tau_max"), vel_max=lim("vel_max"), acc_max=lim("acc_max"))
+        return cls(
+            path=path,
+            dyn=dyn,
+            energy_model="dynamic" if dynamic else "linearized",
+            regeneration=bool(block.int_param("regeneration")),
+            regen_efficiency=block.float_param("regen_efficiency"),
+            copper=None if t["copper"] is None else np.array(t["copper"]),
+            coulomb=None if t["coulomb"] is None else np.array(t["coulomb"]),
+            coulomb_velocity=block.float_param("coulomb_velocity"),
+            tau_max=lim("tau_max"),
+            vel_max=lim("vel_max"),
+            acc_max=lim("acc_max"),
+        )
 
     def _hermite(self, table: F64, k: int, s: F64) -> F64:
         """Column k (value) with column k+1 (its s-derivative): cubic Hermite, as kernel.c."""
@@ -111,16 +117,21 @@ class Problem:
         t2, t3 = t * t, t * t * t
         y0, y1 = table[g, k], table[g + 1, k]
         d0, d1 = table[g, k + 1], table[g + 1, k + 1]
-        out: F64 = ((2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * h * d0
-                    + (-2 * t3 + 3 * t2) * y1 + (t3 - t2) * h * d1)
+        out: F64 = (
+            (2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * h * d0 + (-2 * t3 + 3 * t2) * y1 + (t3 - t2) * h * d1
+        )
         return out
 
     def sample(self, s: F64) -> dict[str, F64]:
         """f', f'' and (with the dynamic tables) m, c, g, ν at ``s``, each shape (len(s), n)."""
         out = {"fp": self._hermite(self.path, 1, s), "fpp": self._hermite(self.path, 2, s)}
         if self.dyn is not None:
-            out.update(m=self._hermite(self.dyn, 0, s), c=self._hermite(self.dyn, 2, s),
-                       g=self._hermite(self.dyn, 4, s), nu=self._hermite(self.dyn, 6, s))
+            out.update(
+                m=self._hermite(self.dyn, 0, s),
+                c=self._hermite(self.dyn, 2, s),
+                g=self._hermite(self.dyn, 4, s),
+                nu=self._hermite(self.dyn, 6, s),
+            )
         return out
 
     def floor(self, s0: float = 0.0, nodes: int = 20001) -> float:
@@ -163,12 +174,25 @@ def make_grid(pr: Problem, s: F64) -> Grid:
     else:
         m, c, g, nu = dm["m"], dm["c"], dm["g"], dm["nu"]
         eta = pr.regen_efficiency
-        w_abs, w_lin = ((0.5 * (1 - eta) * np.abs(fp), 0.5 * (1 + eta) * fp) if pr.regeneration
-                        else (np.abs(fp), zero))
+        w_abs, w_lin = (0.5 * (1 - eta) * np.abs(fp), 0.5 * (1 + eta) * fp) if pr.regeneration else (np.abs(fp), zero)
     lim = pr.dyn is not None
-    return Grid(s, np.diff(s), dn["fp"], fp, fpp, m, c, g, nu, w_abs, w_lin,
-                dm["m"] if lim else None, dm["c"] if lim else None, dm["g"] if lim else None,
-                dm["nu"] if lim else None)
+    return Grid(
+        s,
+        np.diff(s),
+        dn["fp"],
+        fp,
+        fpp,
+        m,
+        c,
+        g,
+        nu,
+        w_abs,
+        w_lin,
+        dm["m"] if lim else None,
+        dm["c"] if lim else None,
+        dm["g"] if lim else None,
+        dm["nu"] if lim else None,
+    )
 
 
 def profile_time(gr: Grid, b: F64) -> float:
@@ -199,7 +223,7 @@ def profile_energy(pr: Problem, gr: Grid, b: F64) -> float:
     e = np.sum(gr.w_abs * np.abs(tau) + gr.w_lin * tau, axis=1)
     if pr.energy_model == "dynamic" and pr.copper is not None:
         bm = 0.5 * (b[1:] + b[:-1])
-        e = e + np.sum(pr.copper * tau ** 2, axis=1) / np.sqrt(np.maximum(bm, 1e-300))
+        e = e + np.sum(pr.copper * tau**2, axis=1) / np.sqrt(np.maximum(bm, 1e-300))
     return float(np.sum(gr.ds * e))
 
 
@@ -219,8 +243,8 @@ class Yardstick:
     b: F64 | None
     time: float
     energy: float
-    solve_s: float   #: Clarabel's own solve time, summed over the convexification passes
-    wall_s: float    #: wall time, cvxpy's compilation included
+    solve_s: float  #: Clarabel's own solve time, summed over the convexification passes
+    wall_s: float  #: wall time, cvxpy's compilation included
     passes: int
 
 
@@ -232,12 +256,13 @@ def _friction_lin(pr: Problem, gr: Grid, bm0: F64, limit: bool) -> tuple[F64, F6
     if pr.coulomb is not None and (limit or pr.energy_model == "dynamic"):
         th = np.tanh(gr.fp * r0 / pr.coulomb_velocity)
         val = val + pr.coulomb * th
-        slope = slope + pr.coulomb * (1 - th ** 2) * gr.fp / pr.coulomb_velocity / (2 * r0)
+        slope = slope + pr.coulomb * (1 - th**2) * gr.fp / pr.coulomb_velocity / (2 * r0)
     return val, slope
 
 
-def solve(pr: Problem, budget: float | None, s0: float = 0.0, sd0: float = 0.0, nodes: int = 2000,
-          passes: int = 8) -> Yardstick:
+def solve(
+    pr: Problem, budget: float | None, s0: float = 0.0, sd0: float = 0.0, nodes: int = 2000, passes: int = 8
+) -> Yardstick:
     """Minimum time from ``(s0, ṡ0)`` to rest at ``s = 1`` with the model energy ≤ ``budget``."""
     cp = _cvxpy()
     s = np.linspace(s0, 1.0, max(50, round(nodes * (1.0 - s0))) + 1)
@@ -270,8 +295,13 @@ def solve(pr: Problem, budget: float | None, s0: float = 0.0, sd0: float = 0.0, 
                 r = cp.Variable(N)
                 cons.append(r <= cp.sqrt(bm))
                 R = cp.reshape(r, (N, 1), order="C") @ ones
-                cons.append(cp.SOC(cp.vec(p + R, order="C"),
-                                   cp.vstack([cp.vec(2 * tau, order="C"), cp.vec(p - R, order="C")]), axis=0))
+                cons.append(
+                    cp.SOC(
+                        cp.vec(p + R, order="C"),
+                        cp.vstack([cp.vec(2 * tau, order="C"), cp.vec(p - R, order="C")]),
+                        axis=0,
+                    )
+                )
                 W = W + cp.sum(cp.multiply(gr.ds[:, None] * pr.copper[None, :], p))
             cons.append(budget >= W)
         if gr.lm is not None and np.any(np.isfinite(pr.tau_max)):
@@ -358,8 +388,13 @@ class ClosedLoop:
         return 100.0 * self.budget_left / self.budget0
 
 
-def run_closed_loop(planner: OptimalPlanner, budget0: float, drop_at_s: float | None = None,
-                    drop_fraction: float = 0.3, max_time_s: float = 300.0) -> ClosedLoop:
+def run_closed_loop(
+    planner: OptimalPlanner,
+    budget0: float,
+    drop_at_s: float | None = None,
+    drop_fraction: float = 0.3,
+    max_time_s: float = 300.0,
+) -> ClosedLoop:
     """Resets ``planner`` to ``budget0`` (the cold plan) and runs it to rest, ``budget -=
     energy_tick`` every tick; ``drop_at_s``: remove ``drop_fraction`` of the remaining budget there."""
     t0 = time.perf_counter()
@@ -395,14 +430,25 @@ def run_closed_loop(planner: OptimalPlanner, budget0: float, drop_at_s: float | 
             s_now, sd_now, _ = planner.state
             drop_state = (t, s_now, sd_now, budget)
     rest = planner.time_at_rest
-    return ClosedLoop(time=rest if math.isfinite(rest) else t, budget0=budget0, budget_left=budget,
-                      finished=status == StepStatus.FINISHED, final_speed=planner.state[1],
-                      peak_tau_plan=peak_plan, peak_tau_exec=peak_exec, drop_state=drop_state, replans=replans,
-                      in_progress_ticks=progress, statuses=statuses, cold_ms=cold_ms)
+    return ClosedLoop(
+        time=rest if math.isfinite(rest) else t,
+        budget0=budget0,
+        budget_left=budget,
+        finished=status == StepStatus.FINISHED,
+        final_speed=planner.state[1],
+        peak_tau_plan=peak_plan,
+        peak_tau_exec=peak_exec,
+        drop_state=drop_state,
+        replans=replans,
+        in_progress_ticks=progress,
+        statuses=statuses,
+        cold_ms=cold_ms,
+    )
 
 
-def scenario_optimal_planner(scenario: str, overrides: Sequence[str] = (), variant: str | None = "optimal",
-                             budget: float | None = None) -> tuple[OptimalPlanner, Any]:
+def scenario_optimal_planner(
+    scenario: str, overrides: Sequence[str] = (), variant: str | None = "optimal", budget: float | None = None
+) -> tuple[OptimalPlanner, Any]:
     """The scenario's optimal-timing planner (``planner.timing = "optimal"`` forced)."""
     from sim.scenarios.config import load_scenario
     from sim.scenarios.runner import scenario_planner
@@ -438,8 +484,12 @@ class TableRow:
     note: str
 
 
-def ratio_table(scenarios: Sequence[str] = TABLE_SCENARIOS, multiples: Sequence[float] = MULTIPLES,
-                nodes: int = 2000, progress: Callable[[str], None] | None = None) -> list[TableRow]:
+def ratio_table(
+    scenarios: Sequence[str] = TABLE_SCENARIOS,
+    multiples: Sequence[float] = MULTIPLES,
+    nodes: int = 2000,
+    progress: Callable[[str], None] | None = None,
+) -> list[TableRow]:
     """Completion ÷ yardstick and the budget left at rest, model meter, with and without a 30 %
     drop of the remaining budget at s = 0.5 (the drop rows' yardstick: the time to the drop plus
     the minimum time from the state there with the budget left after it)."""
@@ -459,27 +509,49 @@ def ratio_table(scenarios: Sequence[str] = TABLE_SCENARIOS, multiples: Sequence[
                     y2 = solve(pr, bd, s0=sd_s, sd0=sd_v, nodes=nodes)
                     ref = td + y2.time
                     if not math.isfinite(y2.time):
-                        note = (f"infeasible after the drop: {bd:.5g} left, least "
-                                f"{pl.least_energy:.5g} (finish policy: overspend reported)")
-                rows.append(TableRow(name, k, E, drop, cl.time, ref, cl.time / ref if math.isfinite(ref) else math.nan,
-                                     cl.left_pct, cl.final_speed, cl.peak_tau_plan, cl.peak_tau_exec, cl.replans,
-                                     cl.in_progress_ticks, cl.statuses, note))
+                        note = (
+                            f"infeasible after the drop: {bd:.5g} left, least "
+                            f"{pl.least_energy:.5g} (finish policy: overspend reported)"
+                        )
+                rows.append(
+                    TableRow(
+                        name,
+                        k,
+                        E,
+                        drop,
+                        cl.time,
+                        ref,
+                        cl.time / ref if math.isfinite(ref) else math.nan,
+                        cl.left_pct,
+                        cl.final_speed,
+                        cl.peak_tau_plan,
+                        cl.peak_tau_exec,
+                        cl.replans,
+                        cl.in_progress_ticks,
+                        cl.statuses,
+                        note,
+                    )
+                )
                 if progress is not None:
                     progress(format_row(rows[-1]))
     return rows
 
 
-TABLE_HEAD = ("| scenario | budget × floor | drop at s = 0.5 | T [s] | yardstick [s] | ratio | left at rest [%] "
-              "| final ṡ | peak τ/τ_max plan / executed | re-plans | ticks in progress | note |\n"
-              "|---|---:|---|---:|---:|---:|---:|---:|---|---:|---:|---|")
+TABLE_HEAD = (
+    "| scenario | budget × floor | drop at s = 0.5 | T [s] | yardstick [s] | ratio | left at rest [%] "
+    "| final ṡ | peak τ/τ_max plan / executed | re-plans | ticks in progress | note |\n"
+    "|---|---:|---|---:|---:|---:|---:|---:|---|---:|---:|---|"
+)
 
 
 def format_row(r: TableRow) -> str:
     peak = "—" if r.peak_tau_plan == 0.0 else f"{r.peak_tau_plan:.3f} / {r.peak_tau_exec:.3f}"
     ratio = "—" if not math.isfinite(r.ratio) else f"{r.ratio:.4f}"
     yard = "infeasible" if not math.isfinite(r.yardstick) else f"{r.yardstick:.4f}"
-    return (f"| {r.scenario} | {r.multiple:g} | {'30 %' if r.drop else '—'} | {r.time:.4f} | {yard} | {ratio} | "
-            f"{r.left_pct:+.3f} | {r.final_speed:.1e} | {peak} | {r.replans} | {r.in_progress_ticks} | {r.note} |")
+    return (
+        f"| {r.scenario} | {r.multiple:g} | {'30 %' if r.drop else '—'} | {r.time:.4f} | {yard} | {ratio} | "
+        f"{r.left_pct:+.3f} | {r.final_speed:.1e} | {peak} | {r.replans} | {r.in_progress_ticks} | {r.note} |"
+    )
 
 
 @dataclass
@@ -495,8 +567,9 @@ class ModelErrorRow:
     work_over_model: float
 
 
-def model_error_table(scenarios: Sequence[str] = TABLE_SCENARIOS, factor: float = 1.5,
-                      progress: Callable[[str], None] | None = None) -> list[ModelErrorRow]:
+def model_error_table(
+    scenarios: Sequence[str] = TABLE_SCENARIOS, factor: float = 1.5, progress: Callable[[str], None] | None = None
+) -> list[ModelErrorRow]:
     """The ``-optimal`` variants with their unmodelled payload, the dynamic model, the plant-work
     meter, budget ``factor`` × the default run's work (``tools/energy_table.py``'s reference: the
     thesis timing at its ``v0`` held), online model correction and none."""
@@ -509,29 +582,49 @@ def model_error_table(scenarios: Sequence[str] = TABLE_SCENARIOS, factor: float 
         ref = _run(name, [*REFERENCE, 'controller.setpoint_extrapolation="cubic"'])
         w = float(ref["totals"]["plant-work"])
         for corr in ("none", "online"):
-            ov = ["budget.disturbances=[]", 'budget.meter="plant-work"', "budget.measured_per_model=1.0",
-                  f"budget.initial={factor * w!r}", f'planner.model_correction="{corr}"',
-                  f"run.max_time_s={3.0 * float(ref['duration']):.6g}"]
+            ov = [
+                "budget.disturbances=[]",
+                'budget.meter="plant-work"',
+                "budget.measured_per_model=1.0",
+                f"budget.initial={factor * w!r}",
+                f'planner.model_correction="{corr}"',
+                f"run.max_time_s={3.0 * float(ref['duration']):.6g}",
+            ]
             sm = run_scenario(load_scenario(name, ov, variant="optimal")).summary
             mc = sm.get("model_correction") or {}
             tot = sm["meter_totals"]
-            out.append(ModelErrorRow(name, corr, w, factor * w, bool(sm["finished"]),
-                                     100.0 * float(sm["budget_left_fraction"]), float(sm["duration_s"]),
-                                     mc.get("kappa"), float(tot["plant-work"]) / max(float(tot["model"]), 1e-300)))
+            out.append(
+                ModelErrorRow(
+                    name,
+                    corr,
+                    w,
+                    factor * w,
+                    bool(sm["finished"]),
+                    100.0 * float(sm["budget_left_fraction"]),
+                    float(sm["duration_s"]),
+                    mc.get("kappa"),
+                    float(tot["plant-work"]) / max(float(tot["model"]), 1e-300),
+                )
+            )
             if progress is not None:
                 progress(f"{name} correction={corr}: left {out[-1].left_pct:+.3f} %")
     return out
 
 
 def format_model_error(rows: Sequence[ModelErrorRow]) -> str:
-    lines = ["| scenario | correction | W_ref [J] | budget [J] | at rest at s = 1 | left [% of initial] | "
-             "duration [s] | κ at the end | plant work ÷ model |", "|---|---|---:|---:|---|---:|---:|---:|---:|"]
+    lines = [
+        "| scenario | correction | W_ref [J] | budget [J] | at rest at s = 1 | left [% of initial] | "
+        "duration [s] | κ at the end | plant work ÷ model |",
+        "|---|---|---:|---:|---|---:|---:|---:|---:|",
+    ]
     for r in rows:
         kappa = "—" if r.kappa is None else f"{r.kappa:.3f}"
         ok = " ✓" if r.finished and abs(r.left_pct) <= 0.5 else ""
-        lines.append(f"| {r.scenario} | {r.correction} | {r.w_ref:.5g} | {r.budget:.5g} | "
-                     f"{'yes' if r.finished else 'no'} | {r.left_pct:+.3f}{ok} | {r.duration_s:.3f} | {kappa} | "
-                     f"{r.work_over_model:.3f} |")
+        lines.append(
+            f"| {r.scenario} | {r.correction} | {r.w_ref:.5g} | {r.budget:.5g} | "
+            f"{'yes' if r.finished else 'no'} | {r.left_pct:+.3f}{ok} | {r.duration_s:.3f} | {kappa} | "
+            f"{r.work_over_model:.3f} |"
+        )
     return "\n".join(lines)
 
 
@@ -581,8 +674,14 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The arguments of ``ebplan optimum``."""
     ap.add_argument("scenario", nargs="?", metavar="SCENARIO", help="built-in scenario name or a .toml file")
     ap.add_argument("--variant", default="optimal", help="scenario variant (default: optimal)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a scenario field (the value parsed as TOML; repeatable)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field (the value parsed as TOML; repeatable)",
+    )
     ap.add_argument("--nodes", type=int, default=2000, help="yardstick segments (default 2000)")
     ap.add_argument("--plot", metavar="DIR", help="write DIR/optimum.png: ṡ(s) of both, the limit curve")
     ap.add_argument("--table", action="store_true", help="the closed-loop ratio / budget table")
@@ -628,8 +727,9 @@ def _one(args: argparse.Namespace) -> int:
     from controller.config import ConfigError
 
     try:
-        pl, cfg = scenario_optimal_planner(args.scenario, [*args.overrides, 'planner.short_budget="finish"'],
-                                           variant=args.variant)
+        pl, cfg = scenario_optimal_planner(
+            args.scenario, [*args.overrides, 'planner.short_budget="finish"'], variant=args.variant
+        )
     except (ConfigError, OSError) as exc:
         raise OptimumError(str(exc)) from exc
     pr = Problem.of(pl)
@@ -638,15 +738,23 @@ def _one(args: argparse.Namespace) -> int:
     floor = pr.floor()
     cl = run_closed_loop(pl, budget)
     s_tr, sd_tr = _trace_sd(pl, budget)
-    print(f"{cfg.name}: budget {budget:.6g} ({budget / floor:.3g} × the quasi-static floor {floor:.6g})"
-          if floor > 0 else f"{cfg.name}: budget {budget:.6g}")
-    print(f"yardstick (cvxpy + Clarabel, {args.nodes} segments): {ys.status}, minimum time {ys.time:.5f} s, "
-          f"energy {ys.energy:.6g}, peak |τ|/τ_max {peak_torque_ratio(pr, make_grid(pr, ys.s), ys.b):.4f}"
-          if ys.b is not None else f"yardstick: {ys.status}")
+    print(
+        f"{cfg.name}: budget {budget:.6g} ({budget / floor:.3g} × the quasi-static floor {floor:.6g})"
+        if floor > 0
+        else f"{cfg.name}: budget {budget:.6g}"
+    )
+    print(
+        f"yardstick (cvxpy + Clarabel, {args.nodes} segments): {ys.status}, minimum time {ys.time:.5f} s, "
+        f"energy {ys.energy:.6g}, peak |τ|/τ_max {peak_torque_ratio(pr, make_grid(pr, ys.s), ys.b):.4f}"
+        if ys.b is not None
+        else f"yardstick: {ys.status}"
+    )
     print(f"  solve {ys.solve_s * 1e3:.0f} ms (Clarabel), {ys.wall_s * 1e3:.0f} ms wall, {ys.passes} pass(es)")
-    print(f"planner, closed loop (its own model as the meter): {cl.time:.5f} s, ratio "
-          f"{cl.time / ys.time:.4f}, budget left at rest {cl.left_pct:+.3f} %, final ṡ {cl.final_speed:.1e}, "
-          f"binding: {pl.binding}")
+    print(
+        f"planner, closed loop (its own model as the meter): {cl.time:.5f} s, ratio "
+        f"{cl.time / ys.time:.4f}, budget left at rest {cl.left_pct:+.3f} %, final ṡ {cl.final_speed:.1e}, "
+        f"binding: {pl.binding}"
+    )
     if ys.b is not None:
         print("profile (s, ṡ) of the yardstick:")
         for k in np.linspace(0, ys.s.size - 1, 11).astype(int):

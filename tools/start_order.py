@@ -61,11 +61,21 @@ def _trial(port: int, current: bool, recorder_first: bool, wait_s: float) -> dic
                 got.append(float(payload["t"]))
 
     # the former: Zenoh's default connect backoff (1 s, doubling, at most 4 s)
-    backoff = {} if current else {"connect": {"retry": {"period_init_ms": 1000, "period_max_ms": 4000,
-                                                        "period_increase_factor": 2.0}}}
+    backoff = (
+        {}
+        if current
+        else {"connect": {"retry": {"period_init_ms": 1000, "period_max_ms": 4000, "period_increase_factor": 2.0}}}
+    )
     settings = ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",), extra=backoff)
-    cmd = [sys.executable, "-m", "tools.start_order", "--publish", str(port), "--history",
-           str(int(10 * RATE_HZ) if current else 0)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tools.start_order",
+        "--publish",
+        str(port),
+        "--history",
+        str(int(10 * RATE_HZ) if current else 0),
+    ]
     if recorder_first:
         session, sub = subscribe(settings, "ebplan/probe", on_sample, history=current)
         time.sleep(wait_s)
@@ -102,12 +112,19 @@ def main(argv: list[str] | None = None) -> int:
             rows = [_trial(free_port(), current, recorder_first, w) for w in waits]
             missed = [r["missed_s"] for r in rows]
             received = [int(r["received"]) for r in rows]
-            rec: dict[str, Any] = {"settings": "current" if current else "former", "recorder_first": recorder_first,
-                                   "waits_s": waits, "missed_s": missed, "received": received}
+            rec: dict[str, Any] = {
+                "settings": "current" if current else "former",
+                "recorder_first": recorder_first,
+                "waits_s": waits,
+                "missed_s": missed,
+                "received": received,
+            }
             records.append(rec)
-            print(f"{rec['settings']:10} {'recorder first' if recorder_first else 'service first':16} "
-                  f"{len(rows):>2} {statistics.median(missed):>13.3f}s {max(missed):>10.3f}s "
-                  f"{min(received):>4}-{max(received)}/{rows[0]['of']}")
+            print(
+                f"{rec['settings']:10} {'recorder first' if recorder_first else 'service first':16} "
+                f"{len(rows):>2} {statistics.median(missed):>13.3f}s {max(missed):>10.3f}s "
+                f"{min(received):>4}-{max(received)}/{rows[0]['of']}"
+            )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(records, fh, indent=2)

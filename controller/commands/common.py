@@ -13,41 +13,70 @@ SERVICE_CONFIG_HELP = "service configuration file (TOML; default: the embedded d
 def service_config(p: argparse.ArgumentParser) -> None:
     """``--config FILE`` (a service configuration) and ``--set KEY=VALUE``."""
     p.add_argument("--config", metavar="FILE", help=SERVICE_CONFIG_HELP)
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override one key of the configuration, the value as TOML (repeatable; docs/config.md)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override one key of the configuration, the value as TOML (repeatable; docs/config.md)",
+    )
 
 
 def scenario(p: argparse.ArgumentParser, what: str = "the scenario") -> None:
     """``SCENARIO`` (a built-in name or a .toml file), ``--variant`` and ``--set``."""
-    p.add_argument("scenario", metavar="SCENARIO",
-                   help=f"{what}: a built-in scenario name (ebplan sim --list) or a scenario .toml file")
+    p.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        help=f"{what}: a built-in scenario name (ebplan sim --list) or a scenario .toml file",
+    )
     p.add_argument("--variant", help="a [variants.NAME] table of the scenario (ebplan sim --list)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override one key of the scenario, the value as TOML (repeatable; docs/config.md)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override one key of the scenario, the value as TOML (repeatable; docs/config.md)",
+    )
     p.add_argument("--config", help=argparse.SUPPRESS, action=_NotAScenario)
 
 
 class _NotAScenario(argparse.Action):
     """``--config`` on a scenario command: say what it means here instead."""
 
-    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
-                 option_string: str | None = None) -> None:
-        parser.error(f"--config names a service configuration; this command takes a scenario as its argument: "
-                     f"{parser.prog} {values}")
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        parser.error(
+            f"--config names a service configuration; this command takes a scenario as its argument: "
+            f"{parser.prog} {values}"
+        )
 
 
 def telemetry(p: argparse.ArgumentParser, waits: bool = True) -> None:
     """Where the service is: ``--connect``, ``--prefix``, ``--mode``; how long: ``--duration``, ``--wait``."""
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"Zenoh endpoint of the service (repeatable; default {DEFAULT_CONNECT})")
-    p.add_argument("--prefix", default=DEFAULT_PREFIX,
-                   help=f"the service's key prefix <telemetry.prefix>/<telemetry.robot_id> (default {DEFAULT_PREFIX})")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"Zenoh endpoint of the service (repeatable; default {DEFAULT_CONNECT})",
+    )
+    p.add_argument(
+        "--prefix",
+        default=DEFAULT_PREFIX,
+        help=f"the service's key prefix <telemetry.prefix>/<telemetry.robot_id> (default {DEFAULT_PREFIX})",
+    )
     p.add_argument("--mode", default="peer", choices=["peer", "client"], help="Zenoh session mode (default peer)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
     if waits:
-        p.add_argument("--wait", type=float, default=10.0, metavar="S",
-                       help="give up (exit 1) after this many seconds with nothing received; 0: wait for ever "
-                            "(default 10)")
+        p.add_argument(
+            "--wait",
+            type=float,
+            default=10.0,
+            metavar="S",
+            help="give up (exit 1) after this many seconds with nothing received; 0: wait for ever (default 10)",
+        )
 
 
 def connect_of(args: argparse.Namespace) -> list[str]:

@@ -37,7 +37,11 @@ def parsers() -> dict[str, argparse.ArgumentParser]:
 
 
 def register(sub: Any) -> None:
-    sub.add_parser("serve", add_help=False,
-                   help="run the controller daemon: idle until commanded over Zenoh (the systemd unit; --help)")
-    sub.add_parser("ctl", add_help=False,
-                   help="command a running daemon: status, enable, run, stop, jog, goto-start, ... (--help)")
+    sub.add_parser(
+        "serve",
+        add_help=False,
+        help="run the controller daemon: idle until commanded over Zenoh (the systemd unit; --help)",
+    )
+    sub.add_parser(
+        "ctl", add_help=False, help="command a running daemon: status, enable, run, stop, jog, goto-start, ... (--help)"
+    )

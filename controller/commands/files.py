@@ -82,33 +82,46 @@ def _config_schema(args: argparse.Namespace) -> int:
     return 0
 
 
-
 def register(sub: Any) -> None:
-    pl = sub.add_parser("plot", help="draw the figures of a run (trace.csv, run.mcap) or of a recording",
-                        description="Figures (PNG) of a trace.csv (ebplan run, sim, fmu cosim), a run's run.mcap or "
-                                    "an MCAP recording: budget and v, joints against setpoints, tracking error, "
-                                    "velocity, commands, currents, the task path.")
+    pl = sub.add_parser(
+        "plot",
+        help="draw the figures of a run (trace.csv, run.mcap) or of a recording",
+        description="Figures (PNG) of a trace.csv (ebplan run, sim, fmu cosim), a run's run.mcap or "
+        "an MCAP recording: budget and v, joints against setpoints, tracking error, "
+        "velocity, commands, currents, the task path.",
+    )
     pl.add_argument("file", metavar="FILE", help="trace.csv, run.mcap, or a recording (.mcap, .jsonl)")
     pl.add_argument("--out", metavar="DIR", help="directory for the PNGs (default: beside FILE)")
     pl.set_defaults(func=_plot)
 
-    tr = sub.add_parser("trace-recover", help="rebuild a killed run's trace.csv from its trace.f64",
-                        description="After a killed run: rebuild DIR/trace.csv with every recorded tick from "
-                                    "DIR/trace.f64 (refused while the run is alive).")
+    tr = sub.add_parser(
+        "trace-recover",
+        help="rebuild a killed run's trace.csv from its trace.f64",
+        description="After a killed run: rebuild DIR/trace.csv with every recorded tick from "
+        "DIR/trace.f64 (refused while the run is alive).",
+    )
     tr.add_argument("dir", metavar="DIR", help="the run's directory (e.g. BASE/latest)")
     tr.set_defaults(func=_trace_recover)
 
-    cf = sub.add_parser("config", help="the service configuration: effective values, JSON Schema",
-                        description="The service configuration (docs/config.md is its reference).")
+    cf = sub.add_parser(
+        "config",
+        help="the service configuration: effective values, JSON Schema",
+        description="The service configuration (docs/config.md is its reference).",
+    )
     csub = cf.add_subparsers(dest="config_command", required=True, metavar="show|schema")
-    show = csub.add_parser("show", help="print the effective configuration (file + --set + defaults)",
-                           description="Print the effective configuration: the file, the --set overrides and every "
-                                       "default filled in.")
+    show = csub.add_parser(
+        "show",
+        help="print the effective configuration (file + --set + defaults)",
+        description="Print the effective configuration: the file, the --set overrides and every default filled in.",
+    )
     common.service_config(show)
     show.add_argument("--format", choices=["toml", "json"], default="toml", help="output format (default toml)")
     show.set_defaults(func=_config_show)
-    sch = csub.add_parser("schema", help="print the JSON Schema editors validate a config file with",
-                          description="Print the JSON Schema of the service configuration (docs/config.schema.json)"
-                                      " or, with --scenario, of the scenario files.")
+    sch = csub.add_parser(
+        "schema",
+        help="print the JSON Schema editors validate a config file with",
+        description="Print the JSON Schema of the service configuration (docs/config.schema.json)"
+        " or, with --scenario, of the scenario files.",
+    )
     sch.add_argument("--scenario", action="store_true", help="the schema of the scenario files instead")
     sch.set_defaults(func=_config_schema)

@@ -17,7 +17,6 @@ RUN_EXIT_CODES = """exit codes (docs/service.md):
   4  internal error (a bug: traceback on stderr); the teardown ran"""
 
 
-
 def _quiet_libraries(level: str = "info") -> None:
     from controller.logs import setup_logging
 
@@ -65,18 +64,22 @@ def _calibrate(args: argparse.Namespace) -> int:
     if not args.scenario:
         from sim.scenarios.runner import scenario_list
 
-        sys.stderr.write("ebplan calibrate: what? a scenario (one of these, or a .toml file), or --service "
-                         "[--config FILE] for the service config:\n" + scenario_list())
+        sys.stderr.write(
+            "ebplan calibrate: what? a scenario (one of these, or a .toml file), or --service "
+            "[--config FILE] for the service config:\n" + scenario_list()
+        )
         return 2
     from sim.scenarios.config import ScenarioError, load_scenario
     from sim.scenarios.runner import run_scenario
 
     try:
         cfg = load_scenario(args.scenario, args.set or (), variant=args.variant)
-        ref = cfg.model_copy(update={
-            "budget": cfg.budget.model_copy(update={"meter": "model", "calibrate": False, "disturbances": []}),
-            "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
-        })
+        ref = cfg.model_copy(
+            update={
+                "budget": cfg.budget.model_copy(update={"meter": "model", "calibrate": False, "disturbances": []}),
+                "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
+            }
+        )
     except ScenarioError as exc:
         sys.stderr.write(f"ebplan calibrate: {exc}\n")
         return 2
@@ -104,10 +107,12 @@ def _calibrate_service(args: argparse.Namespace) -> int:
         sys.stderr.write(f"ebplan calibrate: {problem}\n")
         return 2
     _quiet_libraries()
-    ref = cfg.model_copy(update={
-        "budget": cfg.budget.model_copy(update={"source": "currents", "initial": 1e12}),
-        "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
-    })
+    ref = cfg.model_copy(
+        update={
+            "budget": cfg.budget.model_copy(update={"source": "currents", "initial": 1e12}),
+            "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
+        }
+    )
     service = ControllerService(ref, drive_factory(ref))
     result = asyncio.run(service.run())
     if not result.completed:
@@ -115,36 +120,55 @@ def _calibrate_service(args: argparse.Namespace) -> int:
         return 1
     measured = result.summary["meter_used"]
     model = result.summary["model_energy_used"]
-    print(f"reference run at v = {ref.planner.v0:g} held: {result.summary['duration_s']:.2f} s, "
-          f"model energy {model:.6g}, eq. 5.1 estimate {measured:.6g} A·rad")
+    print(
+        f"reference run at v = {ref.planner.v0:g} held: {result.summary['duration_s']:.2f} s, "
+        f"model energy {model:.6g}, eq. 5.1 estimate {measured:.6g} A·rad"
+    )
     print(f"budget.measured_per_model = {measured / model:.6g}  (A·rad per planner unit, eq. 3.22)")
     return 0 if result.completed else 1
 
 
-
-
 def register(sub: Any) -> None:
-    run = sub.add_parser("run", help="run the controller service (default: the embedded demo)",
-                         description="Run the energy-budget controller: plan the path, drive the axes, publish "
-                                     "telemetry, write the run's files. With no --config: the embedded demo "
-                                     "(simulated EPOS2 drives moving a simulated Tetis).",
-                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=RUN_EXIT_CODES)
+    run = sub.add_parser(
+        "run",
+        help="run the controller service (default: the embedded demo)",
+        description="Run the energy-budget controller: plan the path, drive the axes, publish "
+        "telemetry, write the run's files. With no --config: the embedded demo "
+        "(simulated EPOS2 drives moving a simulated Tetis).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=RUN_EXIT_CODES,
+    )
     common.service_config(run)
-    run.add_argument("--out", metavar="BASE", help=(
-        "where the run's files go: each run writes BASE/<UTC start>-<id>/ (trace.csv appended while running, "
-        "run.mcap, progress.json, summary.json, run.json) and BASE/latest points at it"))
+    run.add_argument(
+        "--out",
+        metavar="BASE",
+        help=(
+            "where the run's files go: each run writes BASE/<UTC start>-<id>/ (trace.csv appended while running, "
+            "run.mcap, progress.json, summary.json, run.json) and BASE/latest points at it"
+        ),
+    )
     add_log_level(run)
     run.set_defaults(func=_run)
 
-    cal = sub.add_parser("calibrate", help="measure budget.measured_per_model (Remark 5) in a reference run",
-                         description="A reference run at v0 held (Remark 5): prints budget.measured_per_model "
-                                     "(eq. 3.22, measured energy per planner unit), the key scenario and service "
-                                     "configs share. Give a scenario, or --service for the service config.")
-    cal.add_argument("scenario", nargs="?", metavar="SCENARIO",
-                     help="a built-in scenario (ebplan sim --list) or a scenario .toml file")
+    cal = sub.add_parser(
+        "calibrate",
+        help="measure budget.measured_per_model (Remark 5) in a reference run",
+        description="A reference run at v0 held (Remark 5): prints budget.measured_per_model "
+        "(eq. 3.22, measured energy per planner unit), the key scenario and service "
+        "configs share. Give a scenario, or --service for the service config.",
+    )
+    cal.add_argument(
+        "scenario",
+        nargs="?",
+        metavar="SCENARIO",
+        help="a built-in scenario (ebplan sim --list) or a scenario .toml file",
+    )
     cal.add_argument("--variant", help="a [variants.NAME] table of the scenario")
-    cal.add_argument("--service", action="store_true",
-                     help="calibrate the service config (--config, default the embedded demo) on its drives")
+    cal.add_argument(
+        "--service",
+        action="store_true",
+        help="calibrate the service config (--config, default the embedded demo) on its drives",
+    )
     common.service_config(cal)
     cal.set_defaults(func=_calibrate)
 

@@ -10,8 +10,10 @@ import re
 
 #: characters that make a key expression a pattern (or are reserved) in Zenoh
 _KEY_RESERVED = set("*$?#")
-_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}"
-                       r"[A-Za-z0-9])?)*$")
+_HOSTNAME = re.compile(
+    r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}"
+    r"[A-Za-z0-9])?)*$"
+)
 #: Zenoh link protocols with a ``host:port`` address
 _IP_PROTOCOLS = {"tcp", "udp", "tls", "quic", "ws"}
 _OTHER_PROTOCOLS = {"unixsock-stream", "unixpipe", "serial", "vsock"}

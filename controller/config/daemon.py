@@ -28,13 +28,22 @@ class CommandsConfig(Frozen):
     """
 
     auth: Literal["usrpwd", "none"] = "usrpwd"
-    users_file: str | None = Field(default=None, description=(
-        "Zenoh usrpwd dictionary file (user:password lines) of the peers allowed to connect"))
-    operators: list[str] = Field(default_factory=list, description=(
-        "users allowed to command (the others of users_file may watch telemetry and query the state)"))
-    lease_s: float = Field(default=3.0, ge=0.2, le=60.0, description=(
-        "default lease time [s]: a command source that stops renewing for this long loses control, "
-        "and a motion it started is stopped (ramp, hold)"))
+    users_file: str | None = Field(
+        default=None, description=("Zenoh usrpwd dictionary file (user:password lines) of the peers allowed to connect")
+    )
+    operators: list[str] = Field(
+        default_factory=list,
+        description=("users allowed to command (the others of users_file may watch telemetry and query the state)"),
+    )
+    lease_s: float = Field(
+        default=3.0,
+        ge=0.2,
+        le=60.0,
+        description=(
+            "default lease time [s]: a command source that stops renewing for this long loses control, "
+            "and a motion it started is stopped (ramp, hold)"
+        ),
+    )
     lease_max_s: float = Field(default=30.0, ge=0.2, le=600.0, description="longest lease a source may ask [s]")
 
     @field_validator("operators")
@@ -60,21 +69,32 @@ class CommissioningConfig(Frozen):
     ``limit_margin_rad`` short of a position limit.
     """
 
-    done: bool = Field(default=True, description=(
-        "false: the path is not run (docs/commissioning.md says what to measure first)"))
+    done: bool = Field(
+        default=True, description=("false: the path is not run (docs/commissioning.md says what to measure first)")
+    )
     by: str = Field(default="", max_length=200, description="who commissioned it, and when (free text)")
 
-    jog_velocity_max_rad_s: float = Field(default=0.2, gt=0.0, le=2.0, description=(
-        "a jog command faster than this is refused [rad/s]"))
-    jog_acceleration_rad_s2: float = Field(default=1.0, gt=0.0, le=20.0, description=(
-        "jog setpoint acceleration to the commanded speed [rad/s²]"))
-    jog_timeout_s: float = Field(default=0.3, gt=0.0, le=5.0, description=(
-        "dead-man: the jog stops when no jog command came for this long [s]"))
-    goto_velocity_rad_s: float = Field(default=0.2, gt=0.0, le=2.0, description=(
-        "goto-start: peak joint speed of the move [rad/s]"))
-    goto_acceleration_rad_s2: float = Field(default=0.5, gt=0.0, le=20.0, description=(
-        "goto-start: joint acceleration of the move [rad/s²]"))
-    goto_tolerance_rad: float = Field(default=0.01, gt=0.0, le=0.5, description=(
-        "goto-start has arrived when every joint is this close to the path start [rad]"))
-    limit_margin_rad: float = Field(default=0.02, ge=0.0, le=0.5, description=(
-        "jog and goto-start stay this far inside the position limits [rad]"))
+    jog_velocity_max_rad_s: float = Field(
+        default=0.2, gt=0.0, le=2.0, description=("a jog command faster than this is refused [rad/s]")
+    )
+    jog_acceleration_rad_s2: float = Field(
+        default=1.0, gt=0.0, le=20.0, description=("jog setpoint acceleration to the commanded speed [rad/s²]")
+    )
+    jog_timeout_s: float = Field(
+        default=0.3, gt=0.0, le=5.0, description=("dead-man: the jog stops when no jog command came for this long [s]")
+    )
+    goto_velocity_rad_s: float = Field(
+        default=0.2, gt=0.0, le=2.0, description=("goto-start: peak joint speed of the move [rad/s]")
+    )
+    goto_acceleration_rad_s2: float = Field(
+        default=0.5, gt=0.0, le=20.0, description=("goto-start: joint acceleration of the move [rad/s²]")
+    )
+    goto_tolerance_rad: float = Field(
+        default=0.01,
+        gt=0.0,
+        le=0.5,
+        description=("goto-start has arrived when every joint is this close to the path start [rad]"),
+    )
+    limit_margin_rad: float = Field(
+        default=0.02, ge=0.0, le=0.5, description=("jog and goto-start stay this far inside the position limits [rad]")
+    )

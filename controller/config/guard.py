@@ -23,12 +23,27 @@ class GuardConfig(Frozen):
     """
 
     enabled: bool = True
-    tracking_error_rad: float = Field(default=0.3, gt=0.0, le=6.3, description=(
-        "max |q_d − q| of any joint [rad]; the shipped demo reaches 0.14 at the path end's stop"))
-    tracking_error_mm: float = Field(default=100.0, gt=0.0, le=10_000.0, description=(
-        "max position error of a task-space path in sim [mm] (tetis-kinematic starts 50 mm off)"))
-    path_speed_step_max: float = Field(default=0.05, gt=0.0, le=10.0, description=(
-        "max |ṡ_k − ṡ_(k−1)| per control tick [1/s]; the thesis scenarios stay below 0.006, the "
-        "stop at the path end (ṡ → 0 at s = 1) is exempt"))
-    start_check: bool = Field(default=True, description=(
-        "refuse to start when the planner's prediction at the budget breaks a bound"))
+    tracking_error_rad: float = Field(
+        default=0.3,
+        gt=0.0,
+        le=6.3,
+        description=("max |q_d − q| of any joint [rad]; the shipped demo reaches 0.14 at the path end's stop"),
+    )
+    tracking_error_mm: float = Field(
+        default=100.0,
+        gt=0.0,
+        le=10_000.0,
+        description=("max position error of a task-space path in sim [mm] (tetis-kinematic starts 50 mm off)"),
+    )
+    path_speed_step_max: float = Field(
+        default=0.05,
+        gt=0.0,
+        le=10.0,
+        description=(
+            "max |ṡ_k − ṡ_(k−1)| per control tick [1/s]; the thesis scenarios stay below 0.006, the "
+            "stop at the path end (ṡ → 0 at s = 1) is exempt"
+        ),
+    )
+    start_check: bool = Field(
+        default=True, description=("refuse to start when the planner's prediction at the budget breaks a bound")
+    )

@@ -20,11 +20,11 @@ if TYPE_CHECKING:
 class LimitsConfig(Frozen):
     """Per-joint limits: positions ``[min, max]`` [rad], symmetric velocity, acceleration, torque."""
 
-    joint_position_rad: list[tuple[float, float]] | None = Field(default=None, description=(
-        "[min, max] per joint [rad]"))
+    joint_position_rad: list[tuple[float, float]] | None = Field(
+        default=None, description=("[min, max] per joint [rad]")
+    )
     joint_velocity_rad_s: list[float] | None = Field(default=None, description="|q̇| ≤ this per joint [rad/s]")
-    joint_acceleration_rad_s2: list[float] | None = Field(default=None, description=(
-        "|q̈| ≤ this per joint [rad/s²]"))
+    joint_acceleration_rad_s2: list[float] | None = Field(default=None, description=("|q̈| ≤ this per joint [rad/s²]"))
     joint_torque_nm: list[float] | None = Field(default=None, description="|τ| ≤ this per joint [N·m]")
 
     @model_validator(mode="after")
@@ -41,13 +41,19 @@ class LimitsConfig(Frozen):
 
     def lengths(self) -> dict[str, int]:
         """Entries of each list that is given (for the per-joint count checks of the callers)."""
-        return {name: len(v) for name in ("joint_position_rad", "joint_velocity_rad_s", "joint_acceleration_rad_s2",
-                                          "joint_torque_nm") if (v := getattr(self, name)) is not None}
+        return {
+            name: len(v)
+            for name in ("joint_position_rad", "joint_velocity_rad_s", "joint_acceleration_rad_s2", "joint_torque_nm")
+            if (v := getattr(self, name)) is not None
+        }
 
     def resolve(self, robot_name: str, n: int) -> JointLimits:
         """The robot's built-in limits with these overlaid (:class:`controller.robot.limits.JointLimits`)."""
         from controller.robot.limits import builtin_limits
 
         return builtin_limits(robot_name, n).replaced(
-            position=self.joint_position_rad, velocity=self.joint_velocity_rad_s,
-            acceleration=self.joint_acceleration_rad_s2, torque=self.joint_torque_nm)
+            position=self.joint_position_rad,
+            velocity=self.joint_velocity_rad_s,
+            acceleration=self.joint_acceleration_rad_s2,
+            torque=self.joint_torque_nm,
+        )

@@ -83,8 +83,7 @@ class PathConfig(Frozen):
     def build(self) -> GeometricPath:
         """The planner path (raises the planner's PathError on inconsistent coefficients)."""
         if self.kind == "sinusoid":
-            terms = [SinusoidTerm(t.component, t.amplitude, t.omega_pi * math.pi, t.phase, t.kind)
-                     for t in self.terms]
+            terms = [SinusoidTerm(t.component, t.amplitude, t.omega_pi * math.pi, t.phase, t.kind) for t in self.terms]
             return SinusoidPath(self.offset, terms, space=self.space)
         if self.kind == "fourier":
             return FourierPath(self.a0, self.a, self.b, self.omega_pi * math.pi, space=self.space)
@@ -130,7 +129,8 @@ class CopperLossConfig(Frozen):
         if not n or len(self.torque_constant_nm_per_a) != n or len(self.gear_ratio) != n:
             raise ValueError("resistance_ohm, torque_constant_nm_per_a and gear_ratio need one entry per joint each")
         if any(r < 0 for r in self.resistance_ohm) or any(
-                x <= 0 for x in (*self.torque_constant_nm_per_a, *self.gear_ratio)):
+            x <= 0 for x in (*self.torque_constant_nm_per_a, *self.gear_ratio)
+        ):
             raise ValueError("need resistance_ohm >= 0, torque_constant_nm_per_a > 0 and gear_ratio > 0")
         return self
 
@@ -152,48 +152,92 @@ class EnergyModelConfig(Frozen):
         from controller.robot.tables import MotorConstants
 
         c = self.copper
-        copper = None if c is None else MotorConstants(tuple(c.resistance_ohm), tuple(c.torque_constant_nm_per_a),
-                                                       tuple(c.gear_ratio))
+        copper = (
+            None
+            if c is None
+            else MotorConstants(tuple(c.resistance_ohm), tuple(c.torque_constant_nm_per_a), tuple(c.gear_ratio))
+        )
         return {"copper": copper, "regeneration": self.regeneration, "regen_efficiency": self.regen_efficiency}
 
 
 class OptimalTimingConfig(Frozen):
     """``[planner.optimal]``: settings of ``planner.timing = "optimal"`` (controller.planner.optimal)."""
 
-    nodes: int = Field(default=1000, ge=8, le=200_000, description=(
-        "planner segments over the whole path (a fixed uniform grid; about 200 per turn of the path)"))
-    iter_budget: int = Field(default=8, ge=1, le=100_000, description=(
-        "Newton iterations per control tick at most: an unfinished re-plan resumes at the next tick while the "
-        "previous plan is followed"))
-    fast_iter: int = Field(default=15, ge=1, le=10_000, description=(
-        "iterations of the simultaneous (b, λ) Newton before the nested price search"))
+    nodes: int = Field(
+        default=1000,
+        ge=8,
+        le=200_000,
+        description=("planner segments over the whole path (a fixed uniform grid; about 200 per turn of the path)"),
+    )
+    iter_budget: int = Field(
+        default=8,
+        ge=1,
+        le=100_000,
+        description=(
+            "Newton iterations per control tick at most: an unfinished re-plan resumes at the next tick while the "
+            "previous plan is followed"
+        ),
+    )
+    fast_iter: int = Field(
+        default=15,
+        ge=1,
+        le=10_000,
+        description=("iterations of the simultaneous (b, λ) Newton before the nested price search"),
+    )
     cold_iter: int = Field(default=4000, ge=1, le=1_000_000, description="iterations of the cold plan (before moving)")
-    follower: Literal["smooth", "exact", "switch-step"] = Field(default="smooth", description=(
-        "smooth: s̈ continuous (C¹ ṡ²(s), bounded jerk); exact: the plan's piecewise-constant s̈; switch-step: "
-        "smooth inside a plan, s̈ steps at a re-plan"))
+    follower: Literal["smooth", "exact", "switch-step"] = Field(
+        default="smooth",
+        description=(
+            "smooth: s̈ continuous (C¹ ṡ²(s), bounded jerk); exact: the plan's piecewise-constant s̈; switch-step: "
+            "smooth inside a plan, s̈ steps at a re-plan"
+        ),
+    )
     tol_energy: float = Field(default=1e-4, gt=0.0, lt=0.1, description="relative |W − E| a plan accepts")
-    lambda_cap: float = Field(default=4.0, gt=1.0, description=(
-        "the finish pace's energy price, times the last price that met its budget"))
-    end_deadband: float = Field(default=0.002, ge=0.0, lt=0.5, description=(
-        "in the last 5 % of s, a shortfall below this fraction of the initial budget keeps the current plan "
-        "instead of the finish pace"))
+    lambda_cap: float = Field(
+        default=4.0, gt=1.0, description=("the finish pace's energy price, times the last price that met its budget")
+    )
+    end_deadband: float = Field(
+        default=0.002,
+        ge=0.0,
+        lt=0.5,
+        description=(
+            "in the last 5 % of s, a shortfall below this fraction of the initial budget keeps the current plan "
+            "instead of the finish pace"
+        ),
+    )
     tau_margin: float = Field(default=0.0, ge=0.0, lt=0.5, description="plan at (1 − margin) × the torque limits")
-    kin_margin: float = Field(default=0.01, ge=0.0, lt=0.5, description=(
-        "plan at (1 − margin) × the joint speed and acceleration limits (enforced at the grid's nodes and "
-        "midpoints; between them the path's curvature adds O(1/N))"))
+    kin_margin: float = Field(
+        default=0.01,
+        ge=0.0,
+        lt=0.5,
+        description=(
+            "plan at (1 − margin) × the joint speed and acceleration limits (enforced at the grid's nodes and "
+            "midpoints; between them the path's curvature adds O(1/N))"
+        ),
+    )
 
     def to_timing(self, short_budget: str, limits: JointLimits | None) -> TimingParams:
         """The plain settings of the planner, with the joint limits (None: no limit)."""
+
         def vec(x: Any) -> tuple[float, ...]:
             return () if x is None else tuple(float(v) for v in x)
 
-        return TimingParams(nodes=self.nodes, short_budget=short_budget,  # type: ignore[arg-type]
-                            iter_budget=self.iter_budget, fast_iter=self.fast_iter, cold_iter=self.cold_iter,
-                            follower=self.follower, tol_energy=self.tol_energy, lambda_cap=self.lambda_cap,
-                            end_deadband=self.end_deadband, tau_margin=self.tau_margin, kin_margin=self.kin_margin,
-                            tau_max=vec(None if limits is None else limits.torque),
-                            vel_max=vec(None if limits is None else limits.velocity),
-                            acc_max=vec(None if limits is None else limits.acceleration))
+        return TimingParams(
+            nodes=self.nodes,
+            short_budget=short_budget,  # type: ignore[arg-type]
+            iter_budget=self.iter_budget,
+            fast_iter=self.fast_iter,
+            cold_iter=self.cold_iter,
+            follower=self.follower,
+            tol_energy=self.tol_energy,
+            lambda_cap=self.lambda_cap,
+            end_deadband=self.end_deadband,
+            tau_margin=self.tau_margin,
+            kin_margin=self.kin_margin,
+            tau_max=vec(None if limits is None else limits.torque),
+            vel_max=vec(None if limits is None else limits.velocity),
+            acc_max=vec(None if limits is None else limits.acceleration),
+        )
 
 
 class PlannerConfig(Frozen):
@@ -206,13 +250,18 @@ class PlannerConfig(Frozen):
     newton step: a fixed-gain ``mu = 1e-5`` left in place made newton barely move).
     """
 
-    timing: Literal["thesis", "optimal"] = Field(default="thesis", description=(
-        "thesis: the lifted system driven by one v (RHPC-Newton); optimal: the least time to rest within the "
-        "budget and the joint limits, re-planned (docs/optimal-timing.md)"))
-    v0: float | None = Field(default=None, gt=0.0, description="initial v (timing = \"thesis\")")
-    mu: float | None = Field(default=None, gt=0.0, description='fixed-gain step gain [v per energy unit]')
-    newton_step: float | None = Field(default=None, gt=0.0, description=(
-        'newton step gain (dimensionless; default 1: a full Newton step)'))
+    timing: Literal["thesis", "optimal"] = Field(
+        default="thesis",
+        description=(
+            "thesis: the lifted system driven by one v (RHPC-Newton); optimal: the least time to rest within the "
+            "budget and the joint limits, re-planned (docs/optimal-timing.md)"
+        ),
+    )
+    v0: float | None = Field(default=None, gt=0.0, description='initial v (timing = "thesis")')
+    mu: float | None = Field(default=None, gt=0.0, description="fixed-gain step gain [v per energy unit]")
+    newton_step: float | None = Field(
+        default=None, gt=0.0, description=("newton step gain (dimensionless; default 1: a full Newton step)")
+    )
     update: Literal["fixed-gain", "newton"] = "fixed-gain"
     energy_sum: Literal["per-sample", "integral"] = "per-sample"
     derivative: Literal["total", "fixed-horizon"] = "total"
@@ -222,18 +271,28 @@ class PlannerConfig(Frozen):
     v_max: float = Field(default=1e9, gt=0.0)
     stride_nodes: int = Field(default=0, ge=0)
     freeze_ticks: int = Field(default=0, ge=0, description="hold v when fewer ticks remain (0: never)")
-    short_budget: Literal["refuse", "stop", "finish"] = Field(default="refuse", description=(
-        'timing = "optimal", a budget below the least energy the path needs: refuse to start (mid-path: a stop), '
-        'stop at rest where the budget runs out, or finish at the slowest admissible pace and report the overspend'))
+    short_budget: Literal["refuse", "stop", "finish"] = Field(
+        default="refuse",
+        description=(
+            'timing = "optimal", a budget below the least energy the path needs: refuse to start (mid-path: a stop), '
+            "stop at rest where the budget runs out, or finish at the slowest admissible pace and report the overspend"
+        ),
+    )
     optimal: OptimalTimingConfig = Field(default_factory=OptimalTimingConfig)
     energy_model: Literal["linearized", "dynamic"] = "linearized"
-    energy: EnergyModelConfig = Field(default_factory=EnergyModelConfig, description=(
-        'options of the dynamic model: regeneration, copper losses'))
-    model_correction: Literal["none", "online"] = Field(default="none", description=(
-        "online: scale the prediction by the measured/model energy ratio of the executed ticks "
-        "(controller.planner.correction); none: the thesis"))
-    correction_prior: float = Field(default=0.02, gt=0.0, description=(
-        "weight of the prior κ = 1, as a fraction of the initial budget"))
+    energy: EnergyModelConfig = Field(
+        default_factory=EnergyModelConfig, description=("options of the dynamic model: regeneration, copper losses")
+    )
+    model_correction: Literal["none", "online"] = Field(
+        default="none",
+        description=(
+            "online: scale the prediction by the measured/model energy ratio of the executed ticks "
+            "(controller.planner.correction); none: the thesis"
+        ),
+    )
+    correction_prior: float = Field(
+        default=0.02, gt=0.0, description=("weight of the prior κ = 1, as a fraction of the initial budget")
+    )
     correction_limits: tuple[float, float] = Field(default=(0.5, 2.0), description="[κ_min, κ_max]")
 
     @model_validator(mode="after")
@@ -243,8 +302,10 @@ class PlannerConfig(Frozen):
         if self.timing == "thesis" and self.update == "fixed-gain" and self.mu is None:
             raise ValueError('mu: required with update = "fixed-gain" (the step gain of v <- v - mu e)')
         if self.update == "newton" and self.mu is not None and self.newton_step is None:
-            raise ValueError('mu: is the gain of update = "fixed-gain"; update = "newton" takes planner.newton_step '
-                             '(default 1: a full Newton step); remove mu or give newton_step')
+            raise ValueError(
+                'mu: is the gain of update = "fixed-gain"; update = "newton" takes planner.newton_step '
+                "(default 1: a full Newton step); remove mu or give newton_step"
+            )
         return self
 
     @property
@@ -275,16 +336,32 @@ class PlannerConfig(Frozen):
         return ModelCorrection(initial_budget, self.correction_prior, self.correction_limits)
 
     def to_params(self) -> PlannerParams:
-        return PlannerParams(mu=self.gain, update=self.update, energy_sum=self.energy_sum,
-                             derivative=self.derivative, armijo=self.armijo,
-                             predict_every=self.predict_every, v_min=self.v_min, v_max=self.v_max,
-                             stride_nodes=self.stride_nodes, freeze_ticks=self.freeze_ticks)
+        return PlannerParams(
+            mu=self.gain,
+            update=self.update,
+            energy_sum=self.energy_sum,
+            derivative=self.derivative,
+            armijo=self.armijo,
+            predict_every=self.predict_every,
+            v_min=self.v_min,
+            v_max=self.v_max,
+            stride_nodes=self.stride_nodes,
+            freeze_ticks=self.freeze_ticks,
+        )
 
 
-def build_planner(cfg: PlannerConfig, path: GeometricPath, lifted: LiftedSystem, *, v0: float | None = None,
-                  dynamic: DynamicTables | None = None, grid_n: int | None = None,
-                  limits: JointLimits | None = None, budget: float = math.nan,
-                  torque_tables: DynamicTables | None = None) -> Planner | OptimalPlanner:
+def build_planner(
+    cfg: PlannerConfig,
+    path: GeometricPath,
+    lifted: LiftedSystem,
+    *,
+    v0: float | None = None,
+    dynamic: DynamicTables | None = None,
+    grid_n: int | None = None,
+    limits: JointLimits | None = None,
+    budget: float = math.nan,
+    torque_tables: DynamicTables | None = None,
+) -> Planner | OptimalPlanner:
     """The planner ``cfg.timing`` selects: the thesis's :class:`Planner`, or the
     :class:`OptimalPlanner` with the joint ``limits`` and the cold plan for ``budget`` (planner
     units; raises :class:`controller.planner.optimal.ShortBudgetError` under policy refuse)."""
@@ -293,7 +370,14 @@ def build_planner(cfg: PlannerConfig, path: GeometricPath, lifted: LiftedSystem,
         if start is None:  # the config's validator requires v0 with the thesis timing
             raise ValueError('planner.v0: required with timing = "thesis"')
         return Planner(path, lifted, cfg.to_params(), v0=start, dynamic=dynamic, grid_n=grid_n)
-    return OptimalPlanner(path, lifted, cfg.to_params(), cfg.optimal.to_timing(cfg.short_budget, limits),
-                          budget=budget, dynamic=dynamic if cfg.energy_model == "dynamic" else None, grid_n=grid_n,
-                          torque_tables=torque_tables if torque_tables is not None else dynamic,
-                          energy_model=cfg.energy_model)
+    return OptimalPlanner(
+        path,
+        lifted,
+        cfg.to_params(),
+        cfg.optimal.to_timing(cfg.short_budget, limits),
+        budget=budget,
+        dynamic=dynamic if cfg.energy_model == "dynamic" else None,
+        grid_n=grid_n,
+        torque_tables=torque_tables if torque_tables is not None else dynamic,
+        energy_model=cfg.energy_model,
+    )

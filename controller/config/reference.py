@@ -28,9 +28,21 @@ from pydantic_core import PydanticUndefined
 
 #: name suffix → unit (longest first)
 SUFFIX_UNITS: tuple[tuple[str, str], ...] = (
-    ("_nm_per_a", "N·m/A"), ("_rad_s", "rad/s"), ("_rpm_s", "rpm/s"), ("_per_s", "1/s"), ("_rpm", "rpm"),
-    ("_rad", "rad"), ("_deg", "°"), ("_ms", "ms"), ("_hz", "Hz"), ("_kg", "kg"), ("_s", "s"), ("_j", "J"),
-    ("_a", "A"), ("_m", "m"), ("_mm", "mm"),
+    ("_nm_per_a", "N·m/A"),
+    ("_rad_s", "rad/s"),
+    ("_rpm_s", "rpm/s"),
+    ("_per_s", "1/s"),
+    ("_rpm", "rpm"),
+    ("_rad", "rad"),
+    ("_deg", "°"),
+    ("_ms", "ms"),
+    ("_hz", "Hz"),
+    ("_kg", "kg"),
+    ("_s", "s"),
+    ("_j", "J"),
+    ("_a", "A"),
+    ("_m", "m"),
+    ("_mm", "mm"),
 )
 _BRACKET = re.compile(r"\[([^\[\]]+)\]\s*$")
 
@@ -130,8 +142,16 @@ def tables(model: type[BaseModel], prefix: str = "") -> list[tuple[str, type[Bas
     for name, info in model.model_fields.items():
         key = f"{prefix}{name}"
         desc = " ".join((info.description or "").split())
-        rows.append(Row(key=key, type=_type_name(info.annotation), unit=unit_of(name, desc), default=_default(info),
-                        bounds=_bounds(info), description=desc))
+        rows.append(
+            Row(
+                key=key,
+                type=_type_name(info.annotation),
+                unit=unit_of(name, desc),
+                default=_default(info),
+                bounds=_bounds(info),
+                description=desc,
+            )
+        )
         for sub in _models_in(info.annotation):
             suffix = "[]" if _is_list_of_models(info.annotation) else ""
             nested += tables(sub, f"{key}{suffix}.")
@@ -197,7 +217,8 @@ def to_toml(data: dict[str, Any], table: str = "") -> str:
         if v is None:
             continue
         table_like = (isinstance(v, dict) and bool(v)) or (
-            isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v))
+            isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+        )
         if table_like:
             subs.append((k, v))
         else:

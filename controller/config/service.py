@@ -54,10 +54,12 @@ class VelocityControlConfig(Frozen):
     """
 
     k_per_s: float = Field(default=4.0, ge=0.0, le=1000.0, description="position gain [1/s]")
-    max_joint_velocity_rad_s: float = Field(default=3.0, gt=0.0, le=100.0, description=(
-        "the command u is clamped to ± this [rad/s]"))
-    start_tolerance_rad: float = Field(default=0.05, gt=0.0, le=3.2,
-                                       description="refuse to start farther than this from f(0) [rad]")
+    max_joint_velocity_rad_s: float = Field(
+        default=3.0, gt=0.0, le=100.0, description=("the command u is clamped to ± this [rad/s]")
+    )
+    start_tolerance_rad: float = Field(
+        default=0.05, gt=0.0, le=3.2, description="refuse to start farther than this from f(0) [rad]"
+    )
 
 
 class BudgetSourceConfig(Frozen):
@@ -76,27 +78,44 @@ class BudgetSourceConfig(Frozen):
 
     source: Literal["currents", "reservoir", "model"] = "currents"
     initial: float = Field(default=1.0, gt=0.0, description="initial budget in the source's units")
-    measured_per_model: float = Field(default=1.0, gt=0.0, description=(
-        "eq. 3.22: measured energy per planner unit (e.g. A·rad per J); ebplan calibrate prints it"))
+    measured_per_model: float = Field(
+        default=1.0,
+        gt=0.0,
+        description=("eq. 3.22: measured energy per planner unit (e.g. A·rad per J); ebplan calibrate prints it"),
+    )
     reservoir_key: str = Field(default="battery", description="key under the telemetry prefix")
     reservoir_unit: Literal["joules", "percent"] = "joules"
     reservoir_capacity_j: float | None = Field(default=None, gt=0.0)
-    reservoir_timeout_s: float = Field(default=2.0, gt=0.0, le=600.0, description=(
-        "stale reservoir → stop; also the longest wait for the first reading [s]"))
-    overspend_tolerance: float = Field(default=0.02, ge=0.0, le=1.0, description=(
-        "fraction of the initial budget a meter may run below zero (measurement lag at the path "
-        "end) and still be read as 0 (exhausted); beyond it the planner sees the overspend and stops"))
+    reservoir_timeout_s: float = Field(
+        default=2.0,
+        gt=0.0,
+        le=600.0,
+        description=("stale reservoir → stop; also the longest wait for the first reading [s]"),
+    )
+    overspend_tolerance: float = Field(
+        default=0.02,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "fraction of the initial budget a meter may run below zero (measurement lag at the path "
+            "end) and still be read as 0 (exhausted); beyond it the planner sees the overspend and stops"
+        ),
+    )
 
     @model_validator(mode="before")
     @classmethod
     def _old_ratio(cls, data: Any) -> Any:
         if isinstance(data, dict) and "calibration_ratio" in data:
             old = data["calibration_ratio"]
-            hint = (f" = {1.0 / old:.6g} (1 / {old!r})" if isinstance(old, int | float) and old > 0
-                    and not isinstance(old, bool) else "")
+            hint = (
+                f" = {1.0 / old:.6g} (1 / {old!r})"
+                if isinstance(old, int | float) and old > 0 and not isinstance(old, bool)
+                else ""
+            )
             raise ValueError(
                 "calibration_ratio is gone: in service configs it meant planner units per measured unit "
-                f"(model/meter), the reciprocal of eq. 3.22; write measured_per_model{hint}")
+                f"(model/meter), the reciprocal of eq. 3.22; write measured_per_model{hint}"
+            )
         return data
 
     @field_validator("reservoir_key")
@@ -126,8 +145,12 @@ class HomingModel(Frozen):
     speed_zero_rpm: int = Field(default=10, ge=1, le=25000, description="0x6099:02 zero (edge/index) search [rpm]")
     acceleration_rpm_s: int = Field(default=1000, ge=1, le=0xFFFF_FFFF, description="0x609A [rpm/s]")
     home_offset_qc: int = Field(default=0, ge=-(2**31), le=2**31 - 1, description="0x607C [qc]")
-    timeout_s: float = Field(default=60.0, gt=0.0, le=3600.0, description=(
-        "give up (halt, exit 1) when the home is not attained within this long [s]"))
+    timeout_s: float = Field(
+        default=60.0,
+        gt=0.0,
+        le=3600.0,
+        description=("give up (halt, exit 1) when the home is not attained within this long [s]"),
+    )
 
 
 class AxisModel(Frozen):
@@ -151,10 +174,18 @@ class AxisModel(Frozen):
     continuous_current_ma: int | None = Field(default=None, description="0x6410:01 [mA], written when given")
     output_current_ma: int | None = Field(default=None, description="0x6410:02 [mA], written when given")
     thermal_time_constant_100ms: int | None = Field(default=None, description="0x6410:05 [100 ms], written when given")
-    sign: Literal[1, -1] = Field(default=1, description=(
-        "+1 / -1: q_joint = sign * (encoder angle / gear_ratio) + zero_offset_rad (drivers/epos2/joints.py)"))
-    zero_offset_rad: float = Field(default=0.0, ge=-100.0, le=100.0, description=(
-        "the joint angle where the encoder reads 0 (power-up position, or the home position found) [rad]"))
+    sign: Literal[1, -1] = Field(
+        default=1,
+        description=(
+            "+1 / -1: q_joint = sign * (encoder angle / gear_ratio) + zero_offset_rad (drivers/epos2/joints.py)"
+        ),
+    )
+    zero_offset_rad: float = Field(
+        default=0.0,
+        ge=-100.0,
+        le=100.0,
+        description=("the joint angle where the encoder reads 0 (power-up position, or the home position found) [rad]"),
+    )
     homing: HomingModel | None = Field(default=None, description="how this axis homes; none: no reference")
 
     @field_validator("continuous_current_ma", "output_current_ma", "thermal_time_constant_100ms")
@@ -167,8 +198,10 @@ class AxisModel(Frozen):
         lim = m.limit(info.field_name)
         if value not in lim:
             sub = {f: k for k, f in MODEL_SUBINDEX_FIELDS.items()}[info.field_name]
-            raise ValueError(f"{value} outside {lim.low}..{lim.high}, the range of 0x6410:{sub:02X} on an "
-                             f"EPOS2 {m.name} ({m.status})")
+            raise ValueError(
+                f"{value} outside {lim.low}..{lim.high}, the range of 0x6410:{sub:02X} on an "
+                f"EPOS2 {m.name} ({m.status})"
+            )
         return value
 
     @model_validator(mode="after")
@@ -178,14 +211,19 @@ class AxisModel(Frozen):
             return self
         for name in ("speed_switch_rpm", "speed_zero_rpm"):
             if getattr(h, name) > self.max_velocity_rpm:
-                raise ValueError(f"homing.{name}: {getattr(h, name)} rpm above max_velocity_rpm = "
-                                 f"{self.max_velocity_rpm} (0x607F)")
+                raise ValueError(
+                    f"homing.{name}: {getattr(h, name)} rpm above max_velocity_rpm = {self.max_velocity_rpm} (0x607F)"
+                )
         if h.speed_zero_rpm > h.speed_switch_rpm:
-            raise ValueError(f"homing.speed_zero_rpm: {h.speed_zero_rpm} rpm above speed_switch_rpm = "
-                             f"{h.speed_switch_rpm} (the edge is searched slower than the switch)")
+            raise ValueError(
+                f"homing.speed_zero_rpm: {h.speed_zero_rpm} rpm above speed_switch_rpm = "
+                f"{h.speed_switch_rpm} (the edge is searched slower than the switch)"
+            )
         if h.method in (7, 11, 34, 33) and self.sensor_type != 1:
-            raise ValueError(f"homing.method: {h.method} needs the encoder's index pulse, but sensor_type = "
-                             f"{self.sensor_type} (0x2210:02: 1 = encoder with index)")
+            raise ValueError(
+                f"homing.method: {h.method} needs the encoder's index pulse, but sensor_type = "
+                f"{self.sensor_type} (0x2210:02: 1 = encoder with index)"
+            )
         return self
 
 
@@ -193,26 +231,51 @@ class DrivesConfig(Frozen):
     """The CAN bus and the EPOS2 axes (one per path joint)."""
 
     interface: Literal["virtual", "socketcand", "socketcan"] = "virtual"
-    channel: str = Field(default="ebplan0", min_length=1, max_length=64, description=(
-        "socketcan: the interface (can0); socketcand: the server's bus; virtual: a name"))
+    channel: str = Field(
+        default="ebplan0",
+        min_length=1,
+        max_length=64,
+        description=("socketcan: the interface (can0); socketcand: the server's bus; virtual: a name"),
+    )
     host: str = Field(default="127.0.0.1", min_length=1, description="socketcand server")
     port: int = Field(default=29536, ge=1, le=65535)
-    connect_timeout_s: float = Field(default=2.0, gt=0.0, le=30.0, description=(
-        "socketcand: give up connecting to the server after this long [s]"))
+    connect_timeout_s: float = Field(
+        default=2.0, gt=0.0, le=30.0, description=("socketcand: give up connecting to the server after this long [s]")
+    )
     bitrate: int = Field(default=1_000_000, ge=10_000, le=1_000_000, description="bit/s")
-    max_bus_load: float = Field(default=0.5, gt=0.0, le=0.9, description=(
-        "refuse a configuration whose cyclic frames take more than this fraction of the bitrate"))
+    max_bus_load: float = Field(
+        default=0.5,
+        gt=0.0,
+        le=0.9,
+        description=("refuse a configuration whose cyclic frames take more than this fraction of the bitrate"),
+    )
     axes: list[AxisModel] = Field(default_factory=lambda: [AxisModel(node_id=i) for i in (1, 2, 3, 4)])
     host_node_id: int = Field(default=0x7F, ge=1, le=127, description="node id of the host's heartbeat")
-    consumer_heartbeat_ms: int = Field(default=250, ge=10, le=65535, description=(
-        "0x1016 of every drive: it stops when the host is silent this long [ms]; must exceed the "
-        "control period by > 5 ms"))
+    consumer_heartbeat_ms: int = Field(
+        default=250,
+        ge=10,
+        le=65535,
+        description=(
+            "0x1016 of every drive: it stops when the host is silent this long [ms]; must exceed the "
+            "control period by > 5 ms"
+        ),
+    )
     producer_heartbeat_ms: int = Field(default=100, ge=1, le=65535, description="0x1017: drive heartbeat [ms]")
-    drive_heartbeat_timeout_s: float = Field(default=0.35, gt=0.0, le=10.0, description=(
-        "the host declares a drive lost after this silence [s]; must exceed producer_heartbeat_ms"))
-    master_listen_s: float = Field(default=0.3, ge=0.0, le=10.0, description=(
-        "before taking the bus, listen this long for another master (SYNC or NMT) and refuse if "
-        "one is there [s]; 0 = do not listen"))
+    drive_heartbeat_timeout_s: float = Field(
+        default=0.35,
+        gt=0.0,
+        le=10.0,
+        description=("the host declares a drive lost after this silence [s]; must exceed producer_heartbeat_ms"),
+    )
+    master_listen_s: float = Field(
+        default=0.3,
+        ge=0.0,
+        le=10.0,
+        description=(
+            "before taking the bus, listen this long for another master (SYNC or NMT) and refuse if "
+            "one is there [s]; 0 = do not listen"
+        ),
+    )
 
     @field_validator("channel", "host")
     @classmethod
@@ -228,11 +291,15 @@ class DrivesConfig(Frozen):
         if dup:
             raise ValueError(f"axes: node ids must be unique, {dup} used twice ({ids})")
         if self.host_node_id in ids:
-            raise ValueError(f"host_node_id: {self.host_node_id} is also an axis's node id ({ids}); the host "
-                             "heartbeat would collide with that drive's")
+            raise ValueError(
+                f"host_node_id: {self.host_node_id} is also an axis's node id ({ids}); the host "
+                "heartbeat would collide with that drive's"
+            )
         if self.drive_heartbeat_timeout_s * 1000.0 <= self.producer_heartbeat_ms:
-            raise ValueError(f"drive_heartbeat_timeout_s: {self.drive_heartbeat_timeout_s} s must exceed the "
-                             f"drives' heartbeat period producer_heartbeat_ms = {self.producer_heartbeat_ms} ms")
+            raise ValueError(
+                f"drive_heartbeat_timeout_s: {self.drive_heartbeat_timeout_s} s must exceed the "
+                f"drives' heartbeat period producer_heartbeat_ms = {self.producer_heartbeat_ms} ms"
+            )
         return self
 
 
@@ -258,11 +325,17 @@ class SimConfig(Frozen):
     kt_nm_per_a: list[float] = Field(default_factory=lambda: [0.0242, 0.0242, 0.0187, 0.0187])
     payload_kg: float = Field(default=0.2, ge=0.0, le=100.0, description="unmodelled end-effector payload [kg]")
     step_s: float = Field(default=0.002, ge=1e-4, le=0.1, description="physics step of the simulated drives [s]")
-    home: list[SimHomeModel] = Field(default_factory=list, description=(
-        "homing hardware of the simulated joints: a home switch / index pulses on the motor"))
-    stuck_joints: list[int] = Field(default_factory=list, description=(
-        "fault injection: these joints (1-based) do not move whatever they are commanded (a seized "
-        "gear, a brake left on)"))
+    home: list[SimHomeModel] = Field(
+        default_factory=list,
+        description=("homing hardware of the simulated joints: a home switch / index pulses on the motor"),
+    )
+    stuck_joints: list[int] = Field(
+        default_factory=list,
+        description=(
+            "fault injection: these joints (1-based) do not move whatever they are commanded (a seized "
+            "gear, a brake left on)"
+        ),
+    )
 
     @field_validator("kt_nm_per_a")
     @classmethod
@@ -276,18 +349,39 @@ class LoopsConfig(Frozen):
     """Run limits; the control period is ``lifted.dt_s``, predictions every ``planner.predict_every``."""
 
     ramp_down_s: float = Field(default=0.3, ge=0.0, le=10.0, description="velocity ramp to 0 on stop [s]")
-    max_duration_s: float = Field(default=300.0, gt=0.0, le=86_400.0, description=(
-        "a run ends (failed) after this long [s]; it also sizes the preallocated trace"))
+    max_duration_s: float = Field(
+        default=300.0,
+        gt=0.0,
+        le=86_400.0,
+        description=("a run ends (failed) after this long [s]; it also sizes the preallocated trace"),
+    )
     hold_at_end_s: float = Field(default=0.2, ge=0.0, le=60.0, description="at rest at f(1) before the end [s]")
-    trace_flush_s: float = Field(default=0.5, gt=0.0, le=3600.0, description=(
-        "with --out: append the new trace rows to trace.csv every this many seconds (a thread, "
-        "not the control loop); a killed service loses at most this much of its trace"))
-    max_trace_mib: int = Field(default=1024, ge=1, le=65_536, description=(
-        "refuse a configuration whose preallocated trace (max_duration_s / lifted.dt_s rows) is "
-        "larger [MiB]"))
-    keep_runs: int = Field(default=20, ge=0, le=100_000, description=(
-        "with --out BASE: keep the newest this many run directories, remove older ones at start "
-        "(never a live run's); 0 = keep all"))
+    trace_flush_s: float = Field(
+        default=0.5,
+        gt=0.0,
+        le=3600.0,
+        description=(
+            "with --out: append the new trace rows to trace.csv every this many seconds (a thread, "
+            "not the control loop); a killed service loses at most this much of its trace"
+        ),
+    )
+    max_trace_mib: int = Field(
+        default=1024,
+        ge=1,
+        le=65_536,
+        description=(
+            "refuse a configuration whose preallocated trace (max_duration_s / lifted.dt_s rows) is larger [MiB]"
+        ),
+    )
+    keep_runs: int = Field(
+        default=20,
+        ge=0,
+        le=100_000,
+        description=(
+            "with --out BASE: keep the newest this many run directories, remove older ones at start "
+            "(never a live run's); 0 = keep all"
+        ),
+    )
 
 
 class TelemetryConfig(Frozen):
@@ -301,12 +395,17 @@ class TelemetryConfig(Frozen):
     connect: list[str] = Field(default_factory=list)
     capacity: int = Field(default=1024, ge=1, le=1_000_000)
     decimation: int = Field(default=1, ge=1, le=100_000, description="publish every N-th control tick")
-    history_s: float = Field(default=10.0, ge=0.0, le=600.0,
-                             description="seconds of samples each stream keeps for subscribers that arrive late "
-                                         "(ebplan record/view started after the service get the run from its "
-                                         "first tick); 0: no cache [s]")
-    zenoh: dict[str, Any] = Field(default_factory=dict,
-                                  description="Zenoh config fragment merged last (TLS, usrpwd, ACL)")
+    history_s: float = Field(
+        default=10.0,
+        ge=0.0,
+        le=600.0,
+        description="seconds of samples each stream keeps for subscribers that arrive late "
+        "(ebplan record/view started after the service get the run from its "
+        "first tick); 0: no cache [s]",
+    )
+    zenoh: dict[str, Any] = Field(
+        default_factory=dict, description="Zenoh config fragment merged last (TLS, usrpwd, ACL)"
+    )
 
     @field_validator("prefix")
     @classmethod
@@ -377,10 +476,11 @@ class ServiceConfig(Frozen):
             raise ValueError(f"path: a joint path needs one component per drive axis ({n}), got {self.path.dim}")
         for name, named in self.paths.items():
             if named.space == "joint" and named.dim != n:
-                raise ValueError(f"paths.{name}: a joint path needs one component per drive axis ({n}), "
-                                 f"got {named.dim}")
+                raise ValueError(
+                    f"paths.{name}: a joint path needs one component per drive axis ({n}), got {named.dim}"
+                )
         if self.sim.enabled and self.drives.interface != "virtual":
-            raise ValueError("sim.enabled: the embedded simulation runs on drives.interface = \"virtual\"")
+            raise ValueError('sim.enabled: the embedded simulation runs on drives.interface = "virtual"')
         if self.sim.enabled and len(self.sim.kt_nm_per_a) != n:
             raise ValueError(f"sim.kt_nm_per_a: need {n} entries (one per axis)")
         for name, count in self.limits.lengths().items():
@@ -388,14 +488,17 @@ class ServiceConfig(Frozen):
                 raise ValueError(f"limits.{name}: need {n} entries (one per axis), got {count}")
         copper = self.planner.energy.copper
         if copper is not None and len(copper.resistance_ohm) != n:
-            raise ValueError(f"planner.energy.copper: need {n} entries per list (one per axis), "
-                             f"got {len(copper.resistance_ohm)}")
+            raise ValueError(
+                f"planner.energy.copper: need {n} entries per list (one per axis), got {len(copper.resistance_ohm)}"
+            )
         if self.planner.energy_model == "dynamic" and self.planner.energy_sum != "integral":
             raise ValueError('planner.energy_sum: the dynamic model needs "integral"')
         if self.planner.model_correction == "online" and self.budget.source == "reservoir":
-            raise ValueError('planner.model_correction: "online" needs a metered consumption '
-                             '(budget.source = "currents"); a reservoir reading mixes consumption '
-                             'with budget changes')
+            raise ValueError(
+                'planner.model_correction: "online" needs a metered consumption '
+                '(budget.source = "currents"); a reservoir reading mixes consumption '
+                "with budget changes"
+            )
         if self.budget.source == "reservoir" and not self.telemetry.enabled:
             raise ValueError('budget.source: "reservoir" needs telemetry.enabled (the Zenoh session)')
         bad = [j for j in self.sim.stuck_joints if not 1 <= j <= n]
@@ -416,35 +519,44 @@ class ServiceConfig(Frozen):
         if not 0.001 <= dt <= 1.0:
             raise ValueError(f"lifted.dt_s: the service's control (SYNC) period must be in [0.001, 1] s, got {dt}")
         if d.consumer_heartbeat_ms <= 1000.0 * dt + 5.0:
-            raise ValueError(f"drives.consumer_heartbeat_ms: {d.consumer_heartbeat_ms} ms must exceed the control "
-                             f"period lifted.dt_s = {dt * 1000:g} ms by more than 5 ms (the host heartbeat is sent "
-                             "once per period)")
+            raise ValueError(
+                f"drives.consumer_heartbeat_ms: {d.consumer_heartbeat_ms} ms must exceed the control "
+                f"period lifted.dt_s = {dt * 1000:g} ms by more than 5 ms (the host heartbeat is sent "
+                "once per period)"
+            )
         if d.drive_heartbeat_timeout_s <= dt:
-            raise ValueError(f"drives.drive_heartbeat_timeout_s: {d.drive_heartbeat_timeout_s} s must exceed the "
-                             f"control period lifted.dt_s = {dt} s")
+            raise ValueError(
+                f"drives.drive_heartbeat_timeout_s: {d.drive_heartbeat_timeout_s} s must exceed the "
+                f"control period lifted.dt_s = {dt} s"
+            )
         load = cyclic_bus_load(n, dt, d.bitrate, d.producer_heartbeat_ms / 1000.0)
         if load > d.max_bus_load:
-            raise ValueError(f"drives: the cyclic traffic of {n} axes at lifted.dt_s = {dt} s takes {load:.1%} of "
-                             f"drives.bitrate = {d.bitrate} bit/s, above drives.max_bus_load = {d.max_bus_load:.0%}")
+            raise ValueError(
+                f"drives: the cyclic traffic of {n} axes at lifted.dt_s = {dt} s takes {load:.1%} of "
+                f"drives.bitrate = {d.bitrate} bit/s, above drives.max_bus_load = {d.max_bus_load:.0%}"
+            )
         if self.sim.enabled and self.sim.step_s > dt:
             raise ValueError(f"sim.step_s: {self.sim.step_s} s must not exceed the control period {dt} s")
         rows = int(self.loops.max_duration_s / dt) + 10
         mib = rows * len(TraceSchema(joints=n).columns) * 8 / 2**20
         if mib > self.loops.max_trace_mib:
-            raise ValueError(f"loops.max_duration_s: {self.loops.max_duration_s} s at lifted.dt_s = {dt} s is "
-                             f"{rows} trace rows ({mib:.0f} MiB), above loops.max_trace_mib = "
-                             f"{self.loops.max_trace_mib}")
-
+            raise ValueError(
+                f"loops.max_duration_s: {self.loops.max_duration_s} s at lifted.dt_s = {dt} s is "
+                f"{rows} trace rows ({mib:.0f} MiB), above loops.max_trace_mib = "
+                f"{self.loops.max_trace_mib}"
+            )
 
 
 def commissioning_problem(cfg: ServiceConfig) -> str | None:
     """Why ``cfg`` must not run a path (not commissioned), or None."""
     if cfg.commissioning.done:
         return None
-    return ("refused: this configuration is not commissioned (commissioning.done = false): measure and "
-            "enter the axis signs, zero offsets or homing, gear ratios, k_t and limits, walk "
-            "docs/commissioning.md (ebplan drives scan, jog, home, a first run at a low budget), then set "
-            "commissioning.done = true")
+    return (
+        "refused: this configuration is not commissioned (commissioning.done = false): measure and "
+        "enter the axis signs, zero offsets or homing, gear ratios, k_t and limits, walk "
+        "docs/commissioning.md (ebplan drives scan, jog, home, a first run at a low budget), then set "
+        "commissioning.done = true"
+    )
 
 
 # ------------------------------------------------------------------------------ loading

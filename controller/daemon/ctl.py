@@ -31,8 +31,20 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
-COMMANDS = ("status", "enable", "disable", "goto-start", "run", "budget", "stop", "quick-stop", "reset", "jog",
-            "reload", "shutdown")
+COMMANDS = (
+    "status",
+    "enable",
+    "disable",
+    "goto-start",
+    "run",
+    "budget",
+    "stop",
+    "quick-stop",
+    "reset",
+    "jog",
+    "reload",
+    "shutdown",
+)
 
 
 class CtlError(Exception):
@@ -44,14 +56,28 @@ class CtlError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ebplan ctl", description="Command a running ebplan daemon (ebplan serve).",
-                                epilog=__doc__.split("Exit codes: ", 1)[-1] if __doc__ else None)
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"the daemon's Zenoh endpoint (default {DEFAULT_CONNECT})")
-    p.add_argument("--prefix", default=os.environ.get("EBPLAN_PREFIX", "ebplan/tetis"),
-                   help="the daemon's key prefix <telemetry.prefix>/<robot_id> (default ebplan/tetis)")
-    p.add_argument("--credentials", default=os.environ.get("EBPLAN_CREDENTIALS"), metavar="FILE",
-                   help="a file holding user:password (default $EBPLAN_CREDENTIALS)")
+    p = argparse.ArgumentParser(
+        prog="ebplan ctl",
+        description="Command a running ebplan daemon (ebplan serve).",
+        epilog=__doc__.split("Exit codes: ", 1)[-1] if __doc__ else None,
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"the daemon's Zenoh endpoint (default {DEFAULT_CONNECT})",
+    )
+    p.add_argument(
+        "--prefix",
+        default=os.environ.get("EBPLAN_PREFIX", "ebplan/tetis"),
+        help="the daemon's key prefix <telemetry.prefix>/<robot_id> (default ebplan/tetis)",
+    )
+    p.add_argument(
+        "--credentials",
+        default=os.environ.get("EBPLAN_CREDENTIALS"),
+        metavar="FILE",
+        help="a file holding user:password (default $EBPLAN_CREDENTIALS)",
+    )
     p.add_argument("--connect-timeout", type=float, default=5.0, help="wait this long for the daemon [s]")
     p.add_argument("--timeout", type=float, default=30.0, help="wait this long for a reply [s]")
     p.add_argument("--lease-s", type=float, default=None, help="lease time to ask for (default: the daemon's)")
@@ -66,10 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     add("status", "print the state name (--json: everything)")
     st = add("stop", "ramp to zero and hold")
     st.add_argument("--wait", action="store_true", help="until the ramp has ended")
-    for name, text in (("enable", "power the drives, hold position"), ("disable", "ramp to zero, power off"),
-                       ("quick-stop", "quick stop, then disabled"),
-                       ("reset", "reset the drives' faults"), ("reload", "re-read the configuration (idle)"),
-                       ("shutdown", "stop the daemon")):
+    for name, text in (
+        ("enable", "power the drives, hold position"),
+        ("disable", "ramp to zero, power off"),
+        ("quick-stop", "quick stop, then disabled"),
+        ("reset", "reset the drives' faults"),
+        ("reload", "re-read the configuration (idle)"),
+        ("shutdown", "stop the daemon"),
+    ):
         add(name, text)
     g = add("goto-start", "slow move to a path's first point")
     g.add_argument("path", nargs="?", help="a named path (default: [path])")
@@ -122,8 +152,11 @@ class Ctl:
         self._renewed = 0.0
         if not self.client.wait_for_daemon(args.connect_timeout):
             self.client.close()
-            raise CtlError(f"no daemon at {args.prefix} via {', '.join(connect)} within {args.connect_timeout:g} s "
-                           "(not running, another --prefix, or the login was refused: --credentials)", 3)
+            raise CtlError(
+                f"no daemon at {args.prefix} via {', '.join(connect)} within {args.connect_timeout:g} s "
+                "(not running, another --prefix, or the login was refused: --credentials)",
+                3,
+            )
 
     def close(self) -> None:
         self.client.close()
@@ -133,8 +166,11 @@ class Ctl:
         wait = self.args.timeout if timeout is None else timeout
         reply = self.client.query(f"cmd/{command}", json.dumps(body), wait)
         if reply is None:
-            raise CtlError(f"{command}: no reply within {wait:g} s (not an operator: the daemon's access control "
-                           "drops other users' commands; or the daemon is gone)", 3)
+            raise CtlError(
+                f"{command}: no reply within {wait:g} s (not an operator: the daemon's access control "
+                "drops other users' commands; or the daemon is gone)",
+                3,
+            )
         return reply
 
     def state(self) -> dict[str, Any]:
@@ -175,8 +211,9 @@ def _out(args: argparse.Namespace, reply: dict[str, Any]) -> int:
     if args.json and not wait:
         print(json.dumps(reply, indent=2))
     if not reply.get("accepted"):
-        sys.stderr.write(f"ebplan ctl: {reply.get('command')} refused: {reply.get('reason')} "
-                         f"(state {reply.get('state')})\n")
+        sys.stderr.write(
+            f"ebplan ctl: {reply.get('command')} refused: {reply.get('reason')} (state {reply.get('state')})\n"
+        )
         return 1
     if not args.json or wait:
         reason = reply.get("reason") or "accepted"
@@ -237,8 +274,10 @@ def _jog(ctl: Ctl, args: argparse.Namespace) -> int:
         sent += 1
         if not reply.get("accepted"):
             return _out(args, reply)
-    print(f"jog: axis {args.axis} at {args.velocity:g} rad/s, {sent} commands over {duration:g} s; the dead-man "
-          "stops it now")
+    print(
+        f"jog: axis {args.axis} at {args.velocity:g} rad/s, {sent} commands over {duration:g} s; the dead-man "
+        "stops it now"
+    )
     return 0
 
 
@@ -262,8 +301,16 @@ def run_ctl(args: argparse.Namespace) -> int:
                 return _jog(ctl, args)
             body: dict[str, Any] = {}
             if args.command == "run":
-                body = {k: v for k, v in (("path", args.path), ("path_config", path_config), ("budget", args.budget),
-                                          ("budget_source", args.budget_source)) if v is not None}
+                body = {
+                    k: v
+                    for k, v in (
+                        ("path", args.path),
+                        ("path_config", path_config),
+                        ("budget", args.budget),
+                        ("budget_source", args.budget_source),
+                    )
+                    if v is not None
+                }
             elif args.command == "goto-start":
                 body = {"path": args.path} if args.path else {}
             elif args.command == "budget":

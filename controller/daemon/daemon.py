@@ -123,8 +123,9 @@ def versions() -> dict[str, str]:
     return out
 
 
-def run_config(base: ServiceConfig, path: str | None, path_config: dict[str, Any] | None, budget: float | None,
-               source: str | None) -> tuple[str, ServiceConfig]:
+def run_config(
+    base: ServiceConfig, path: str | None, path_config: dict[str, Any] | None, budget: float | None, source: str | None
+) -> tuple[str, ServiceConfig]:
     """The configuration of one run: the base one with the command's path and budget, validated
     like the configuration file (ValueError naming the field)."""
     data = base.model_dump(mode="json")
@@ -159,9 +160,15 @@ class Daemon:
         reload: re-reads the configuration file (the ``reload`` command, SIGHUP).
     """
 
-    def __init__(self, cfg: ServiceConfig, factory: DriveSetFactory, out_base: Path | None,
-                 security: dict[str, Any], reload: Callable[[], ServiceConfig] | None = None,
-                 environ: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: ServiceConfig,
+        factory: DriveSetFactory,
+        out_base: Path | None,
+        security: dict[str, Any],
+        reload: Callable[[], ServiceConfig] | None = None,
+        environ: dict[str, str] | None = None,
+    ) -> None:
         self.cfg = cfg
         self.factory = factory
         self.out_base = out_base
@@ -227,8 +234,9 @@ class Daemon:
         self.limits = guard_limits(cfg, n)
         self.guard = SetpointGuard(self.limits) if cfg.guard.enabled else None
         c = cfg.commissioning
-        self.jog = Jog(self.limits.position_min, self.limits.position_max, c.jog_acceleration_rad_s2,
-                       c.limit_margin_rad, self.dt)
+        self.jog = Jog(
+            self.limits.position_min, self.limits.position_max, c.jog_acceleration_rad_s2, c.limit_margin_rad, self.dt
+        )
 
     # ------------------------------------------------------------------ the state machine
     def _set(self, state: State, message: str = "") -> None:
@@ -247,8 +255,12 @@ class Daemon:
             set_log_context(state=str(state))  # EBPLAN_STATE of every record (controller/logs.py)
         self.message = message
         run_id = self.active.run_id if self.active is not None else ""
-        logger.info("%s%s", state, f": {message}" if message else "",
-                    extra={"STATE": str(state), "RUN_ID": run_id, "SEQ": self.seq})
+        logger.info(
+            "%s%s",
+            state,
+            f": {message}" if message else "",
+            extra={"STATE": str(state), "RUN_ID": run_id, "SEQ": self.seq},
+        )
         self.notifier.status(f"{state}{': ' + message if message else ''}")
         self._publish_status()
 
@@ -262,10 +274,23 @@ class Daemon:
         self._last_status = now
         lease = self.leases.held(now)
         run = self.active
-        tel.offer(STATUS, (now - self._t0, str(self.state), list(self.faults), self.overruns, tel.dropped,
-                           self._ticks if run is None else run.tick.rows, self.message,
-                           None if self.previous is None else str(self.previous), self.seq,
-                           None if run is None else run.run_id, None if lease is None else lease.holder, now))
+        tel.offer(
+            STATUS,
+            (
+                now - self._t0,
+                str(self.state),
+                list(self.faults),
+                self.overruns,
+                tel.dropped,
+                self._ticks if run is None else run.tick.rows,
+                self.message,
+                None if self.previous is None else str(self.previous),
+                self.seq,
+                None if run is None else run.run_id,
+                None if lease is None else lease.holder,
+                now,
+            ),
+        )
 
     def _spawn(self, coro: Any) -> asyncio.Task[Any]:
         task: asyncio.Task[Any] = asyncio.ensure_future(coro)
@@ -334,8 +359,13 @@ class Daemon:
         tcfg = self.cfg.telemetry
         extra = deep_merge(dict(tcfg.zenoh), self.security)
         settings = ZenohSettings(mode=tcfg.mode, listen=tuple(tcfg.listen), connect=tuple(tcfg.connect), extra=extra)
-        telemetry = Telemetry(settings, tcfg.key_prefix, self.cfg.model_dump_json(), capacity=tcfg.capacity,
-                              history=history_samples(tcfg.history_s, self.cfg.lifted.dt_s, tcfg.decimation))
+        telemetry = Telemetry(
+            settings,
+            tcfg.key_prefix,
+            self.cfg.model_dump_json(),
+            capacity=tcfg.capacity,
+            history=history_samples(tcfg.history_s, self.cfg.lifted.dt_s, tcfg.decimation),
+        )
         stack.callback(telemetry.stop)
         try:
             telemetry.start()
@@ -368,16 +398,19 @@ class Daemon:
             ours = [a for a, code in found if code == EMCY_HOST_HEARTBEAT]
             if found and len(ours) == len(found):
                 await axes.fault_reset()
-                logger.warning("cleared the host-heartbeat fault (EMCY 0x8130) a previous instance left on axes %s",
-                               [a + 1 for a in ours])
+                logger.warning(
+                    "cleared the host-heartbeat fault (EMCY 0x8130) a previous instance left on axes %s",
+                    [a + 1 for a in ours],
+                )
                 found = []
             await axes.disable()  # SWITCH ON DISABLED, the consumer heartbeat disarmed: idle may not tick
         except DriveError as exc:
             raise DaemonError(f"drives: {exc}", 3) from None
         self.enabled = False
         if found:
-            axes_text = ", ".join(f"axis {a + 1} (node {self.cfg.drives.axes[a].node_id}): error 0x{c:04X}"
-                                  for a, c in found)
+            axes_text = ", ".join(
+                f"axis {a + 1} (node {self.cfg.drives.axes[a].node_id}): error 0x{c:04X}" for a, c in found
+            )
             self.faults = [axes_text]
             self._set(State.FAULT, f"drives in FAULT at start-up: {axes_text}; reset to clear")
         else:
@@ -468,8 +501,11 @@ class Daemon:
             np.minimum(cmd, self.vmax, out=cmd)
             np.maximum(cmd, self.vmin, out=cmd)
             guard = self.guard
-            if guard is not None and (guard.check_setpoint(sp.q, sp.qd, sp.qdd, 0.0, 0.0, stopping)
-                                      or guard.check_command(cmd, stopping) or guard.check_tracking(sp.q, self.q)):
+            if guard is not None and (
+                guard.check_setpoint(sp.q, sp.qd, sp.qdd, 0.0, 0.0, stopping)
+                or guard.check_command(cmd, stopping)
+                or guard.check_tracking(sp.q, self.q)
+            ):
                 cmd.fill(0.0)
                 self._fault(f"guard: {guard.message()} ({self.state})")
                 return
@@ -493,8 +529,16 @@ class Daemon:
         if tel is not None and self._ticks % self.cfg.telemetry.decimation == 0:
             from controller.telemetry import JOINTS
 
-            tel.offer(JOINTS, (time.monotonic() - self._t0, fb.q_rad.tolist(), fb.qd_rad_s.tolist(),
-                               fb.current_a.tolist(), self.cmd.tolist()))
+            tel.offer(
+                JOINTS,
+                (
+                    time.monotonic() - self._t0,
+                    fb.q_rad.tolist(),
+                    fb.qd_rad_s.tolist(),
+                    fb.current_a.tolist(),
+                    self.cmd.tolist(),
+                ),
+            )
 
     def _hold_here(self, q: F64 | None = None) -> None:
         """Hold at ``q`` (default: the measured position); the guard starts afresh."""
@@ -527,8 +571,11 @@ class Daemon:
             self.mode = Mode.HOLD
             stop = {"mono": mono, "after_last_command_s": silent, "axis": axis + 1}
             self.jog_stops.append(stop)
-            self._set(State.READY, f"jog of axis {axis + 1} stopped: no jog command for {silent:.3f} s "
-                                   f"(commissioning.jog_timeout_s = {self.cfg.commissioning.jog_timeout_s:g})")
+            self._set(
+                State.READY,
+                f"jog of axis {axis + 1} stopped: no jog command for {silent:.3f} s "
+                f"(commissioning.jog_timeout_s = {self.cfg.commissioning.jog_timeout_s:g})",
+            )
             return True
         jog.step(self.sp)
         return False
@@ -666,37 +713,63 @@ class Daemon:
         steps = np.asarray(stats.step_s) if stats.step_s else np.zeros(1)
         budget0 = run.budget.initial_planner_units
         at_end = run.loop.budget_at_path_end
-        summary: dict[str, Any] = jsonable({
-            "run_id": run.run_id, "path": run.path, "client": run.client, "completed": completed, "reason": reason,
-            "duration_s": float(rows[-1, 0]) if rows.size else 0.0, "path_end_s": stats.t_path_end,
-            "budget_source": run.budget.kind, "budget_initial": run.budget.initial,
-            "budget_initial_planner_units": budget0, "budget_left": at_end,
-            "budget_left_fraction": at_end / budget0 if budget0 else math.nan,
-            "budget_changes": run.budget_changes, "meter_used": run.budget.consumed(),
-            "model_energy_used": float(np.sum(rows[:, columns.index("energy_tick")])) if rows.size else 0.0,
-            "v_final": float(run.motion.planner.v),
-            "max_tracking_error": float(np.max(rows[:, columns.index("tracking_error")])) if rows.size else math.nan,
-            "ticks": tick.rows, "overruns": stats.overruns,
-            "lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
-            "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
-            "planner_step_p50_us": float(np.percentile(steps, 50) * 1e6),
-            "guard": None if tick.guard is None else {"tripped": tick.guard.code.name if tick.guard.code else None,
-                                                      "message": tick.guard.message() or None},
-            "start_check": None if run.verdict is None else {"v": run.verdict.v,
-                                                             "duration_s": run.verdict.duration_s},
-            "run_dir": None if run.run_dir is None else str(run.run_dir.path),
-            "trace_complete": None, "trace_error": None,
-            **timing_summary(run.motion.planner),
-            **self.factory.summary(),
-        })
+        summary: dict[str, Any] = jsonable(
+            {
+                "run_id": run.run_id,
+                "path": run.path,
+                "client": run.client,
+                "completed": completed,
+                "reason": reason,
+                "duration_s": float(rows[-1, 0]) if rows.size else 0.0,
+                "path_end_s": stats.t_path_end,
+                "budget_source": run.budget.kind,
+                "budget_initial": run.budget.initial,
+                "budget_initial_planner_units": budget0,
+                "budget_left": at_end,
+                "budget_left_fraction": at_end / budget0 if budget0 else math.nan,
+                "budget_changes": run.budget_changes,
+                "meter_used": run.budget.consumed(),
+                "model_energy_used": float(np.sum(rows[:, columns.index("energy_tick")])) if rows.size else 0.0,
+                "v_final": float(run.motion.planner.v),
+                "max_tracking_error": float(np.max(rows[:, columns.index("tracking_error")]))
+                if rows.size
+                else math.nan,
+                "ticks": tick.rows,
+                "overruns": stats.overruns,
+                "lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
+                "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
+                "planner_step_p50_us": float(np.percentile(steps, 50) * 1e6),
+                "guard": None
+                if tick.guard is None
+                else {
+                    "tripped": tick.guard.code.name if tick.guard.code else None,
+                    "message": tick.guard.message() or None,
+                },
+                "start_check": None
+                if run.verdict is None
+                else {"v": run.verdict.v, "duration_s": run.verdict.duration_s},
+                "run_dir": None if run.run_dir is None else str(run.run_dir.path),
+                "trace_complete": None,
+                "trace_error": None,
+                **timing_summary(run.motion.planner),
+                **self.factory.summary(),
+            }
+        )
         return summary
 
     def _new_run_dir(self, run: ActiveRun) -> None:
         """The run's record: its directory (retention), run.json, trace.f64 and the trace.csv thread."""
         if self.out_base is None:
             return
-        meta = {"config": run.cfg.model_dump(mode="json"), "argv": list(sys.argv), "path": run.path,
-                "client": run.client, "command": run.request, "versions": versions(), "daemon_run": self.runs}
+        meta = {
+            "config": run.cfg.model_dump(mode="json"),
+            "argv": list(sys.argv),
+            "path": run.path,
+            "client": run.client,
+            "command": run.request,
+            "versions": versions(),
+            "daemon_run": self.runs,
+        }
         try:
             run.run_dir = open_run_dir(self.out_base, run.cfg.loops.keep_runs, meta)
         except RunDirError as exc:
@@ -729,8 +802,10 @@ class Daemon:
                 raise ValueError(f"path: {exc}") from None
         gap = float(np.max(np.abs(self.q - motion.q_start)))
         if not gap <= cfg.control.start_tolerance_rad:
-            raise ValueError(f"the robot is {gap:.3f} rad from the start of path {name!r} "
-                             f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad}): goto-start first")
+            raise ValueError(
+                f"the robot is {gap:.3f} rad from the start of path {name!r} "
+                f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad}): goto-start first"
+            )
         planner = motion.planner
         try:
             # In a thread: the optimal timing's cold plan takes 0.1-0.5 s, and the hold loop that
@@ -742,13 +817,20 @@ class Daemon:
         if cfg.budget.source == "reservoir":
             budget = self.reservoir
             if not math.isfinite(budget.remaining(time.monotonic())):
-                raise ValueError(f"budget.source = \"reservoir\": no fresh reading on "
-                                 f"{cfg.telemetry.key_prefix}/{cfg.budget.reservoir_key}")
+                raise ValueError(
+                    f'budget.source = "reservoir": no fresh reading on '
+                    f"{cfg.telemetry.key_prefix}/{cfg.budget.reservoir_key}"
+                )
         else:
             budget = budget_source(cfg.budget)
-        tick = ControlTick(cfg, planner, budget, np.full((int(cfg.loops.max_duration_s / self.dt) + 10,
-                                                          len(TraceSchema(joints=self.n).columns)), np.nan)
-                           if self.out_base is None else np.full((1, len(TraceSchema(joints=self.n).columns)), np.nan))
+        tick = ControlTick(
+            cfg,
+            planner,
+            budget,
+            np.full((int(cfg.loops.max_duration_s / self.dt) + 10, len(TraceSchema(joints=self.n).columns)), np.nan)
+            if self.out_base is None
+            else np.full((1, len(TraceSchema(joints=self.n).columns)), np.nan),
+        )
         verdict = None
         if tick.guard is not None and cfg.guard.start_check:
             units = budget.planner_budget(time.monotonic())
@@ -763,9 +845,19 @@ class Daemon:
                 raise ValueError(f"guard: budget {budget.initial:g}: {verdict.problem}")
         stop = asyncio.Event()
         loop = ControlLoop(cfg, tick, self.notifier, stop, publish_status=False)
-        run = ActiveRun(run_id=f"r{self.runs + 1}", path=name, client=req.client, cfg=cfg, motion=motion,
-                        budget=budget, tick=tick, loop=loop, stop=stop, verdict=verdict,
-                        request=req.model_dump(mode="json", by_alias=True))
+        run = ActiveRun(
+            run_id=f"r{self.runs + 1}",
+            path=name,
+            client=req.client,
+            cfg=cfg,
+            motion=motion,
+            budget=budget,
+            tick=tick,
+            loop=loop,
+            stop=stop,
+            verdict=verdict,
+            request=req.model_dump(mode="json", by_alias=True),
+        )
         await asyncio.to_thread(self._new_run_dir, run)
         return run
 
@@ -829,15 +921,27 @@ class Daemon:
         run_info = None
         if run is not None:
             out = run.motion.planner.out.raw
-            run_info = {"run_id": run.run_id, "path": run.path, "s": float(out.s), "v": float(out.v),
-                        "budget": run.budget.initial, "ticks": run.tick.rows,
-                        "run_dir": None if run.run_dir is None else str(run.run_dir.path)}
-        return StateReply(state=str(self.state), previous=None if self.previous is None else str(self.previous),
-                          message=self.message, seq=self.seq, since_s=now - self._since,
-                          lease=None if lease is None else LeaseInfo(holder=lease.holder,
-                                                                     expires_in_s=lease.remaining(now)),
-                          q=[None if not math.isfinite(x) else float(x) for x in self.q], run=run_info,
-                          last_run=self.last_run, faults=list(self.faults))
+            run_info = {
+                "run_id": run.run_id,
+                "path": run.path,
+                "s": float(out.s),
+                "v": float(out.v),
+                "budget": run.budget.initial,
+                "ticks": run.tick.rows,
+                "run_dir": None if run.run_dir is None else str(run.run_dir.path),
+            }
+        return StateReply(
+            state=str(self.state),
+            previous=None if self.previous is None else str(self.previous),
+            message=self.message,
+            seq=self.seq,
+            since_s=now - self._since,
+            lease=None if lease is None else LeaseInfo(holder=lease.holder, expires_in_s=lease.remaining(now)),
+            q=[None if not math.isfinite(x) else float(x) for x in self.q],
+            run=run_info,
+            last_run=self.last_run,
+            faults=list(self.faults),
+        )
 
     async def handle(self, name: str, payload: str) -> Reply:
         """One command: parsed, its lease checked, allowed in this state, carried out → the reply."""
@@ -851,8 +955,9 @@ class Daemon:
 
         def refuse(reason: str) -> Reply:
             logger.info("refused %s from %r: %s", cmd, req.client, reason, extra={"STATE": str(self.state)})
-            return Reply(id=req.id, command=str(cmd), accepted=False, reason=reason, state=str(self.state),
-                         lease=lease_info)
+            return Reply(
+                id=req.id, command=str(cmd), accepted=False, reason=reason, state=str(self.state), lease=lease_info
+            )
 
         if cmd is Command.LEASE:
             return self._lease_command(req, now)
@@ -863,8 +968,9 @@ class Daemon:
                 return refuse(str(exc))
             lease_info = LeaseInfo(holder=lease.holder, expires_in_s=lease.remaining(now))
         if not allowed(cmd, self.state):
-            return refuse(f"{cmd} is not accepted in state {self.state}"
-                          + (f" ({self.message})" if self.message else ""))
+            return refuse(
+                f"{cmd} is not accepted in state {self.state}" + (f" ({self.message})" if self.message else "")
+            )
         reaction = self._reaction
         if cmd is Command.RESET and reaction is not None and not reaction.done():  # reset once it has ended
             with contextlib.suppress(TimeoutError, asyncio.CancelledError):
@@ -875,10 +981,18 @@ class Daemon:
             reason, data = await self._carry_out(cmd, req)
         except ValueError as exc:
             return refuse(str(exc))
-        logger.info("accepted %s from %r%s", cmd, req.client, f": {reason}" if reason else "",
-                    extra={"STATE": str(self.state)})
-        return Reply(id=req.id, command=str(cmd), accepted=True, reason=reason, state=str(self.state),
-                     lease=lease_info, data=data)
+        logger.info(
+            "accepted %s from %r%s", cmd, req.client, f": {reason}" if reason else "", extra={"STATE": str(self.state)}
+        )
+        return Reply(
+            id=req.id,
+            command=str(cmd),
+            accepted=True,
+            reason=reason,
+            state=str(self.state),
+            lease=lease_info,
+            data=data,
+        )
 
     def _lease_command(self, req: Any, now: float) -> Reply:
         action = req.args.action
@@ -891,10 +1005,19 @@ class Daemon:
                 lease = self.leases.release(req.lease, now)
         except LeaseError as exc:
             return Reply(id=req.id, command="lease", accepted=False, reason=str(exc), state=str(self.state))
-        info = LeaseInfo(holder=lease.holder, token=lease.token if action != "release" else None,
-                         expires_in_s=lease.remaining(now) if action != "release" else 0.0)
-        return Reply(id=req.id, command="lease", accepted=True, reason=f"lease {action}d"
-                     if action != "acquire" else "lease acquired", state=str(self.state), lease=info)
+        info = LeaseInfo(
+            holder=lease.holder,
+            token=lease.token if action != "release" else None,
+            expires_in_s=lease.remaining(now) if action != "release" else 0.0,
+        )
+        return Reply(
+            id=req.id,
+            command="lease",
+            accepted=True,
+            reason=f"lease {action}d" if action != "acquire" else "lease acquired",
+            state=str(self.state),
+            lease=info,
+        )
 
     async def _carry_out(self, cmd: Command, req: Any) -> tuple[str, dict[str, Any]]:
         """Does ``cmd`` (allowed in this state); ValueError refuses it, naming why."""
@@ -976,10 +1099,12 @@ class Daemon:
         set_log_context(run_id=run.run_id)
         self.mode = Mode.RUN
         self._set(State.RUNNING, f"path {run.path}, budget {run.budget.initial:g} ({run.budget.kind})")
-        return f"running path {run.path}", {"run_id": run.run_id, "run_dir": None if run.run_dir is None
-                                            else str(run.run_dir.path), "budget": run.budget.initial,
-                                            "start_check_duration_s": None if run.verdict is None
-                                            else jsonable(run.verdict.duration_s)}
+        return f"running path {run.path}", {
+            "run_id": run.run_id,
+            "run_dir": None if run.run_dir is None else str(run.run_dir.path),
+            "budget": run.budget.initial,
+            "start_check_duration_s": None if run.verdict is None else jsonable(run.verdict.duration_s),
+        }
 
     def _budget(self, budget: float) -> tuple[str, dict[str, Any]]:
         run = self.active
@@ -1005,8 +1130,10 @@ class Daemon:
         c = self.cfg.commissioning
         lo, hi = self.limits.position_min + c.limit_margin_rad, self.limits.position_max - c.limit_margin_rad
         if np.any(end < lo) or np.any(end > hi):
-            raise ValueError(f"the start of path {name!r} {end.tolist()} lies outside the position limits less "
-                             f"commissioning.limit_margin_rad")
+            raise ValueError(
+                f"the start of path {name!r} {end.tolist()} lies outside the position limits less "
+                f"commissioning.limit_margin_rad"
+            )
         trap = Trapezoid(self.sp.q.copy(), end.copy(), c.goto_velocity_rad_s, c.goto_acceleration_rad_s2)
         self.trapezoid = trap
         self._goto_t = 0.0
@@ -1015,16 +1142,16 @@ class Daemon:
             self.guard.reset()
         self.mode = Mode.GOTO
         self._set(State.MOVING, f"to the start of path {name} ({trap.distance:.3f} rad, {trap.duration_s:.1f} s)")
-        return f"moving to the start of path {name}", {"distance_rad": trap.distance,
-                                                        "duration_s": trap.duration_s}
+        return f"moving to the start of path {name}", {"distance_rad": trap.distance, "duration_s": trap.duration_s}
 
     def _jog(self, axis: int, velocity: float) -> tuple[str, dict[str, Any]]:
         c = self.cfg.commissioning
         if axis > self.n:
             raise ValueError(f"axis {axis}: the robot has axes 1..{self.n}")
         if not abs(velocity) <= c.jog_velocity_max_rad_s:
-            raise ValueError(f"jog at {velocity:g} rad/s: beyond commissioning.jog_velocity_max_rad_s = "
-                             f"{c.jog_velocity_max_rad_s:g}")
+            raise ValueError(
+                f"jog at {velocity:g} rad/s: beyond commissioning.jog_velocity_max_rad_s = {c.jog_velocity_max_rad_s:g}"
+            )
         jog = self.jog
         assert jog is not None
         self.jog_last = time.monotonic()
@@ -1034,8 +1161,10 @@ class Daemon:
         jog.start(self.sp, self.q, axis - 1, velocity)
         self.mode = Mode.JOG
         if first:
-            self._set(State.JOGGING, f"axis {axis} at {velocity:g} rad/s (dead-man: "
-                                     f"{c.jog_timeout_s:g} s without a jog command stops it)")
+            self._set(
+                State.JOGGING,
+                f"axis {axis} at {velocity:g} rad/s (dead-man: {c.jog_timeout_s:g} s without a jog command stops it)",
+            )
         return "jogging", {"timeout_s": c.jog_timeout_s, "at_limit": jog.at_limit}
 
     async def _reset(self) -> tuple[str, dict[str, Any]]:
@@ -1076,11 +1205,16 @@ class Daemon:
                 new = await asyncio.to_thread(self._reload_fn)
             except ConfigError as exc:
                 raise ValueError(f"reload refused, the old configuration kept: {exc}") from None
-            fixed = [k for k in ("drives", "telemetry", "commands", "sim", "robot", "lifted")
-                     if getattr(new, k) != getattr(self.cfg, k)]
+            fixed = [
+                k
+                for k in ("drives", "telemetry", "commands", "sim", "robot", "lifted")
+                if getattr(new, k) != getattr(self.cfg, k)
+            ]
             if fixed:
-                raise ValueError(f"reload refused: {', '.join(f'[{k}]' for k in fixed)} changed, which needs a "
-                                 "restart (systemctl restart ebplan); the old configuration kept")
+                raise ValueError(
+                    f"reload refused: {', '.join(f'[{k}]' for k in fixed)} changed, which needs a "
+                    "restart (systemctl restart ebplan); the old configuration kept"
+                )
             old = self.cfg
             self.cfg = new
             try:

@@ -36,15 +36,25 @@ EXIT_CODES = """exit codes (docs/service.md):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ebplan serve", description=(
-        "The controller daemon: configures the drives, stays idle (drives disabled) and takes commands "
-        "over Zenoh (ebplan ctl). It never moves by itself."), epilog=EXIT_CODES,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="ebplan serve",
+        description=(
+            "The controller daemon: configures the drives, stays idle (drives disabled) and takes commands "
+            "over Zenoh (ebplan ctl). It never moves by itself."
+        ),
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--config", help="service TOML (default: controller/config/demo.toml, the embedded demo)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field (TOML value)")
-    p.add_argument("--out", metavar="BASE", help=(
-        "base directory of the run records: each run writes BASE/<UTC start>-<id>/ (trace, summary, "
-        "effective configuration, versions), the oldest beyond loops.keep_runs removed"))
+    p.add_argument(
+        "--out",
+        metavar="BASE",
+        help=(
+            "base directory of the run records: each run writes BASE/<UTC start>-<id>/ (trace, summary, "
+            "effective configuration, versions), the oldest beyond loops.keep_runs removed"
+        ),
+    )
     p.add_argument("--log-level", default="info", choices=LEVELS)
     return p
 
@@ -55,8 +65,9 @@ def _logging(level: str) -> None:
     setup_logging(level)
 
 
-def serve_command(argv: Sequence[str], factory: Callable[[ServiceConfig], DriveSetFactory],
-                  stderr: TextIO | None = None) -> int:
+def serve_command(
+    argv: Sequence[str], factory: Callable[[ServiceConfig], DriveSetFactory], stderr: TextIO | None = None
+) -> int:
     """``ebplan serve ARGS``: the exit code."""
     err = stderr or sys.stderr
     try:
@@ -86,10 +97,17 @@ def _serve(args: argparse.Namespace, factory: Callable[[ServiceConfig], DriveSet
         return 2
     _logging(args.log_level)
     if cfg.commands.auth == "none":
-        logger.warning('commands.auth = "none": anyone who reaches %s may command this (simulated) robot',
-                       ", ".join(cfg.telemetry.listen))
-    daemon = Daemon(cfg, factory(cfg), Path(args.out) if args.out else None, security,
-                    reload=lambda: load_service_config(args.config, overrides))
+        logger.warning(
+            'commands.auth = "none": anyone who reaches %s may command this (simulated) robot',
+            ", ".join(cfg.telemetry.listen),
+        )
+    daemon = Daemon(
+        cfg,
+        factory(cfg),
+        Path(args.out) if args.out else None,
+        security,
+        reload=lambda: load_service_config(args.config, overrides),
+    )
 
     async def main() -> int:
         loop = asyncio.get_running_loop()

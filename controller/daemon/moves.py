@@ -125,8 +125,12 @@ class Jog:
         lo, hi = float(self.lo[k]), float(self.hi[k])
         # braking distance at the current speed: stop before the limit
         braking = v * v / (2.0 * a)
-        if (v > 0.0 and q + braking >= hi) or (v < 0.0 and q - braking <= lo) or (target > 0.0 and q >= hi) \
-                or (target < 0.0 and q <= lo):
+        if (
+            (v > 0.0 and q + braking >= hi)
+            or (v < 0.0 and q - braking <= lo)
+            or (target > 0.0 and q >= hi)
+            or (target < 0.0 and q <= lo)
+        ):
             target = 0.0
             self.at_limit = True
         dv = max(-a * dt, min(a * dt, target - v))

@@ -45,10 +45,12 @@ class LeaseArgs(_Model):
 
 
 class RunArgs(_Model):
-    path: str | None = Field(default=None, max_length=128, description=(
-        "a named path of the configuration ([paths.NAME]; default: [path])"))
-    path_config: dict[str, Any] | None = Field(default=None, description=(
-        "a path sent with the command, validated like the configuration's [path] table"))
+    path: str | None = Field(
+        default=None, max_length=128, description=("a named path of the configuration ([paths.NAME]; default: [path])")
+    )
+    path_config: dict[str, Any] | None = Field(
+        default=None, description=("a path sent with the command, validated like the configuration's [path] table")
+    )
     budget: float | None = Field(default=None, gt=0.0, description="the path's budget (budget.initial's unit)")
     budget_source: Literal["currents", "model", "reservoir"] | None = None
 
@@ -96,8 +98,9 @@ class PlainRequest(_Base):
     args: NoArgs = NoArgs()
 
 
-Request = Annotated[LeaseRequest | RunRequest | BudgetRequest | GotoRequest | JogRequest | PlainRequest,
-                    Field(discriminator="command")]
+Request = Annotated[
+    LeaseRequest | RunRequest | BudgetRequest | GotoRequest | JogRequest | PlainRequest, Field(discriminator="command")
+]
 _REQUEST: TypeAdapter[Any] = TypeAdapter(Request)
 
 
@@ -157,11 +160,16 @@ def json_schemas() -> dict[str, dict[str, Any]]:
     """The JSON Schemas of request, reply and state (file name → schema)."""
     out = {}
     for name, schema_id, schema in (
-            ("command.schema.json", REQUEST_SCHEMA, _REQUEST.json_schema(by_alias=True)),
-            ("reply.schema.json", REPLY_SCHEMA, Reply.model_json_schema(by_alias=True)),
-            ("state.schema.json", STATE_SCHEMA, StateReply.model_json_schema(by_alias=True))):
-        out[name] = {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": schema_id,
-                     "title": schema_id, **schema}
+        ("command.schema.json", REQUEST_SCHEMA, _REQUEST.json_schema(by_alias=True)),
+        ("reply.schema.json", REPLY_SCHEMA, Reply.model_json_schema(by_alias=True)),
+        ("state.schema.json", STATE_SCHEMA, StateReply.model_json_schema(by_alias=True)),
+    ):
+        out[name] = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": schema_id,
+            "title": schema_id,
+            **schema,
+        }
     return out
 
 

@@ -51,12 +51,16 @@ def command_security(cfg: ServiceConfig) -> dict[str, Any]:
     c = cfg.commands
     own = cfg.telemetry.zenoh
     if "access_control" in own or "usrpwd" in own.get("transport", {}).get("auth", {}):
-        raise SecurityError("telemetry.zenoh: sets its own access_control or transport.auth.usrpwd; the daemon "
-                            "builds both from [commands] (users_file, operators)")
+        raise SecurityError(
+            "telemetry.zenoh: sets its own access_control or transport.auth.usrpwd; the daemon "
+            "builds both from [commands] (users_file, operators)"
+        )
     if c.auth == "none":
         if not cfg.sim.enabled:
-            raise SecurityError('commands.auth = "none": only with the embedded simulation (sim.enabled = true); '
-                                'a robot takes commands from authenticated operators only (commands.auth = "usrpwd")')
+            raise SecurityError(
+                'commands.auth = "none": only with the embedded simulation (sim.enabled = true); '
+                'a robot takes commands from authenticated operators only (commands.auth = "usrpwd")'
+            )
         return {}
     if c.users_file is None:
         raise SecurityError('commands.users_file: needed with commands.auth = "usrpwd" (user:password lines)')
@@ -72,9 +76,18 @@ def command_security(cfg: ServiceConfig) -> dict[str, Any]:
     fragment: dict[str, Any] = {"transport": {"auth": {"usrpwd": {"dictionary_file": str(path)}}}}
     if others:
         fragment["access_control"] = {
-            "enabled": True, "default_permission": "allow",
-            "rules": [{"id": "no-commands", "permission": "deny", "flows": ["ingress"],
-                       "messages": ["query", "put", "delete"], "key_exprs": [f"{prefix}/cmd/**"]}],
+            "enabled": True,
+            "default_permission": "allow",
+            "rules": [
+                {
+                    "id": "no-commands",
+                    "permission": "deny",
+                    "flows": ["ingress"],
+                    "messages": ["query", "put", "delete"],
+                    "key_exprs": [f"{prefix}/cmd/**"],
+                }
+            ],
             "subjects": [{"id": "not-operators", "usernames": others}],
-            "policies": [{"rules": ["no-commands"], "subjects": ["not-operators"]}]}
+            "policies": [{"rules": ["no-commands"], "subjects": ["not-operators"]}],
+        }
     return fragment

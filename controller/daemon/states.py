@@ -99,7 +99,7 @@ WHY: dict[tuple[State, State], str] = {
     (S.RELOADING, S.IDLE): "configuration re-read (refused: the old one is kept)",
     (S.ENABLING, S.READY): "every axis OPERATION ENABLED; holding the measured position",
     (S.READY, S.RUNNING): "`run` (the robot within control.start_tolerance_rad of the path start; the "
-                          "guard's start check passed)",
+    "guard's start check passed)",
     (S.READY, S.MOVING): "`goto-start`",
     (S.READY, S.JOGGING): "`jog AXIS VELOCITY`",
     (S.READY, S.DISABLING): "`disable`",
@@ -118,8 +118,9 @@ WHY: dict[tuple[State, State], str] = {
     (S.RESETTING, S.FAULT): "the fault's cause is still there",
 }
 for _src in (S.ENABLING, S.READY, S.RUNNING, S.MOVING, S.JOGGING, S.STOPPING, S.DISABLING):
-    WHY.setdefault((_src, S.FAULT), "a drive fault, the setpoint guard, a planner error, a stale budget, "
-                                     "loops.max_duration_s")
+    WHY.setdefault(
+        (_src, S.FAULT), "a drive fault, the setpoint guard, a planner error, a stale budget, loops.max_duration_s"
+    )
 
 
 def allowed(command: Command, state: State) -> bool:
@@ -135,8 +136,11 @@ def can_go(src: State, dst: State) -> bool:
 def markdown_table() -> str:
     """The transitions as a Markdown table (docs/service.md holds this text)."""
     lines = ["| from | to | when |", "|---|---|---|"]
-    lines.extend(f"| `{src}` | `{dst}` | {WHY[(src, dst)]} |" for src, dsts in TRANSITIONS.items()
-                 for dst in sorted(dsts, key=list(State).index))
+    lines.extend(
+        f"| `{src}` | `{dst}` | {WHY[(src, dst)]} |"
+        for src, dsts in TRANSITIONS.items()
+        for dst in sorted(dsts, key=list(State).index)
+    )
     lines.append("| any | `shutting-down` | `shutdown` or SIGTERM: ramp, disable, close, exit 0 |")
     return "\n".join(lines)
 

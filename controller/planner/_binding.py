@@ -152,8 +152,10 @@ def _declare(lib: ctypes.CDLL) -> None:
         "ebt_reset": (i32, [p, p, p, d, p]),
         "ebt_step": (i32, [p, p, p, d, p]),
         "ebt_plan": (i32, [p, p, d, d, d, i32, i32, p]),
-        "ebt_plan_nodes": (i32, [p, ctypes.POINTER(ctypes.POINTER(c_double)),
-                                 ctypes.POINTER(ctypes.POINTER(c_double))]),
+        "ebt_plan_nodes": (
+            i32,
+            [p, ctypes.POINTER(ctypes.POINTER(c_double)), ctypes.POINTER(ctypes.POINTER(c_double))],
+        ),
         "ebt_plan_energy": (d, [p, p]),
         "ebt_power": (d, [p, d, d, d, p]),
     }
@@ -185,16 +187,17 @@ def _library_constants(lib: ctypes.CDLL) -> list[tuple[str, int]]:
     return out
 
 
-def check_abi(lib: ctypes.CDLL, lay: Layout = LAYOUT,
-              structs: dict[str, type[ctypes.Structure]] | None = None) -> None:
+def check_abi(lib: ctypes.CDLL, lay: Layout = LAYOUT, structs: dict[str, type[ctypes.Structure]] | None = None) -> None:
     """Compares the compiled library with ``lay`` and its ctypes ``structs``.
 
     Raises :class:`KernelBuildError` naming the first struct and field (or define) that differs.
     """
     structs = ctypes_structs(lay) if structs is None else structs
     where = f"the compiled kernel ({lib._name})"
-    fix = ("regenerate with `python -m controller.planner.abigen --write` and rebuild "
-           "(`./scripts/setup`, or delete the stale library)")
+    fix = (
+        "regenerate with `python -m controller.planner.abigen --write` and rebuild "
+        "(`./scripts/setup`, or delete the stale library)"
+    )
     version = lib.ebp_version()
     if version != lay.version:
         raise KernelBuildError(f"kernel version: {where} is version {version}, layout.py says {lay.version}; {fix}")
@@ -208,7 +211,8 @@ def check_abi(lib: ctypes.CDLL, lay: Layout = LAYOUT,
         for k, f in enumerate(s.fields):
             if k + 1 >= len(have):
                 raise KernelBuildError(
-                    f"{s.name}.{f.name}: missing from {where} (it has {len(have) - 1} fields); {fix}")
+                    f"{s.name}.{f.name}: missing from {where} (it has {len(have) - 1} fields); {fix}"
+                )
             name, off, size = have[k + 1]
             desc = getattr(cs, f.name)
             if name != f.name:
@@ -216,13 +220,15 @@ def check_abi(lib: ctypes.CDLL, lay: Layout = LAYOUT,
             if (off, size) != (desc.offset, desc.size):
                 raise KernelBuildError(
                     f"{s.name}.{f.name}: {where} has offset {off}, size {size}; layout.py (ctypes) has "
-                    f"offset {desc.offset}, size {desc.size}; {fix}")
+                    f"offset {desc.offset}, size {desc.size}; {fix}"
+                )
         if len(have) - 1 > len(s.fields):
             extra = have[len(s.fields) + 1][0]
             raise KernelBuildError(f"{s.name}.{extra}: in {where} but not in layout.py; {fix}")
         if have[0][2] != ctypes.sizeof(cs):
-            raise KernelBuildError(f"{s.name}: {where} is {have[0][2]} bytes, layout.py (ctypes) "
-                                   f"{ctypes.sizeof(cs)}; {fix}")
+            raise KernelBuildError(
+                f"{s.name}: {where} is {have[0][2]} bytes, layout.py (ctypes) {ctypes.sizeof(cs)}; {fix}"
+            )
     have_c = dict(_library_constants(lib))
     for name, value in lay.all_constants():
         if name not in have_c:

@@ -61,11 +61,14 @@ class Drift:
     def __str__(self) -> str:
         exp = "(end of file)" if self.expected is None else repr(self.expected)
         got = "(end of file)" if self.found is None else repr(self.found)
-        return (f"{self.path}:{self.line}: {self.origin or 'banner/layout'} differs from layout.py: "
-                f"generated {exp}, committed {got} (run `{COMMAND}`)")
+        return (
+            f"{self.path}:{self.line}: {self.origin or 'banner/layout'} differs from layout.py: "
+            f"generated {exp}, committed {got} (run `{COMMAND}`)"
+        )
 
 
 # ---- C helpers ------------------------------------------------------------------------------
+
 
 def _decl(lay: Layout, f: Field) -> str:
     ctype = f.ctype
@@ -105,6 +108,7 @@ def _x_macro(out: Text, head: str, entries: list[tuple[str, str]]) -> None:
 
 
 # ---- kernel_abi.h ---------------------------------------------------------------------------
+
 
 def kernel_abi_h(lay: Layout = LAYOUT) -> Text:
     """The C header of the ABI (structs, defines, self-description)."""
@@ -169,22 +173,30 @@ def kernel_abi_h(lay: Layout = LAYOUT) -> Text:
         add(f"static const ebp_abi_entry_ ebp_abi_{s.name}_[] = {{", s.name)
         add(f'    {{"{s.name}", 0, (int32_t)sizeof({s.name})}},', s.name)
         for f in s.fields:
-            add(f'    {{"{f.name}", (int32_t)offsetof({s.name}, {f.name}), '
-                f"(int32_t)sizeof((({s.name} *)0)->{f.name})}},", f"{s.name}.{f.name}")
+            add(
+                f'    {{"{f.name}", (int32_t)offsetof({s.name}, {f.name}), '
+                f"(int32_t)sizeof((({s.name} *)0)->{f.name})}},",
+                f"{s.name}.{f.name}",
+            )
         add("};", s.name)
     add()
     add("static const ebp_abi_entry_ *const ebp_abi_structs_[] = {")
     for s in lay.structs:
         add(f"    ebp_abi_{s.name}_,", s.name)
     add("};")
-    add("static const int32_t ebp_abi_counts_[] = {"
-        + ", ".join(str(len(s.fields)) for s in lay.structs) + "};", "field counts")
+    add(
+        "static const int32_t ebp_abi_counts_[] = {" + ", ".join(str(len(s.fields)) for s in lay.structs) + "};",
+        "field counts",
+    )
     add()
     add("int32_t ebp_abi_field(int32_t struct_id, int32_t index, const char **name, int32_t *offset,")
     add("                      int32_t *size) {")
     add("    const ebp_abi_entry_ *e;")
-    add(f"    if (struct_id < 0 || struct_id >= {len(lay.structs)} || index < -1 || "
-        "index >= ebp_abi_counts_[struct_id]) return -1;", "struct count")
+    add(
+        f"    if (struct_id < 0 || struct_id >= {len(lay.structs)} || index < -1 || "
+        "index >= ebp_abi_counts_[struct_id]) return -1;",
+        "struct count",
+    )
     add("    e = &ebp_abi_structs_[struct_id][index + 1];")
     add("    *name = e->name;")
     add("    *offset = e->offset;")
@@ -218,6 +230,7 @@ def kernel_abi_h(lay: Layout = LAYOUT) -> Text:
 
 # ---- ebp_params_keys.h ----------------------------------------------------------------------
 
+
 def params_keys_h(lay: Layout = LAYOUT) -> Text:
     """The FMU's params.txt keys and resource tables, as X-macros over the layout."""
     p = lay.params
@@ -234,10 +247,12 @@ def params_keys_h(lay: Layout = LAYOUT) -> Text:
     add("#include <stddef.h>")
     add()
     keys = lay.param_keys()
-    add(f"/* X(key, member, ctype): the scalars of {p.name}, arrays one key per element, nested structs"
-        " key.field */")
-    _x_macro(out, "EBP_PARAMS_KEYS(X)", [(f'X("{k.key}", {k.member}, {k.field.ctype})', f"{p.name}.{k.member}")
-                                         for k in keys])
+    add(f"/* X(key, member, ctype): the scalars of {p.name}, arrays one key per element, nested structs key.field */")
+    _x_macro(
+        out,
+        "EBP_PARAMS_KEYS(X)",
+        [(f'X("{k.key}", {k.member}, {k.field.ctype})', f"{p.name}.{k.member}") for k in keys],
+    )
     add(f"#define EBP_PARAMS_KEY_COUNT {len(keys)}", "key count")
     add()
     meta = lay.meta_keys()
@@ -253,14 +268,22 @@ def params_keys_h(lay: Layout = LAYOUT) -> Text:
         add()
         what = "loaded when has_<member> is 1, else NULL" if optional else "always loaded"
         add(f"/* X(member, resource, count): tables of {p.name} {what}; count in doubles, P the block */")
-        _x_macro(out, head, [(f'X({f.name}, "{t.resource}", {_c_count(lay, t)})', f"{p.name}.{f.name}")
-                             for f, t in lay.tables() if t.optional == optional])
+        _x_macro(
+            out,
+            head,
+            [
+                (f'X({f.name}, "{t.resource}", {_c_count(lay, t)})', f"{p.name}.{f.name}")
+                for f, t in lay.tables()
+                if t.optional == optional
+            ],
+        )
     add()
     add("#endif")
     return out
 
 
 # ---- docs/kernel-abi.md ---------------------------------------------------------------------
+
 
 def _md(text: str) -> str:
     return text.replace("|", "\\|")
@@ -297,20 +320,28 @@ def kernel_abi_md(lay: Layout = LAYOUT) -> Text:
     add()
     add(f"<!-- {BANNER} -->")
     add()
-    add(f"Kernel version **{lay.version}**. The planner's C kernel (`controller/planner/kernel.c`) reads and writes "
+    add(
+        f"Kernel version **{lay.version}**. The planner's C kernel (`controller/planner/kernel.c`) reads and writes "
         "the structs below; Python binds them with ctypes (`_binding.py`) and the native FMU "
         "(`fmu/c/ebplan_fmu.c`) loads the parameter block from `resources/params.txt` and the tables from "
         "`resources/*.f64`. All of it is declared once, in `controller/planner/layout.py`; "
         f"`{COMMAND}` writes `kernel_abi.h`, `fmu/c/ebp_params_keys.h` and this page, a test fails when they "
         "differ from the layout, and loading the kernel checks its version, every struct size, field "
-        "offset and size, and every constant against the layout.", "version")
+        "offset and size, and every constant against the layout.",
+        "version",
+    )
     add()
-    add("To add a field: one `Field` in `layout.py` (its `role`: `key`, a `Table`, `padding` or "
+    add(
+        "To add a field: one `Field` in `layout.py` (its `role`: `key`, a `Table`, `padding` or "
         "`internal`), regenerate, then the C code that uses it (and the Python that fills it, in "
-        "`planner.py`). Bump `KERNEL_VERSION` when a struct changes.")
+        "`planner.py`). Bump `KERNEL_VERSION` when a struct changes."
+    )
     add()
-    add(f"Compiler flags of the kernel (`KERNEL_CFLAGS`): `{' '.join(KERNEL_CFLAGS)}`; shared libraries "
-        "add `-fPIC -shared`. setup.py, the on-demand build and the FMU builder all use them.", "cflags")
+    add(
+        f"Compiler flags of the kernel (`KERNEL_CFLAGS`): `{' '.join(KERNEL_CFLAGS)}`; shared libraries "
+        "add `-fPIC -shared`. setup.py, the on-demand build and the FMU builder all use them.",
+        "cflags",
+    )
     add()
     add("## Constants")
     add()
@@ -347,22 +378,27 @@ def kernel_abi_md(lay: Layout = LAYOUT) -> Text:
     add()
     add("## FMU: `resources/params.txt`", "fmu")
     add()
-    add("One `key value` line per key, `#` comments; integers in decimal, doubles as C99 hexadecimal "
+    add(
+        "One `key value` line per key, `#` comments; integers in decimal, doubles as C99 hexadecimal "
         "floats (exact through `strtod`). The FMU rejects an unknown, repeated or missing key with an "
         "FMI log message naming it. Besides the scalar fields of `ebp_params` above (arrays as one key per "
-        "element):")
+        "element):"
+    )
     add()
     add("| key | C type | meaning |")
     add("|---|---|---|")
     for k in lay.meta_keys():
         add(f"| `{k.name}` | `{k.ctype}` | {_md(k.doc)} |", k.name)
     add()
-    add("Tables: raw little-endian float64 in C order, of the shape given in the `ebp_params` table "
-        "(`grid_n`, `dim`, `horizon_max` are the block's fields).")
+    add(
+        "Tables: raw little-endian float64 in C order, of the shape given in the `ebp_params` table "
+        "(`grid_n`, `dim`, `horizon_max` are the block's fields)."
+    )
     return out
 
 
 # ---- files and checks -----------------------------------------------------------------------
+
 
 def generated(lay: Layout = LAYOUT) -> dict[Path, Text]:
     """Every generated file (repository-relative path → content)."""
@@ -411,8 +447,9 @@ def write(lay: Layout = LAYOUT, root: Path = ROOT) -> list[Path]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m controller.planner.abigen",
-                                 description="the kernel ABI files generated from layout.py")
+    ap = argparse.ArgumentParser(
+        prog="python -m controller.planner.abigen", description="the kernel ABI files generated from layout.py"
+    )
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--write", action="store_true", help="regenerate the files")
     mode.add_argument("--check", action="store_true", help="exit 1 if a committed file differs")

@@ -45,16 +45,22 @@ class ModelCorrection:
         limits: ``(κ_min, κ_max)``, ``0 < κ_min ≤ 1 ≤ κ_max``.
     """
 
-    def __init__(self, initial_budget: float, prior_fraction: float = 0.02,
-                 limits: tuple[float, float] = (0.5, 2.0), memory_fraction: float = math.inf) -> None:
+    def __init__(
+        self,
+        initial_budget: float,
+        prior_fraction: float = 0.02,
+        limits: tuple[float, float] = (0.5, 2.0),
+        memory_fraction: float = math.inf,
+    ) -> None:
         if not (math.isfinite(initial_budget) and initial_budget > 0.0):
             raise PlannerParameterError("budget.initial", f"must be finite and positive, got {initial_budget}")
         if not (math.isfinite(prior_fraction) and prior_fraction > 0.0):
             raise PlannerParameterError("planner.correction_prior", f"must be positive, got {prior_fraction}")
         lo, hi = float(limits[0]), float(limits[1])
         if not (0.0 < lo <= 1.0 <= hi and math.isfinite(hi)):
-            raise PlannerParameterError("planner.correction_limits",
-                                        f"need 0 < min <= 1 <= max < inf, got {list(limits)}")
+            raise PlannerParameterError(
+                "planner.correction_limits", f"need 0 < min <= 1 <= max < inf, got {list(limits)}"
+            )
         self.prior = prior_fraction * initial_budget
         self.memory = memory_fraction * initial_budget
         self.kappa_min, self.kappa_max = lo, hi
@@ -64,8 +70,7 @@ class ModelCorrection:
 
     def observe(self, model_tick: float, measured_tick: float) -> None:
         """One executed tick: the model's energy for it and the meter's (both planner units)."""
-        if not (model_tick >= 0.0 and measured_tick >= 0.0
-                and model_tick < math.inf and measured_tick < math.inf):
+        if not (model_tick >= 0.0 and measured_tick >= 0.0 and model_tick < math.inf and measured_tick < math.inf):
             return  # NaN, inf or negative: not evidence about the model
         if self.memory < math.inf:
             decay = math.exp(-model_tick / self.memory)

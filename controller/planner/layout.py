@@ -54,12 +54,19 @@ def source_digest(directory: Path) -> str:
     h.update(" ".join(KERNEL_CFLAGS).encode())
     return h.hexdigest()[:16]
 
+
 #: The scalar C types a field may have (or the name of a struct declared before it).
 ScalarType = Literal["int32_t", "int64_t", "double", "const double *", "double *", "const void *"]
 #: ``double *`` and ``const void *`` are for the run-time structs only (workspace views, the
 #: parameter block a planner was set up with); a parameter-block pointer is a ``Table``.
-SCALAR_TYPES: dict[str, int] = {"int32_t": 4, "int64_t": 8, "double": 8, "const double *": 8, "double *": 8,
-                                "const void *": 8}
+SCALAR_TYPES: dict[str, int] = {
+    "int32_t": 4,
+    "int64_t": 8,
+    "double": 8,
+    "const double *": 8,
+    "double *": 8,
+    "const void *": 8,
+}
 
 
 class LayoutError(ValueError):
@@ -67,6 +74,7 @@ class LayoutError(ValueError):
 
 
 # ---- building blocks ------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Dim:
@@ -322,8 +330,14 @@ class Layout:
 
     def meta_keys(self) -> list[FmuKey]:
         """The instance keys of params.txt: ``fmu_keys`` then ``has_<table>`` per optional table."""
-        return [*self.fmu_keys, *(FmuKey(f"has_{f.name}", "int32_t", f"1: resources/{t.resource} is present")
-                                  for f, t in self.tables() if t.optional)]
+        return [
+            *self.fmu_keys,
+            *(
+                FmuKey(f"has_{f.name}", "int32_t", f"1: resources/{t.resource} is present")
+                for f, t in self.tables()
+                if t.optional
+            ),
+        ]
 
 
 def _validate(lay: Layout) -> None:
@@ -412,6 +426,7 @@ def _validate_param(lay: Layout, s: Struct, f: Field, where: str, top: bool) -> 
 
 # ---- the ABI --------------------------------------------------------------------------------
 
+
 def _key(name: str, ctype: str, doc: str, length: int | str | None = None, enum: str | None = None) -> Field:
     return Field(name, ctype, doc, length=length, role="key", enum=enum)
 
@@ -424,198 +439,319 @@ CONSTANTS = (
 )
 
 GROUPS = (
-    Group("status", "EBP_", "codes",
-          "status codes (>= 0: a valid setpoint was produced; < 0: error, safe setpoint)", (
-              Member("OK", 0, "setpoint produced, no prediction this tick"),
-              Member("PREDICTED", 1, "setpoint produced and v updated by a prediction"),
-              Member("FINISHED", 2, "s reached 1: holding the end of the path at rest"),
-              Member("ERR_INVALID_BUDGET", -1, "remaining budget NaN, inf or negative"),
-              Member("ERR_INVALID_STATE", -2, "z or v non-finite (e.g. a bad reset)"),
-              Member("ERR_NUMERIC", -3, "a computed setpoint was not finite"),
-              Member("STOPPED", 3, "optimal timing, short budget, policy stop: at rest short of s = 1"),
-              Member("ERR_INVALID_PARAMS", -4, "parameter block inconsistent (caught at init)"),
-              Member("ERR_SHORT_BUDGET", -5, "optimal timing, policy refuse: the budget is below the least "
-                                             "energy the path needs (no plan)"),
-          )),
-    Group("flags", "EBP_FLAG_", "flags", "flag bits reported beside the status", (
-        Member("HORIZON_TRUNCATED", 0x01, "s did not reach 1 within horizon_max samples"),
-        Member("ARMIJO_REJECTED", 0x02, "no step passed the Armijo test: v kept"),
-        Member("V_AT_MIN", 0x04, "v clamped at v_min"),
-        Member("V_AT_MAX", 0x08, "v clamped at v_max"),
-        Member("BAD_DERIVATIVE", 0x10, "dJ/dv not positive/finite: v kept (newton)"),
-        Member("FROZEN", 0x20, "horizon shorter than freeze_ticks: v kept"),
-        Member("SECANT", 0x40, "newton used the secant: the pointwise dJ/dv was unusable"),
-    )),
-    Group("energy_sum", "EBP_SUM_", "enum", "how the predicted energy is summed (ebp_params.energy_sum)", (
-        Member("PER_SAMPLE", 0, "J = sum_j E_j (eq. 4.2 as printed; reproduces the thesis)", "per-sample"),
-        Member("INTEGRAL", 1, "J = sum_j sd_j E_j dt (work of the linearized system, eq. 3.21)", "integral"),
-    )),
-    Group("update_rule", "EBP_UPDATE_", "enum", "update of v (ebp_params.update_rule)", (
-        Member("FIXED_GAIN", 0, "v <- v - mu e (eq. 4.5, 3.29)", "fixed-gain"),
-        Member("NEWTON", 1, "v <- v - mu e / (dJ/dv) (eq. 3.3, 3.25)", "newton"),
-    )),
-    Group("derivative", "EBP_DERIV_", "enum", "newton's dJ/dv (ebp_params.derivative)", (
-        Member("TOTAL", 0, "dJ/dv including the motion of the horizon end", "total"),
-        Member("FIXED_HORIZON", 1, "dJ/dv with the horizon length m held (thesis ex. 1-3)", "fixed-horizon"),
-    )),
-    Group("energy_model", "EBP_ENERGY_", "enum", "energy of one sample (ebp_params.energy_model)", (
-        Member("LINEARIZED", 0, "E = |f'|^T |f'' sd^2 + f' sdd| (unit-mass model, eq. 3.19)", "linearized"),
-        Member("DYNAMIC", 1, "E = sum_i cost(f'_i sd tau_i) dt, tau = m sdd + c sd^2 + b sd + g", "dynamic"),
-    )),
-    Group("timing", "EBP_TIMING_", "enum", "how the path is timed (ebp_params.timing)", (
-        Member("THESIS", 0, "the thesis's lifted system driven by one v, RHPC-Newton (ebp_step)", "thesis"),
-        Member("OPTIMAL", 1, "least time to rest under the budget and the joint limits, re-planned (ebt_step)",
-               "optimal"),
-    )),
-    Group("short_budget", "EBT_POLICY_", "enum",
-          "optimal timing: what a budget below the least energy does (ebp_optimal.short_budget)", (
-              Member("REFUSE", 0, "no plan before moving (ebt_reset fails); mid-path: as stop", "refuse"),
-              Member("STOP", 1, "plan a stop at rest where the budget runs out", "stop"),
-              Member("FINISH", 2, "finish at the slowest admissible pace and report the overspend", "finish"),
-          )),
-    Group("follower", "EBT_FOLLOW_", "enum", "optimal timing: how the tick follows a plan (ebp_optimal.follower)", (
-        Member("SMOOTH", 0, "C1 b(s): sdd piecewise linear in s, continuous across plan switches", "smooth"),
-        Member("EXACT", 1, "the plan's own piecewise-constant sdd (steps at the nodes)", "exact"),
-        Member("SWITCH_STEP", 2, "C1 inside a plan, sdd steps to the new plan's first value at a switch",
-               "switch-step"),
-    )),
-    Group("plan_status", "EBT_", "codes", "optimal timing: status of a re-plan (ebt_result.status; >= 0: a plan)", (
-        Member("OK", 0, "budget binding: energy = budget within tol_energy"),
-        Member("OK_LIMITED", 1, "budget slack: the limits bind, the fastest admissible plan uses less"),
-        Member("SHORT_FINISH", 2, "budget below the least energy, policy finish: the slowest admissible pace"),
-        Member("SHORT_STOP", 3, "budget below the least energy, policy stop: at rest at s_end < 1"),
-        Member("NOT_CONVERGED", 4, "iteration limit: the last iterate (strictly within the limits)"),
-        Member("IN_PROGRESS", 5, "anytime re-plan unfinished after this tick's iterations: resumes next tick"),
-        Member("ERR_SHORT", -1, "policy refuse: budget below the least energy (energy_least reported)"),
-        Member("ERR_ARG", -2, "NaN or out-of-range argument, or s in the last 1.5 segments"),
-        Member("ERR_STATE", -3, "the state cannot be brought to rest within the limits"),
-        Member("ERR_NUMERIC", -4, "non-finite value in the iteration"),
-        Member("ERR_PARAMS", -5, "parameter block inconsistent"),
-        Member("ERR_WORKSPACE", -6, "workspace too small"),
-    )),
-    Group("plan_flags", "EBT_FLAG_", "flags",
-          "optimal timing: which constraint binds in the plan, and how it was computed (ebt_result.flags; "
-          "ebp_output.flags in the optimal mode)", (
-              Member("BIND_ENERGY", 0x001, "the budget binds"),
-              Member("BIND_TORQUE", 0x002, "some |tau| within 1 % of its limit"),
-              Member("BIND_VELOCITY", 0x004, "a joint speed limit binds (within 1 %)"),
-              Member("BIND_ACCEL", 0x008, "a joint acceleration limit binds (within 1 %)"),
-              Member("WARM", 0x010, "started from the previous plan"),
-              Member("FALLBACK", 0x020, "the simultaneous Newton did not converge: nested price search"),
-              Member("COLD_START", 0x040, "cold start (reset)"),
-              Member("START_RELAXED", 0x080, "the first segment's limits were widened to the measured state"),
-              Member("SHORT", 0x100, "the budget is below the least energy from this state"),
-              Member("IN_PROGRESS", 0x200, "a re-plan is unfinished: the tick follows the previous plan"),
-              Member("PARTIAL", 0x400, "an unfinished re-plan's iterate was taken: closer to the budget"),
-              Member("END_DEADBAND", 0x800, "a shortfall within end_deadband near the end: no finish pace"),
-          )),
+    Group(
+        "status",
+        "EBP_",
+        "codes",
+        "status codes (>= 0: a valid setpoint was produced; < 0: error, safe setpoint)",
+        (
+            Member("OK", 0, "setpoint produced, no prediction this tick"),
+            Member("PREDICTED", 1, "setpoint produced and v updated by a prediction"),
+            Member("FINISHED", 2, "s reached 1: holding the end of the path at rest"),
+            Member("ERR_INVALID_BUDGET", -1, "remaining budget NaN, inf or negative"),
+            Member("ERR_INVALID_STATE", -2, "z or v non-finite (e.g. a bad reset)"),
+            Member("ERR_NUMERIC", -3, "a computed setpoint was not finite"),
+            Member("STOPPED", 3, "optimal timing, short budget, policy stop: at rest short of s = 1"),
+            Member("ERR_INVALID_PARAMS", -4, "parameter block inconsistent (caught at init)"),
+            Member(
+                "ERR_SHORT_BUDGET",
+                -5,
+                "optimal timing, policy refuse: the budget is below the least energy the path needs (no plan)",
+            ),
+        ),
+    ),
+    Group(
+        "flags",
+        "EBP_FLAG_",
+        "flags",
+        "flag bits reported beside the status",
+        (
+            Member("HORIZON_TRUNCATED", 0x01, "s did not reach 1 within horizon_max samples"),
+            Member("ARMIJO_REJECTED", 0x02, "no step passed the Armijo test: v kept"),
+            Member("V_AT_MIN", 0x04, "v clamped at v_min"),
+            Member("V_AT_MAX", 0x08, "v clamped at v_max"),
+            Member("BAD_DERIVATIVE", 0x10, "dJ/dv not positive/finite: v kept (newton)"),
+            Member("FROZEN", 0x20, "horizon shorter than freeze_ticks: v kept"),
+            Member("SECANT", 0x40, "newton used the secant: the pointwise dJ/dv was unusable"),
+        ),
+    ),
+    Group(
+        "energy_sum",
+        "EBP_SUM_",
+        "enum",
+        "how the predicted energy is summed (ebp_params.energy_sum)",
+        (
+            Member("PER_SAMPLE", 0, "J = sum_j E_j (eq. 4.2 as printed; reproduces the thesis)", "per-sample"),
+            Member("INTEGRAL", 1, "J = sum_j sd_j E_j dt (work of the linearized system, eq. 3.21)", "integral"),
+        ),
+    ),
+    Group(
+        "update_rule",
+        "EBP_UPDATE_",
+        "enum",
+        "update of v (ebp_params.update_rule)",
+        (
+            Member("FIXED_GAIN", 0, "v <- v - mu e (eq. 4.5, 3.29)", "fixed-gain"),
+            Member("NEWTON", 1, "v <- v - mu e / (dJ/dv) (eq. 3.3, 3.25)", "newton"),
+        ),
+    ),
+    Group(
+        "derivative",
+        "EBP_DERIV_",
+        "enum",
+        "newton's dJ/dv (ebp_params.derivative)",
+        (
+            Member("TOTAL", 0, "dJ/dv including the motion of the horizon end", "total"),
+            Member("FIXED_HORIZON", 1, "dJ/dv with the horizon length m held (thesis ex. 1-3)", "fixed-horizon"),
+        ),
+    ),
+    Group(
+        "energy_model",
+        "EBP_ENERGY_",
+        "enum",
+        "energy of one sample (ebp_params.energy_model)",
+        (
+            Member("LINEARIZED", 0, "E = |f'|^T |f'' sd^2 + f' sdd| (unit-mass model, eq. 3.19)", "linearized"),
+            Member("DYNAMIC", 1, "E = sum_i cost(f'_i sd tau_i) dt, tau = m sdd + c sd^2 + b sd + g", "dynamic"),
+        ),
+    ),
+    Group(
+        "timing",
+        "EBP_TIMING_",
+        "enum",
+        "how the path is timed (ebp_params.timing)",
+        (
+            Member("THESIS", 0, "the thesis's lifted system driven by one v, RHPC-Newton (ebp_step)", "thesis"),
+            Member(
+                "OPTIMAL",
+                1,
+                "least time to rest under the budget and the joint limits, re-planned (ebt_step)",
+                "optimal",
+            ),
+        ),
+    ),
+    Group(
+        "short_budget",
+        "EBT_POLICY_",
+        "enum",
+        "optimal timing: what a budget below the least energy does (ebp_optimal.short_budget)",
+        (
+            Member("REFUSE", 0, "no plan before moving (ebt_reset fails); mid-path: as stop", "refuse"),
+            Member("STOP", 1, "plan a stop at rest where the budget runs out", "stop"),
+            Member("FINISH", 2, "finish at the slowest admissible pace and report the overspend", "finish"),
+        ),
+    ),
+    Group(
+        "follower",
+        "EBT_FOLLOW_",
+        "enum",
+        "optimal timing: how the tick follows a plan (ebp_optimal.follower)",
+        (
+            Member("SMOOTH", 0, "C1 b(s): sdd piecewise linear in s, continuous across plan switches", "smooth"),
+            Member("EXACT", 1, "the plan's own piecewise-constant sdd (steps at the nodes)", "exact"),
+            Member(
+                "SWITCH_STEP", 2, "C1 inside a plan, sdd steps to the new plan's first value at a switch", "switch-step"
+            ),
+        ),
+    ),
+    Group(
+        "plan_status",
+        "EBT_",
+        "codes",
+        "optimal timing: status of a re-plan (ebt_result.status; >= 0: a plan)",
+        (
+            Member("OK", 0, "budget binding: energy = budget within tol_energy"),
+            Member("OK_LIMITED", 1, "budget slack: the limits bind, the fastest admissible plan uses less"),
+            Member("SHORT_FINISH", 2, "budget below the least energy, policy finish: the slowest admissible pace"),
+            Member("SHORT_STOP", 3, "budget below the least energy, policy stop: at rest at s_end < 1"),
+            Member("NOT_CONVERGED", 4, "iteration limit: the last iterate (strictly within the limits)"),
+            Member("IN_PROGRESS", 5, "anytime re-plan unfinished after this tick's iterations: resumes next tick"),
+            Member("ERR_SHORT", -1, "policy refuse: budget below the least energy (energy_least reported)"),
+            Member("ERR_ARG", -2, "NaN or out-of-range argument, or s in the last 1.5 segments"),
+            Member("ERR_STATE", -3, "the state cannot be brought to rest within the limits"),
+            Member("ERR_NUMERIC", -4, "non-finite value in the iteration"),
+            Member("ERR_PARAMS", -5, "parameter block inconsistent"),
+            Member("ERR_WORKSPACE", -6, "workspace too small"),
+        ),
+    ),
+    Group(
+        "plan_flags",
+        "EBT_FLAG_",
+        "flags",
+        "optimal timing: which constraint binds in the plan, and how it was computed (ebt_result.flags; "
+        "ebp_output.flags in the optimal mode)",
+        (
+            Member("BIND_ENERGY", 0x001, "the budget binds"),
+            Member("BIND_TORQUE", 0x002, "some |tau| within 1 % of its limit"),
+            Member("BIND_VELOCITY", 0x004, "a joint speed limit binds (within 1 %)"),
+            Member("BIND_ACCEL", 0x008, "a joint acceleration limit binds (within 1 %)"),
+            Member("WARM", 0x010, "started from the previous plan"),
+            Member("FALLBACK", 0x020, "the simultaneous Newton did not converge: nested price search"),
+            Member("COLD_START", 0x040, "cold start (reset)"),
+            Member("START_RELAXED", 0x080, "the first segment's limits were widened to the measured state"),
+            Member("SHORT", 0x100, "the budget is below the least energy from this state"),
+            Member("IN_PROGRESS", 0x200, "a re-plan is unfinished: the tick follows the previous plan"),
+            Member("PARTIAL", 0x400, "an unfinished re-plan's iterate was taken: closer to the budget"),
+            Member("END_DEADBAND", 0x800, "a shortfall within end_deadband near the end: no finish pace"),
+        ),
+    ),
 )
 
-EBP_OPTIMAL = Struct("ebp_optimal", "settings of the optimal timing (ebp_params.opt; params.txt keys opt.*)", (
-    _key("nodes", "int32_t", "N >= 8: planner segments over s in [0, 1] (a fixed uniform grid)"),
-    _key("short_budget", "int32_t", "EBT_POLICY_*", enum="short_budget"),
-    _key("iter_budget", "int32_t", "Newton iterations per control tick at most (anytime re-plan; 0: 8)"),
-    _key("fast_iter", "int32_t", "iterations of the simultaneous (b, lambda) Newton before the price search (0: 15)"),
-    _key("cold_iter", "int32_t", "iterations allowed to the cold plan at reset (0: 4000)"),
-    _key("follower", "int32_t", "EBT_FOLLOW_*", enum="follower"),
-    _key("tol_energy", "double", "relative |W - E| a plan accepts (0: 1e-4)"),
-    _key("mu_rel", "double", "final barrier weight relative to T / N (0: 1e-4)"),
-    _key("eps_rel", "double", "|tau| smoothing relative to the torque scale (0: 1e-3)"),
-    _key("lambda_cap", "double", "finish-policy price, times the last price that met its budget (0: 4)"),
-    _key("end_deadband", "double",
-         "near the end (the last 5 % of s), a shortfall below this fraction of the initial budget keeps the "
-         "pace instead of the finish price (0: none)"),
-    _key("tau_margin", "double", "the plan keeps |tau| <= (1 - tau_margin) tau_max (0: none)"),
-    _key("kin_margin", "double",
-         "the plan keeps |q'| and |q''| within (1 - kin_margin) of vel_max, acc_max (the limits bind at the "
-         "nodes and segment midpoints; between them the path's curvature adds O(1/N)) (0: none)"),
-    _key("tau_max", "double", "|tau_i| <= tau_max_i [N m] (<= 0 or inf: none; needs the dyn table)",
-         length="EBP_MAX_DIM"),
-    _key("vel_max", "double", "|f'_i sd| <= vel_max_i [rad/s] (<= 0 or inf: none)", length="EBP_MAX_DIM"),
-    _key("acc_max", "double", "|f''_i sd^2 + f'_i sdd| <= acc_max_i [rad/s^2] (<= 0 or inf: none)",
-         length="EBP_MAX_DIM"),
-))
+EBP_OPTIMAL = Struct(
+    "ebp_optimal",
+    "settings of the optimal timing (ebp_params.opt; params.txt keys opt.*)",
+    (
+        _key("nodes", "int32_t", "N >= 8: planner segments over s in [0, 1] (a fixed uniform grid)"),
+        _key("short_budget", "int32_t", "EBT_POLICY_*", enum="short_budget"),
+        _key("iter_budget", "int32_t", "Newton iterations per control tick at most (anytime re-plan; 0: 8)"),
+        _key(
+            "fast_iter", "int32_t", "iterations of the simultaneous (b, lambda) Newton before the price search (0: 15)"
+        ),
+        _key("cold_iter", "int32_t", "iterations allowed to the cold plan at reset (0: 4000)"),
+        _key("follower", "int32_t", "EBT_FOLLOW_*", enum="follower"),
+        _key("tol_energy", "double", "relative |W - E| a plan accepts (0: 1e-4)"),
+        _key("mu_rel", "double", "final barrier weight relative to T / N (0: 1e-4)"),
+        _key("eps_rel", "double", "|tau| smoothing relative to the torque scale (0: 1e-3)"),
+        _key("lambda_cap", "double", "finish-policy price, times the last price that met its budget (0: 4)"),
+        _key(
+            "end_deadband",
+            "double",
+            "near the end (the last 5 % of s), a shortfall below this fraction of the initial budget keeps the "
+            "pace instead of the finish price (0: none)",
+        ),
+        _key("tau_margin", "double", "the plan keeps |tau| <= (1 - tau_margin) tau_max (0: none)"),
+        _key(
+            "kin_margin",
+            "double",
+            "the plan keeps |q'| and |q''| within (1 - kin_margin) of vel_max, acc_max (the limits bind at the "
+            "nodes and segment midpoints; between them the path's curvature adds O(1/N)) (0: none)",
+        ),
+        _key(
+            "tau_max",
+            "double",
+            "|tau_i| <= tau_max_i [N m] (<= 0 or inf: none; needs the dyn table)",
+            length="EBP_MAX_DIM",
+        ),
+        _key("vel_max", "double", "|f'_i sd| <= vel_max_i [rad/s] (<= 0 or inf: none)", length="EBP_MAX_DIM"),
+        _key(
+            "acc_max",
+            "double",
+            "|f''_i sd^2 + f'_i sdd| <= acc_max_i [rad/s^2] (<= 0 or inf: none)",
+            length="EBP_MAX_DIM",
+        ),
+    ),
+)
 
-EBP_PARAMS = Struct("ebp_params", "the parameter block: settings and the caller-owned tables the kernel reads", (
-    _key("dim", "int32_t", "n: path dimension"),
-    _key("grid_n", "int32_t", "G >= 2: path table nodes on s in [0, 1]"),
-    _key("horizon_max", "int32_t", "M: Phi_j, Gamma_j are stored for j = 0..M"),
-    _key("stride_nodes", "int32_t", "0: exact (every sample); P > 0: about P quadrature nodes"),
-    _key("energy_sum", "int32_t", "EBP_SUM_*", enum="energy_sum"),
-    _key("update_rule", "int32_t", "EBP_UPDATE_*", enum="update_rule"),
-    _key("derivative", "int32_t", "EBP_DERIV_* (newton only)", enum="derivative"),
-    _key("armijo", "int32_t", "0 off, 1 on (eq. 3.27-3.28)"),
-    _key("armijo_max_backtracks", "int32_t", "at most this many Armijo halvings"),
-    _key("predict_every", "int32_t", "a prediction every N control ticks (Remark 7)"),
-    _key("energy_model", "int32_t", "EBP_ENERGY_*", enum="energy_model"),
-    _key("regeneration", "int32_t", "dynamic model: 0 cost |P| (thesis), 1 cost P+ - eta P-"),
-    _key("dt", "double", "control period [s]"),
-    _key("mu", "double", "step gain: fixed-gain in [v/J], newton dimensionless"),
-    _key("armijo_delta", "double", "delta of eq. 3.27"),
-    _key("armijo_sigma", "double", "sigma of eq. 3.28"),
-    _key("v_min", "double", "lower bound on v; v_min > 1/K_dc keeps s reaching 1"),
-    _key("v_max", "double", "upper bound on v"),
-    _key("regen_efficiency", "double", "dynamic model: fraction of negative power recovered, in [0, 1]"),
-    _key("ad", "double", "ZOH state matrix, row-major", length=9),
-    _key("bd", "double", "ZOH input vector", length=3),
-    Field("path", "const double *", "[G][4][n]: f, f', f'', f''' at node g",
-          role=Table("path.f64", (Dim("grid_n"), "EBP_PATH_COLUMNS", Dim("dim")))),
-    Field("phi", "const double *", "[M+1][9] row-major Phi_j",
-          role=Table("phi.f64", (Dim("horizon_max", 1), 9))),
-    Field("gamma", "const double *", "[M+1][3] Gamma_j",
-          role=Table("gamma.f64", (Dim("horizon_max", 1), 3))),
-    Field("dyn", "const double *", "dynamic model: [G][8][n]: m, m', c, c', g, g', b, b' at node g",
-          role=Table("dyn.f64", (Dim("grid_n"), "EBP_DYN_ROWS", Dim("dim")), optional=True)),
-    Field("copper", "const double *", "dynamic model: [n] R/(kt G)^2 per joint [W/(N m)^2], or NULL",
-          role=Table("copper.f64", (Dim("dim"),), optional=True)),
-    _key("freeze_ticks", "int32_t", "hold v once the predicted horizon is shorter (0: never, thesis)"),
-    Field("_pad3", "int32_t", "alignment of the next pointer", role="padding"),
-    Field("coulomb", "const double *",
-          "dynamic model: [n] Tc per joint [N m] of the smoothed Coulomb friction Tc_i tanh(f'_i sd / "
-          "coulomb_velocity) added to tau (then not in the g rows), or NULL (Coulomb, if any, is in g as "
-          "Tc sign(f'))",
-          role=Table("coulomb.f64", (Dim("dim"),), optional=True)),
-    _key("coulomb_velocity", "double", "[rad/s] > 0 when coulomb is set"),
-    _key("timing", "int32_t", "EBP_TIMING_*", enum="timing"),
-    Field("_pad4", "int32_t", "alignment of the next struct", role="padding"),
-    _key("opt", "ebp_optimal", "optimal timing settings (timing = EBP_TIMING_OPTIMAL)"),
-))
+EBP_PARAMS = Struct(
+    "ebp_params",
+    "the parameter block: settings and the caller-owned tables the kernel reads",
+    (
+        _key("dim", "int32_t", "n: path dimension"),
+        _key("grid_n", "int32_t", "G >= 2: path table nodes on s in [0, 1]"),
+        _key("horizon_max", "int32_t", "M: Phi_j, Gamma_j are stored for j = 0..M"),
+        _key("stride_nodes", "int32_t", "0: exact (every sample); P > 0: about P quadrature nodes"),
+        _key("energy_sum", "int32_t", "EBP_SUM_*", enum="energy_sum"),
+        _key("update_rule", "int32_t", "EBP_UPDATE_*", enum="update_rule"),
+        _key("derivative", "int32_t", "EBP_DERIV_* (newton only)", enum="derivative"),
+        _key("armijo", "int32_t", "0 off, 1 on (eq. 3.27-3.28)"),
+        _key("armijo_max_backtracks", "int32_t", "at most this many Armijo halvings"),
+        _key("predict_every", "int32_t", "a prediction every N control ticks (Remark 7)"),
+        _key("energy_model", "int32_t", "EBP_ENERGY_*", enum="energy_model"),
+        _key("regeneration", "int32_t", "dynamic model: 0 cost |P| (thesis), 1 cost P+ - eta P-"),
+        _key("dt", "double", "control period [s]"),
+        _key("mu", "double", "step gain: fixed-gain in [v/J], newton dimensionless"),
+        _key("armijo_delta", "double", "delta of eq. 3.27"),
+        _key("armijo_sigma", "double", "sigma of eq. 3.28"),
+        _key("v_min", "double", "lower bound on v; v_min > 1/K_dc keeps s reaching 1"),
+        _key("v_max", "double", "upper bound on v"),
+        _key("regen_efficiency", "double", "dynamic model: fraction of negative power recovered, in [0, 1]"),
+        _key("ad", "double", "ZOH state matrix, row-major", length=9),
+        _key("bd", "double", "ZOH input vector", length=3),
+        Field(
+            "path",
+            "const double *",
+            "[G][4][n]: f, f', f'', f''' at node g",
+            role=Table("path.f64", (Dim("grid_n"), "EBP_PATH_COLUMNS", Dim("dim"))),
+        ),
+        Field("phi", "const double *", "[M+1][9] row-major Phi_j", role=Table("phi.f64", (Dim("horizon_max", 1), 9))),
+        Field("gamma", "const double *", "[M+1][3] Gamma_j", role=Table("gamma.f64", (Dim("horizon_max", 1), 3))),
+        Field(
+            "dyn",
+            "const double *",
+            "dynamic model: [G][8][n]: m, m', c, c', g, g', b, b' at node g",
+            role=Table("dyn.f64", (Dim("grid_n"), "EBP_DYN_ROWS", Dim("dim")), optional=True),
+        ),
+        Field(
+            "copper",
+            "const double *",
+            "dynamic model: [n] R/(kt G)^2 per joint [W/(N m)^2], or NULL",
+            role=Table("copper.f64", (Dim("dim"),), optional=True),
+        ),
+        _key("freeze_ticks", "int32_t", "hold v once the predicted horizon is shorter (0: never, thesis)"),
+        Field("_pad3", "int32_t", "alignment of the next pointer", role="padding"),
+        Field(
+            "coulomb",
+            "const double *",
+            "dynamic model: [n] Tc per joint [N m] of the smoothed Coulomb friction Tc_i tanh(f'_i sd / "
+            "coulomb_velocity) added to tau (then not in the g rows), or NULL (Coulomb, if any, is in g as "
+            "Tc sign(f'))",
+            role=Table("coulomb.f64", (Dim("dim"),), optional=True),
+        ),
+        _key("coulomb_velocity", "double", "[rad/s] > 0 when coulomb is set"),
+        _key("timing", "int32_t", "EBP_TIMING_*", enum="timing"),
+        Field("_pad4", "int32_t", "alignment of the next struct", role="padding"),
+        _key("opt", "ebp_optimal", "optimal timing settings (timing = EBP_TIMING_OPTIMAL)"),
+    ),
+)
 
-EBP_STATE = Struct("ebp_state", "the run state (written by ebp_reset and ebp_step)", (
-    Field("z", "double", "lifted state at the current tick", length=3),
-    Field("v", "double", "decision variable"),
-    Field("tick", "int64_t", "control ticks done"),
-    Field("finished", "int32_t", "1 once s >= 1"),
-    Field("m_prev", "int32_t", "horizon length of the last prediction (strided mode)"),
-    Field("q_safe", "double", "last good setpoint position", length="EBP_MAX_DIM"),
-    Field("have_safe", "int32_t", "1 once q_safe holds a setpoint"),
-    Field("_pad1", "int32_t", "alignment"),
-))
+EBP_STATE = Struct(
+    "ebp_state",
+    "the run state (written by ebp_reset and ebp_step)",
+    (
+        Field("z", "double", "lifted state at the current tick", length=3),
+        Field("v", "double", "decision variable"),
+        Field("tick", "int64_t", "control ticks done"),
+        Field("finished", "int32_t", "1 once s >= 1"),
+        Field("m_prev", "int32_t", "horizon length of the last prediction (strided mode)"),
+        Field("q_safe", "double", "last good setpoint position", length="EBP_MAX_DIM"),
+        Field("have_safe", "int32_t", "1 once q_safe holds a setpoint"),
+        Field("_pad1", "int32_t", "alignment"),
+    ),
+)
 
-EBP_PREDICTION = Struct("ebp_prediction", "one horizon evaluation", (
-    Field("J", "double", "predicted energy of the remaining path (planner units)"),
-    Field("dJ", "double", "dJ/dv used by the update"),
-    Field("e", "double", "J - budget"),
-    Field("mu", "double", "step gain accepted (after Armijo)"),
-    Field("m", "int32_t", "horizon length in samples (first j with s_j >= 1)"),
-    Field("flags", "int32_t", "EBP_FLAG_*"),
-    Field("evaluations", "int32_t", "horizon evaluations spent (1 + Armijo trials)"),
-    Field("_pad2", "int32_t", "alignment"),
-))
+EBP_PREDICTION = Struct(
+    "ebp_prediction",
+    "one horizon evaluation",
+    (
+        Field("J", "double", "predicted energy of the remaining path (planner units)"),
+        Field("dJ", "double", "dJ/dv used by the update"),
+        Field("e", "double", "J - budget"),
+        Field("mu", "double", "step gain accepted (after Armijo)"),
+        Field("m", "int32_t", "horizon length in samples (first j with s_j >= 1)"),
+        Field("flags", "int32_t", "EBP_FLAG_*"),
+        Field("evaluations", "int32_t", "horizon evaluations spent (1 + Armijo trials)"),
+        Field("_pad2", "int32_t", "alignment"),
+    ),
+)
 
-EBP_OUTPUT = Struct("ebp_output", "the setpoint of one control tick", (
-    Field("s", "double", "path parameter the setpoint was computed from"),
-    Field("sd", "double", "ds/dt the setpoint was computed from"),
-    Field("sdd", "double", "d2s/dt2 the setpoint was computed from"),
-    Field("v", "double", "decision variable after this tick's update"),
-    Field("q", "double", "f(s)", length="EBP_MAX_DIM"),
-    Field("qd", "double", "f'(s) sd", length="EBP_MAX_DIM"),
-    Field("qdd", "double", "f''(s) sd^2 + f'(s) sdd", length="EBP_MAX_DIM"),
-    Field("energy_tick", "double", "predicted energy of this tick (planner units)"),
-    Field("pred", "ebp_prediction", "last prediction (valid when status == EBP_PREDICTED)"),
-    Field("status", "int32_t", "EBP_OK, EBP_PREDICTED, EBP_FINISHED or EBP_ERR_*"),
-    Field("flags", "int32_t", "EBP_FLAG_*"),
-))
+EBP_OUTPUT = Struct(
+    "ebp_output",
+    "the setpoint of one control tick",
+    (
+        Field("s", "double", "path parameter the setpoint was computed from"),
+        Field("sd", "double", "ds/dt the setpoint was computed from"),
+        Field("sdd", "double", "d2s/dt2 the setpoint was computed from"),
+        Field("v", "double", "decision variable after this tick's update"),
+        Field("q", "double", "f(s)", length="EBP_MAX_DIM"),
+        Field("qd", "double", "f'(s) sd", length="EBP_MAX_DIM"),
+        Field("qdd", "double", "f''(s) sd^2 + f'(s) sdd", length="EBP_MAX_DIM"),
+        Field("energy_tick", "double", "predicted energy of this tick (planner units)"),
+        Field("pred", "ebp_prediction", "last prediction (valid when status == EBP_PREDICTED)"),
+        Field("status", "int32_t", "EBP_OK, EBP_PREDICTED, EBP_FINISHED or EBP_ERR_*"),
+        Field("flags", "int32_t", "EBP_FLAG_*"),
+    ),
+)
+
 
 def _plain(name: str, ctype: str, doc: str, length: int | str | None = None) -> Field:
     return Field(name, ctype, doc, length=length)
@@ -625,127 +761,165 @@ def _views(doc: str, *names: str) -> tuple[Field, ...]:
     return tuple(_plain(n, "double *", doc) for n in names)
 
 
-EBT_RESULT = Struct("ebt_result", "optimal timing: summary of one re-plan (the plan itself: ebt_plan_nodes)", (
-    _plain("time", "double", "predicted time to rest [s]"),
-    _plain("energy", "double", "predicted energy of the plan (planner units)"),
-    _plain("energy_least", "double",
-           "least energy from this state: the plan energy at the search-cap price, when the budget is short (else -1)"),
-    _plain("energy_floor_qs", "double", "quasi-static floor int_s0^1 sum |f'||g| ds (b -> 0), always"),
-    _plain("lambda", "double", "energy price -dT/dE of the plan [s per planner unit]"),
-    _plain("s_end", "double", "where the plan comes to rest (1, or the stop under policy stop)"),
-    _plain("peak_tau_ratio", "double", "max |tau_i| / tau_max_i of the plan (0: no torque limit)"),
-    _plain("peak_velocity", "double", "max_i,k |f'_i| sd of the plan [rad/s] (joint speed)"),
-    _plain("budget", "double", "the budget planned for (planner units)"),
-    _plain("s_start", "double", "where the plan starts"),
-    _plain("status", "int32_t", "EBT_* plan status"),
-    _plain("flags", "int32_t", "EBT_FLAG_*"),
-    _plain("iterations", "int32_t", "Newton iterations of this re-plan (all ticks of an anytime re-plan)"),
-    _plain("nodes", "int32_t", "plan nodes (segments + 1)"),
-))
+EBT_RESULT = Struct(
+    "ebt_result",
+    "optimal timing: summary of one re-plan (the plan itself: ebt_plan_nodes)",
+    (
+        _plain("time", "double", "predicted time to rest [s]"),
+        _plain("energy", "double", "predicted energy of the plan (planner units)"),
+        _plain(
+            "energy_least",
+            "double",
+            "least energy from this state: the plan energy at the search-cap price, when the budget is short (else -1)",
+        ),
+        _plain("energy_floor_qs", "double", "quasi-static floor int_s0^1 sum |f'||g| ds (b -> 0), always"),
+        _plain("lambda", "double", "energy price -dT/dE of the plan [s per planner unit]"),
+        _plain("s_end", "double", "where the plan comes to rest (1, or the stop under policy stop)"),
+        _plain("peak_tau_ratio", "double", "max |tau_i| / tau_max_i of the plan (0: no torque limit)"),
+        _plain("peak_velocity", "double", "max_i,k |f'_i| sd of the plan [rad/s] (joint speed)"),
+        _plain("budget", "double", "the budget planned for (planner units)"),
+        _plain("s_start", "double", "where the plan starts"),
+        _plain("status", "int32_t", "EBT_* plan status"),
+        _plain("flags", "int32_t", "EBT_FLAG_*"),
+        _plain("iterations", "int32_t", "Newton iterations of this re-plan (all ticks of an anytime re-plan)"),
+        _plain("nodes", "int32_t", "plan nodes (segments + 1)"),
+    ),
+)
 
-EBT_NEWTON = Struct("ebt_newton", "optimal timing: the Newton iteration's state (kept across ticks)", (
-    _plain("E", "double", "budget of the solve"),
-    _plain("lam", "double", "energy price"),
-    _plain("mu", "double", "barrier weight"),
-    _plain("dec", "double", "last Newton decrement"),
-    _plain("Wt", "double", "true energy of the iterate"),
-    _plain("We", "double", "smoothed energy of the iterate"),
-    _plain("T", "double", "time of the iterate"),
-    _plain("step", "double", "last step length"),
-    _plain("m_T", "double", "merit parts of the last accepted point: time"),
-    _plain("m_phi", "double", "barrier sum"),
-    _plain("m_We", "double", "smoothed energy"),
-    _plain("m_mu", "double", "barrier weight they were computed at"),
-    _plain("last_full", "int32_t", "1: the last step was a full Newton step"),
-    _plain("mode", "int32_t", "0: simultaneous (b, lambda), 1: lambda fixed"),
-    _plain("m_valid", "int32_t", "1: the merit parts are current"),
-    _plain("_pad", "int32_t", "alignment"),
-    _plain("dlam", "double", "the KKT Newton step on the price at the last iteration (W(lam) = E)"),
-))
+EBT_NEWTON = Struct(
+    "ebt_newton",
+    "optimal timing: the Newton iteration's state (kept across ticks)",
+    (
+        _plain("E", "double", "budget of the solve"),
+        _plain("lam", "double", "energy price"),
+        _plain("mu", "double", "barrier weight"),
+        _plain("dec", "double", "last Newton decrement"),
+        _plain("Wt", "double", "true energy of the iterate"),
+        _plain("We", "double", "smoothed energy of the iterate"),
+        _plain("T", "double", "time of the iterate"),
+        _plain("step", "double", "last step length"),
+        _plain("m_T", "double", "merit parts of the last accepted point: time"),
+        _plain("m_phi", "double", "barrier sum"),
+        _plain("m_We", "double", "smoothed energy"),
+        _plain("m_mu", "double", "barrier weight they were computed at"),
+        _plain("last_full", "int32_t", "1: the last step was a full Newton step"),
+        _plain("mode", "int32_t", "0: simultaneous (b, lambda), 1: lambda fixed"),
+        _plain("m_valid", "int32_t", "1: the merit parts are current"),
+        _plain("_pad", "int32_t", "alignment"),
+        _plain("dlam", "double", "the KKT Newton step on the price at the last iteration (W(lam) = E)"),
+    ),
+)
 
 _SEGMENT_VIEWS = ("al", "be", "ga", "nu", "fp", "fpp", "wa", "wl", "lal", "lbe", "lga", "lnu")
 _FIRST = tuple(_plain("f_" + n, "double", f"the partial first segment's {n}", "EBP_MAX_DIM") for n in _SEGMENT_VIEWS)
 
-EBT_PLANNER = Struct("ebt_planner",
-                     "optimal timing: the re-planner; its arrays are views on the caller's workspace (ebt_init)", (
-    _plain("params", "const void *", "the ebp_params block of the last call (set by every entry point)"),
-    _plain("n", "int32_t", "joints"),
-    _plain("N", "int32_t", "segments of the grid"),
-    _plain("ks", "int32_t", "first node of the current plan"),
-    _plain("ke", "int32_t", "last node of the current plan (N, or the stop node)"),
-    _plain("have_plan", "int32_t", "1: b holds a plan"),
-    _plain("start_relaxed", "int32_t", "1: the first segment's limits are widened"),
-    _plain("lim_same", "int32_t", "1: the limit torque is the model torque (dynamic model)"),
-    _plain("has_tlim", "int32_t", "a torque limit is set"),
-    _plain("has_alim", "int32_t", "an acceleration limit is set"),
-    _plain("has_vlim", "int32_t", "a velocity limit is set"),
-    _plain("ke_target", "int32_t", "the node plans end at (N; the stop node once a stop is planned)"),
-    _plain("phase", "int32_t", "anytime re-plan phase (0: none running)"),
-    _plain("job_fast", "int32_t", "iterations of the simultaneous Newton in this re-plan"),
-    _plain("job_inner", "int32_t", "iterations of the current fixed-price solve"),
-    _plain("job_k", "int32_t", "price-search steps"),
-    _plain("job_tries", "int32_t", "stop-point retries"),
-    _plain("job_flags", "int32_t", "EBT_FLAG_* of the re-plan so far"),
-    _plain("job_its", "int32_t", "Newton iterations of the re-plan so far"),
-    _plain("h", "double", "grid spacing 1/N"),
-    _plain("s_start", "double", "start of the current plan"),
-    _plain("lam", "double", "price of the current plan"),
-    _plain("lam_ok", "double", "price of the last plan that met its budget"),
-    _plain("lam_fin", "double", "frozen price of a short budget (0: none)"),
-    _plain("budget0", "double", "budget at the cold plan"),
-    _plain("job_cap", "double", "price-search cap"),
-    _plain("job_lam_cap", "double", "finish-pace price"),
-    _plain("job_lo", "double", "price bracket, low"),
-    _plain("job_hi", "double", "price bracket, high"),
-    _plain("job_l1", "double", "secant point 1: price"),
-    _plain("job_w1", "double", "secant point 1: energy"),
-    _plain("job_l2", "double", "secant point 2: price"),
-    _plain("job_w2", "double", "secant point 2: energy"),
-    _plain("job_least", "double", "least energy found by the search"),
-    _plain("eps", "double", "|tau| smoothing per joint", "EBP_MAX_DIM"),
-    _plain("tm", "double", "torque limits the plan keeps: (1 - tau_margin) tau_max", "EBP_MAX_DIM"),
-    _plain("am", "double", "acceleration limits the plan keeps: (1 - kin_margin) acc_max", "EBP_MAX_DIM"),
-    *_FIRST,
-    _plain("f_tm", "double", "torque limits of the first segment", "EBP_MAX_DIM"),
-    _plain("f_am", "double", "acceleration limits of the first segment", "EBP_MAX_DIM"),
-    *_views("per segment [N][n]: model torque tau = al b_k + be b_k+1 + ga (+ friction nu), weights, limit torque",
-            *_SEGMENT_VIEWS),
-    *_views("per node [N+1]: velocity bound on b, cumulative quasi-static floor, node s", "bv", "cfloor", "s"),
-    *_views("the iterate and its duals", "b", "y", "zt0", "zt1", "za0", "za1", "zv"),
-    *_views("Newton work", "dg", "od", "r1", "gw", "ge", "u", "v", "db", "bt", "tau", "hh", "dtl", "dta"),
-    _plain("ns", "ebt_newton", "the Newton state"),
-    _plain("result", "ebt_result", "the last finished re-plan"),
-))
+EBT_PLANNER = Struct(
+    "ebt_planner",
+    "optimal timing: the re-planner; its arrays are views on the caller's workspace (ebt_init)",
+    (
+        _plain("params", "const void *", "the ebp_params block of the last call (set by every entry point)"),
+        _plain("n", "int32_t", "joints"),
+        _plain("N", "int32_t", "segments of the grid"),
+        _plain("ks", "int32_t", "first node of the current plan"),
+        _plain("ke", "int32_t", "last node of the current plan (N, or the stop node)"),
+        _plain("have_plan", "int32_t", "1: b holds a plan"),
+        _plain("start_relaxed", "int32_t", "1: the first segment's limits are widened"),
+        _plain("lim_same", "int32_t", "1: the limit torque is the model torque (dynamic model)"),
+        _plain("has_tlim", "int32_t", "a torque limit is set"),
+        _plain("has_alim", "int32_t", "an acceleration limit is set"),
+        _plain("has_vlim", "int32_t", "a velocity limit is set"),
+        _plain("ke_target", "int32_t", "the node plans end at (N; the stop node once a stop is planned)"),
+        _plain("phase", "int32_t", "anytime re-plan phase (0: none running)"),
+        _plain("job_fast", "int32_t", "iterations of the simultaneous Newton in this re-plan"),
+        _plain("job_inner", "int32_t", "iterations of the current fixed-price solve"),
+        _plain("job_k", "int32_t", "price-search steps"),
+        _plain("job_tries", "int32_t", "stop-point retries"),
+        _plain("job_flags", "int32_t", "EBT_FLAG_* of the re-plan so far"),
+        _plain("job_its", "int32_t", "Newton iterations of the re-plan so far"),
+        _plain("h", "double", "grid spacing 1/N"),
+        _plain("s_start", "double", "start of the current plan"),
+        _plain("lam", "double", "price of the current plan"),
+        _plain("lam_ok", "double", "price of the last plan that met its budget"),
+        _plain("lam_fin", "double", "frozen price of a short budget (0: none)"),
+        _plain("budget0", "double", "budget at the cold plan"),
+        _plain("job_cap", "double", "price-search cap"),
+        _plain("job_lam_cap", "double", "finish-pace price"),
+        _plain("job_lo", "double", "price bracket, low"),
+        _plain("job_hi", "double", "price bracket, high"),
+        _plain("job_l1", "double", "secant point 1: price"),
+        _plain("job_w1", "double", "secant point 1: energy"),
+        _plain("job_l2", "double", "secant point 2: price"),
+        _plain("job_w2", "double", "secant point 2: energy"),
+        _plain("job_least", "double", "least energy found by the search"),
+        _plain("eps", "double", "|tau| smoothing per joint", "EBP_MAX_DIM"),
+        _plain("tm", "double", "torque limits the plan keeps: (1 - tau_margin) tau_max", "EBP_MAX_DIM"),
+        _plain("am", "double", "acceleration limits the plan keeps: (1 - kin_margin) acc_max", "EBP_MAX_DIM"),
+        *_FIRST,
+        _plain("f_tm", "double", "torque limits of the first segment", "EBP_MAX_DIM"),
+        _plain("f_am", "double", "acceleration limits of the first segment", "EBP_MAX_DIM"),
+        *_views(
+            "per segment [N][n]: model torque tau = al b_k + be b_k+1 + ga (+ friction nu), weights, limit torque",
+            *_SEGMENT_VIEWS,
+        ),
+        *_views("per node [N+1]: velocity bound on b, cumulative quasi-static floor, node s", "bv", "cfloor", "s"),
+        *_views("the iterate and its duals", "b", "y", "zt0", "zt1", "za0", "za1", "zv"),
+        *_views("Newton work", "dg", "od", "r1", "gw", "ge", "u", "v", "db", "bt", "tau", "hh", "dtl", "dta"),
+        _plain("ns", "ebt_newton", "the Newton state"),
+        _plain("result", "ebt_result", "the last finished re-plan"),
+    ),
+)
 
-EBT_FOLLOWER = Struct("ebt_follower", "optimal timing: the tick follower's copy of the plan and the path state", (
-    *_views("plan copy [N+2]: nodes, b, knots (segment midpoints), knot sdd, b at the knots, step intervals, "
-            "energy from each node to the end, sdd at each interval's middle", "s", "b", "sm", "am", "bk", "step",
-            "cum", "kc"),
-    _plain("tick", "int64_t", "control ticks done since reset"),
-    _plain("cap", "int32_t", "capacity of the plan copy (N + 2)"),
-    _plain("count", "int32_t", "nodes of the plan copy"),
-    _plain("seg", "int32_t", "current knot interval"),
-    _plain("finished", "int32_t", "1 once at rest at s_end"),
-    _plain("loaded", "int32_t", "1 once a plan is loaded"),
-    _plain("mode", "int32_t", "EBT_FOLLOW_*"),
-    _plain("have_safe", "int32_t", "1 once q_safe holds a setpoint"),
-    _plain("plan_flags", "int32_t", "EBT_FLAG_* of the loaded plan"),
-    _plain("dt", "double", "control period [s]"),
-    _plain("lam", "double", "price of the loaded plan"),
-    _plain("energy_plan", "double", "predicted energy of the loaded plan from its start"),
-    _plain("time_plan", "double", "predicted time to rest of the loaded plan from its start [s]"),
-    _plain("s_end", "double", "where the loaded plan rests"),
-    _plain("s_cur", "double", "path state at the start of the next tick: s"),
-    _plain("sd_cur", "double", "sd"),
-    _plain("sdd_cur", "double", "sdd"),
-    _plain("t_rest", "double", "time since reset at which rest was reached [s] (-1: moving)"),
-    _plain("sddd", "double", "path jerk sd dsdd/ds at the last setpoint [1/s^3] (0 where sdd steps)"),
-    _plain("q_safe", "double", "last good setpoint position", "EBP_MAX_DIM"),
-    _plain("tau", "double", "model torque at the last setpoint (dynamic tables)", "EBP_MAX_DIM"),
-))
+EBT_FOLLOWER = Struct(
+    "ebt_follower",
+    "optimal timing: the tick follower's copy of the plan and the path state",
+    (
+        *_views(
+            "plan copy [N+2]: nodes, b, knots (segment midpoints), knot sdd, b at the knots, step intervals, "
+            "energy from each node to the end, sdd at each interval's middle",
+            "s",
+            "b",
+            "sm",
+            "am",
+            "bk",
+            "step",
+            "cum",
+            "kc",
+        ),
+        _plain("tick", "int64_t", "control ticks done since reset"),
+        _plain("cap", "int32_t", "capacity of the plan copy (N + 2)"),
+        _plain("count", "int32_t", "nodes of the plan copy"),
+        _plain("seg", "int32_t", "current knot interval"),
+        _plain("finished", "int32_t", "1 once at rest at s_end"),
+        _plain("loaded", "int32_t", "1 once a plan is loaded"),
+        _plain("mode", "int32_t", "EBT_FOLLOW_*"),
+        _plain("have_safe", "int32_t", "1 once q_safe holds a setpoint"),
+        _plain("plan_flags", "int32_t", "EBT_FLAG_* of the loaded plan"),
+        _plain("dt", "double", "control period [s]"),
+        _plain("lam", "double", "price of the loaded plan"),
+        _plain("energy_plan", "double", "predicted energy of the loaded plan from its start"),
+        _plain("time_plan", "double", "predicted time to rest of the loaded plan from its start [s]"),
+        _plain("s_end", "double", "where the loaded plan rests"),
+        _plain("s_cur", "double", "path state at the start of the next tick: s"),
+        _plain("sd_cur", "double", "sd"),
+        _plain("sdd_cur", "double", "sdd"),
+        _plain("t_rest", "double", "time since reset at which rest was reached [s] (-1: moving)"),
+        _plain("sddd", "double", "path jerk sd dsdd/ds at the last setpoint [1/s^3] (0 where sdd steps)"),
+        _plain("q_safe", "double", "last good setpoint position", "EBP_MAX_DIM"),
+        _plain("tau", "double", "model torque at the last setpoint (dynamic tables)", "EBP_MAX_DIM"),
+    ),
+)
 
-STRUCTS = (EBP_OPTIMAL, EBP_PARAMS, EBP_STATE, EBP_PREDICTION, EBP_OUTPUT, EBT_RESULT, EBT_NEWTON, EBT_PLANNER,
-           EBT_FOLLOWER)
+STRUCTS = (
+    EBP_OPTIMAL,
+    EBP_PARAMS,
+    EBP_STATE,
+    EBP_PREDICTION,
+    EBP_OUTPUT,
+    EBT_RESULT,
+    EBT_NEWTON,
+    EBT_PLANNER,
+    EBT_FOLLOWER,
+)
 
 FMU_KEYS = (
     FmuKey("kernel_version", "int32_t", "must equal the compiled kernel's EBP_KERNEL_VERSION"),
@@ -762,7 +936,6 @@ STATUS = LAYOUT.group("status")
 FLAGS = LAYOUT.group("flags")
 
 
-
 def check_members(cls_name: str, members: dict[str, int], group: Group, extra: tuple[str, ...] = ()) -> None:
     """Raises :class:`LayoutError` naming the first member of a Python enum (``members``: name →
     value, e.g. ``StepStatus``) that differs from ``group``; names in ``extra`` are Python-only."""
@@ -771,8 +944,7 @@ def check_members(cls_name: str, members: dict[str, int], group: Group, extra: t
         if name not in members:
             raise LayoutError(f"{cls_name}.{name} is missing (layout.py {group.prefix}{name} = {value})")
         if members[name] != value:
-            raise LayoutError(f"{cls_name}.{name} = {members[name]} but layout.py "
-                              f"{group.prefix}{name} = {value}")
+            raise LayoutError(f"{cls_name}.{name} = {members[name]} but layout.py {group.prefix}{name} = {value}")
     for name in members:
         if name not in want and name not in extra:
             raise LayoutError(f"{cls_name}.{name} is not in layout.py's {group.name}")

@@ -80,22 +80,19 @@ class LiftedSystem:
         if not (np.isfinite(self.dt_s) and self.dt_s > 0.0):
             raise PlannerParameterError("dt_s", f"must be a positive period in seconds, got {self.dt_s}")
         if not (isinstance(self.horizon_max, int) and 1 <= self.horizon_max <= 5_000_000):
-            raise PlannerParameterError(
-                "horizon_max", f"must be an integer in [1, 5e6], got {self.horizon_max!r}"
-            )
+            raise PlannerParameterError("horizon_max", f"must be an integer in [1, 5e6], got {self.horizon_max!r}")
         poles = np.linalg.eigvals(a)
         if np.any(poles.real >= 0.0):
-            raise PlannerParameterError(
-                "lifted.a_z", f"the lifted system must be stable; eigenvalues {poles}"
-            )
+            raise PlannerParameterError("lifted.a_z", f"the lifted system must be stable; eigenvalues {poles}")
         ctrb = np.column_stack([b, a @ b, a @ a @ b])
         if np.linalg.matrix_rank(ctrb) < 3:
             raise PlannerParameterError("lifted.b_z", "(A_z, B_z) is not controllable")
         # z = [s, ṡ, s̈] requires the first two rows to be integrator chains.
         if not (np.allclose(a[0], [0, 1, 0]) and np.allclose(a[1], [0, 0, 1]) and b[0] == b[1] == 0):
             raise PlannerParameterError(
-                "lifted.a_z", "rows 1-2 must read ṡ = ṡ, s̈ = s̈: A_z[0] = [0,1,0], A_z[1] = [0,0,1], "
-                "B_z[0] = B_z[1] = 0 (z = [s, ṡ, s̈])"
+                "lifted.a_z",
+                "rows 1-2 must read ṡ = ṡ, s̈ = s̈: A_z[0] = [0,1,0], A_z[1] = [0,0,1], "
+                "B_z[0] = B_z[1] = 0 (z = [s, ṡ, s̈])",
             )
         dc = float(-(np.linalg.solve(a, b))[0])
         if not dc > 0.0:

@@ -25,8 +25,14 @@ class OfflinePlan:
     predictions: list[Prediction]
 
 
-def plan_offline(planner: Planner, budget: float, v0: float, tol: float = 1e-6,
-                 max_iterations: int = 50, z0: Sequence[float] = (0.0, 0.0, 0.0)) -> OfflinePlan:
+def plan_offline(
+    planner: Planner,
+    budget: float,
+    v0: float,
+    tol: float = 1e-6,
+    max_iterations: int = 50,
+    z0: Sequence[float] = (0.0, 0.0, 0.0),
+) -> OfflinePlan:
     """Iterates ``v`` at the fixed start state ``z0`` until ``|e| <= tol·budget``."""
     v = float(v0)
     vs: list[float] = []
@@ -44,5 +50,4 @@ def plan_offline(planner: Planner, budget: float, v0: float, tol: float = 1e-6,
             converged = True
             break
         v = v_new
-    return OfflinePlan(v=vs, errors=errors, energies=energies, converged=converged, v_final=v,
-                       predictions=preds)
+    return OfflinePlan(v=vs, errors=errors, energies=energies, converged=converged, v_final=v, predictions=preds)

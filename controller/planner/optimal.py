@@ -85,10 +85,15 @@ class TimingFlags(IntFlag):
 
 def _check_enums() -> None:
     try:
-        check_members("TimingStatus", {k: int(m) for k, m in TimingStatus.__members__.items()},
-                      LAYOUT.group("plan_status"))
-        check_members("TimingFlags", {k: int(m) for k, m in TimingFlags.__members__.items()},
-                      LAYOUT.group("plan_flags"), extra=("NONE",))
+        check_members(
+            "TimingStatus", {k: int(m) for k, m in TimingStatus.__members__.items()}, LAYOUT.group("plan_status")
+        )
+        check_members(
+            "TimingFlags",
+            {k: int(m) for k, m in TimingFlags.__members__.items()},
+            LAYOUT.group("plan_flags"),
+            extra=("NONE",),
+        )
     except LayoutError as exc:
         raise KernelBuildError(str(exc)) from exc
 
@@ -96,8 +101,12 @@ def _check_enums() -> None:
 _check_enums()
 
 #: The binding constraints, in words (telemetry, the status message, the summaries).
-BINDING_NAMES = {TimingFlags.BIND_ENERGY: "energy", TimingFlags.BIND_TORQUE: "torque",
-                 TimingFlags.BIND_VELOCITY: "velocity", TimingFlags.BIND_ACCEL: "acceleration"}
+BINDING_NAMES = {
+    TimingFlags.BIND_ENERGY: "energy",
+    TimingFlags.BIND_TORQUE: "torque",
+    TimingFlags.BIND_VELOCITY: "velocity",
+    TimingFlags.BIND_ACCEL: "acceleration",
+}
 
 
 def binding_text(flags: int) -> str:
@@ -112,8 +121,10 @@ class ShortBudgetError(PlannerError):
     ``least_energy`` and ``budget`` are in planner units."""
 
     def __init__(self, least_energy: float, budget: float) -> None:
-        super().__init__(f"the budget {budget:.6g} is below the least energy the path needs within the "
-                         f"limits, {least_energy:.6g} (planner units)")
+        super().__init__(
+            f"the budget {budget:.6g} is below the least energy the path needs within the "
+            f"limits, {least_energy:.6g} (planner units)"
+        )
         self.least_energy = least_energy
         self.budget = budget
 
@@ -181,11 +192,22 @@ class PlanResult:
 
 
 def _result(r: ctypes.Structure) -> PlanResult:
-    return PlanResult(time=r.time, energy=r.energy, energy_least=r.energy_least, energy_floor_qs=r.energy_floor_qs,
-                      price=r.__getattribute__("lambda"), s_end=r.s_end, peak_tau_ratio=r.peak_tau_ratio,
-                      peak_velocity=r.peak_velocity, budget=r.budget, s_start=r.s_start,
-                      status=TimingStatus(r.status), flags=TimingFlags(r.flags), iterations=r.iterations,
-                      nodes=r.nodes)
+    return PlanResult(
+        time=r.time,
+        energy=r.energy,
+        energy_least=r.energy_least,
+        energy_floor_qs=r.energy_floor_qs,
+        price=r.__getattribute__("lambda"),
+        s_end=r.s_end,
+        peak_tau_ratio=r.peak_tau_ratio,
+        peak_velocity=r.peak_velocity,
+        budget=r.budget,
+        s_start=r.s_start,
+        status=TimingStatus(r.status),
+        flags=TimingFlags(r.flags),
+        iterations=r.iterations,
+        nodes=r.nodes,
+    )
 
 
 @dataclass
@@ -244,9 +266,18 @@ class OptimalPlanner:
     Raises :class:`ShortBudgetError` (policy refuse) when the budget is below the least energy.
     """
 
-    def __init__(self, path: GeometricPath, lifted: LiftedSystem, params: PlannerParams, timing: TimingParams,
-                 budget: float, dynamic: DynamicTables | None = None, grid_n: int | None = None,
-                 torque_tables: DynamicTables | None = None, energy_model: str | None = None) -> None:
+    def __init__(
+        self,
+        path: GeometricPath,
+        lifted: LiftedSystem,
+        params: PlannerParams,
+        timing: TimingParams,
+        budget: float,
+        dynamic: DynamicTables | None = None,
+        grid_n: int | None = None,
+        torque_tables: DynamicTables | None = None,
+        energy_model: str | None = None,
+    ) -> None:
         lib = _binding.library()
         self._lib = lib
         self.params = params
@@ -258,31 +289,50 @@ class OptimalPlanner:
         t = timing
         model = energy_model or ("dynamic" if dynamic is not None else "linearized")
         _require(model in _MODELS, "planner.energy_model", f"one of {list(_MODELS)}, got {model!r}")
-        _require(model == "linearized" or dynamic is not None, "planner.energy_model",
-                 'the dynamic model needs the dynamic tables')
-        _require(isinstance(t.nodes, int) and 8 <= t.nodes <= 200_000, "planner.optimal.nodes",
-                 f"an integer in [8, 200000], got {t.nodes}")
-        _require(t.short_budget in _POLICIES, "planner.short_budget",
-                 f"one of {list(_POLICIES)}, got {t.short_budget!r}")
+        _require(
+            model == "linearized" or dynamic is not None,
+            "planner.energy_model",
+            "the dynamic model needs the dynamic tables",
+        )
+        _require(
+            isinstance(t.nodes, int) and 8 <= t.nodes <= 200_000,
+            "planner.optimal.nodes",
+            f"an integer in [8, 200000], got {t.nodes}",
+        )
+        _require(
+            t.short_budget in _POLICIES, "planner.short_budget", f"one of {list(_POLICIES)}, got {t.short_budget!r}"
+        )
         _require(t.follower in _FOLLOWERS, "planner.optimal.follower", f"one of {list(_FOLLOWERS)}, got {t.follower!r}")
         for name in ("iter_budget", "fast_iter", "cold_iter"):
             value = getattr(t, name)
-            _require(isinstance(value, int) and 1 <= value <= 1_000_000, f"planner.optimal.{name}",
-                     f"an integer >= 1, got {value}")
-        _require(isinstance(params.predict_every, int) and params.predict_every >= 1, "planner.predict_every",
-                 f"must be an integer >= 1, got {params.predict_every}")
+            _require(
+                isinstance(value, int) and 1 <= value <= 1_000_000,
+                f"planner.optimal.{name}",
+                f"an integer >= 1, got {value}",
+            )
+        _require(
+            isinstance(params.predict_every, int) and params.predict_every >= 1,
+            "planner.predict_every",
+            f"must be an integer >= 1, got {params.predict_every}",
+        )
         _require(0.0 < t.tol_energy < 0.1, "planner.optimal.tol_energy", f"in (0, 0.1), got {t.tol_energy}")
         _require(0.0 <= t.end_deadband < 0.5, "planner.optimal.end_deadband", f"in [0, 0.5), got {t.end_deadband}")
         _require(0.0 <= t.tau_margin < 0.5, "planner.optimal.tau_margin", f"in [0, 0.5), got {t.tau_margin}")
         _require(0.0 <= t.kin_margin < 0.5, "planner.optimal.kin_margin", f"in [0, 0.5), got {t.kin_margin}")
-        _require(math.isfinite(t.lambda_cap) and t.lambda_cap > 1.0, "planner.optimal.lambda_cap",
-                 f"must be > 1, got {t.lambda_cap}")
+        _require(
+            math.isfinite(t.lambda_cap) and t.lambda_cap > 1.0,
+            "planner.optimal.lambda_cap",
+            f"must be > 1, got {t.lambda_cap}",
+        )
         tau = _limit_vector(t.tau_max, dim, "joint_torque_nm")
         vel = _limit_vector(t.vel_max, dim, "joint_velocity_rad_s")
         acc = _limit_vector(t.acc_max, dim, "joint_acceleration_rad_s2")
         limit_tables = dynamic if dynamic is not None else torque_tables
-        _require(not any(tau) or limit_tables is not None, "limits.joint_torque_nm",
-                 "torque limits need the robot's dynamic tables")
+        _require(
+            not any(tau) or limit_tables is not None,
+            "limits.joint_torque_nm",
+            "torque limits need the robot's dynamic tables",
+        )
         self._dynamic = dynamic
         self._torque_tables = torque_tables
         self._energy_model = model
@@ -332,27 +382,42 @@ class OptimalPlanner:
         self._attach(raw, "gamma", lifted.gamma[:2])
         if limit_tables is not None:
             tab = np.asarray(limit_tables.table, dtype=float)
-            _require(tab.shape == (_DYN_ROWS, self.path.grid_n, dim), "energy.dynamic",
-                     f"tables need shape ({_DYN_ROWS}, {self.path.grid_n}, {dim}), got {tab.shape}")
+            _require(
+                tab.shape == (_DYN_ROWS, self.path.grid_n, dim),
+                "energy.dynamic",
+                f"tables need shape ({_DYN_ROWS}, {self.path.grid_n}, {dim}), got {tab.shape}",
+            )
             _require(bool(np.all(np.isfinite(tab))), "energy.dynamic", "non-finite torque table entry")
             self._attach(raw, "dyn", tab.transpose(1, 0, 2))
         if dynamic is not None and model == "dynamic":
-            _require(0.0 <= dynamic.regen_efficiency <= 1.0, "energy.regen_efficiency",
-                     f"in [0, 1], got {dynamic.regen_efficiency}")
+            _require(
+                0.0 <= dynamic.regen_efficiency <= 1.0,
+                "energy.regen_efficiency",
+                f"in [0, 1], got {dynamic.regen_efficiency}",
+            )
             raw.regeneration = int(dynamic.regeneration)
             raw.regen_efficiency = dynamic.regen_efficiency
             if dynamic.copper is not None:
                 cu = np.ascontiguousarray(dynamic.copper, dtype=float)
-                _require(cu.shape == (dim,) and bool(np.all(cu >= 0)), "energy.copper",
-                         f"need {dim} non-negative coefficients")
+                _require(
+                    cu.shape == (dim,) and bool(np.all(cu >= 0)),
+                    "energy.copper",
+                    f"need {dim} non-negative coefficients",
+                )
                 self._attach(raw, "copper", cu)
         if limit_tables is not None and limit_tables.coulomb is not None:
             tc = np.ascontiguousarray(limit_tables.coulomb, dtype=float)
-            _require(tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))), "energy.coulomb",
-                     f"need {dim} finite non-negative Coulomb torques")
+            _require(
+                tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))),
+                "energy.coulomb",
+                f"need {dim} finite non-negative Coulomb torques",
+            )
             cv = limit_tables.coulomb_velocity
-            _require(math.isfinite(cv) and cv > 0.0, "energy.coulomb_velocity",
-                     f"must be positive with coulomb set, got {cv}")
+            _require(
+                math.isfinite(cv) and cv > 0.0,
+                "energy.coulomb_velocity",
+                f"must be positive with coulomb set, got {cv}",
+            )
             self._attach(raw, "coulomb", tc)
             raw.coulomb_velocity = cv
         rc = lib.ebp_check_params(ctypes.byref(raw))
@@ -364,8 +429,7 @@ class OptimalPlanner:
         self._fwork = np.zeros(int(lib.ebt_follower_doubles(ctypes.byref(raw))))
         rc = lib.ebt_init(ctypes.byref(raw), ctypes.byref(self._pl), self._work.ctypes.data, self._work.size)
         _require(rc == 0, "planner", f"ebt_init: {TimingStatus(rc).name}")
-        rc = lib.ebt_follower_init(ctypes.byref(raw), ctypes.byref(self._fo), self._fwork.ctypes.data,
-                                   self._fwork.size)
+        rc = lib.ebt_follower_init(ctypes.byref(raw), ctypes.byref(self._fo), self._fwork.ctypes.data, self._fwork.size)
         _require(rc == 0, "planner", f"ebt_follower_init: {TimingStatus(rc).name}")
         self._output = _binding.Output()
         self.out = OptimalSetpoint(self._output, dim)
@@ -396,8 +460,13 @@ class OptimalPlanner:
         Raises :class:`ShortBudgetError` under policy refuse when the budget is short, and
         :class:`PlannerParameterError` for a non-finite or negative budget."""
         _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
-        rc = self._lib.ebt_reset(ctypes.byref(self._raw), ctypes.byref(self._pl), ctypes.byref(self._fo),
-                                 float(budget), ctypes.byref(self._reset_result))
+        rc = self._lib.ebt_reset(
+            ctypes.byref(self._raw),
+            ctypes.byref(self._pl),
+            ctypes.byref(self._fo),
+            float(budget),
+            ctypes.byref(self._reset_result),
+        )
         self.budget0 = float(budget)
         status = TimingStatus(rc)
         if status == TimingStatus.ERR_SHORT:
@@ -510,15 +579,22 @@ class OptimalPlanner:
         """The plan the tick follows: node ``s`` and ``b = ṡ²``, copies."""
         m = int(self._fo.count)
         cap = int(self._fo.cap)
-        return self._fwork[:m].copy(), self._fwork[cap:cap + m].copy()
+        return self._fwork[:m].copy(), self._fwork[cap : cap + m].copy()
 
-    def plan(self, s0: float, sd0: float, budget: float, max_iterations: int = 4000,
-             cold: bool = False) -> PlanResult:
+    def plan(self, s0: float, sd0: float, budget: float, max_iterations: int = 4000, cold: bool = False) -> PlanResult:
         """One whole re-plan from ``(s0, ṡ0)`` (analysis and benchmarks; it moves the planner's
         iterate, not the follower). ``cold``: from scratch."""
         res = _binding.TimingResult()
-        self._lib.ebt_plan(ctypes.byref(self._raw), ctypes.byref(self._pl), float(s0), float(sd0), float(budget),
-                           1 if cold else 0, int(max_iterations), ctypes.byref(res))
+        self._lib.ebt_plan(
+            ctypes.byref(self._raw),
+            ctypes.byref(self._pl),
+            float(s0),
+            float(sd0),
+            float(budget),
+            1 if cold else 0,
+            int(max_iterations),
+            ctypes.byref(res),
+        )
         return _result(res)
 
     def profile(self, nodes: tuple[F64, F64] | None = None) -> Profile:
@@ -533,11 +609,14 @@ class OptimalPlanner:
         jp = self.path if joint_path is None else joint_path
         f = jp.values(np.minimum(pr.s, 1.0), order=2)
         qd = f[1] * pr.sd[:, None]
-        qdd = f[2] * (pr.sd ** 2)[:, None] + f[1] * pr.sdd[:, None]
+        qdd = f[2] * (pr.sd**2)[:, None] + f[1] * pr.sdd[:, None]
         steps = np.abs(np.diff(pr.sd))
-        return {"duration_s": float(pr.t[-1]) if pr.t.size else 0.0,
-                "peak_velocity": np.max(np.abs(qd), axis=0), "peak_acceleration": np.max(np.abs(qdd), axis=0),
-                "peak_path_speed_step": float(np.max(steps)) if steps.size else 0.0}
+        return {
+            "duration_s": float(pr.t[-1]) if pr.t.size else 0.0,
+            "peak_velocity": np.max(np.abs(qd), axis=0),
+            "peak_acceleration": np.max(np.abs(qdd), axis=0),
+            "peak_path_speed_step": float(np.max(steps)) if steps.size else 0.0,
+        }
 
     def path_jerk(self) -> float:
         """s⃛ at the last setpoint (the tick start): ṡ · ds̈/ds of the follower (0 where s̈ steps),
@@ -547,15 +626,28 @@ class OptimalPlanner:
     def with_params(self, budget: float | None = None) -> OptimalPlanner:
         """A new planner on the same path, tables and settings, its cold plan for ``budget``
         (default: this planner's cold budget): the twin a tool steps beside this one."""
-        return OptimalPlanner(self.path, self.lifted, self.params, self.timing,
-                              budget=self.budget0 if budget is None else budget, dynamic=self._dynamic,
-                              torque_tables=self._torque_tables, energy_model=self._energy_model)
+        return OptimalPlanner(
+            self.path,
+            self.lifted,
+            self.params,
+            self.timing,
+            budget=self.budget0 if budget is None else budget,
+            dynamic=self._dynamic,
+            torque_tables=self._torque_tables,
+            energy_model=self._energy_model,
+        )
 
     # ---- export ---------------------------------------------------------------------------
     def kernel_block(self) -> KernelBlock:
         """The parameter block and tables the kernel runs on, read-only, by layout name."""
-        return kernel_block_of(self._raw, self._tables, self.v, str(getattr(self.path, "space", "joint")),
-                               self._energy_model == "dynamic", int(self._lib.ebp_version()))
+        return kernel_block_of(
+            self._raw,
+            self._tables,
+            self.v,
+            str(getattr(self.path, "space", "joint")),
+            self._energy_model == "dynamic",
+            int(self._lib.ebp_version()),
+        )
 
 
 def sample_profile(s: F64, b: F64, dt: float) -> Profile:
@@ -572,13 +664,14 @@ def sample_profile(s: F64, b: F64, dt: float) -> Profile:
     k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, ds.size - 1)
     tau = t - tk[k]
     sd = np.maximum(r[k] + a[k] * tau, 0.0)
-    ss = s[k] + r[k] * tau + 0.5 * a[k] * tau ** 2
+    ss = s[k] + r[k] * tau + 0.5 * a[k] * tau**2
     t = np.append(t, tk[-1])
     return Profile(t, np.append(ss, s[-1]), np.append(sd, 0.0), np.append(a[k], 0.0))
 
 
-def kernel_block_of(raw: ctypes.Structure, tables: dict[str, F64 | None], v: float, space: str, dynamic: bool,
-                    version: int) -> KernelBlock:
+def kernel_block_of(
+    raw: ctypes.Structure, tables: dict[str, F64 | None], v: float, space: str, dynamic: bool, version: int
+) -> KernelBlock:
     """A :class:`KernelBlock` of a parameter block (either timing)."""
     params: dict[str, ParamValue] = {}
     for path, f in LAYOUT.key_fields():
@@ -595,10 +688,27 @@ def kernel_block_of(raw: ctypes.Structure, tables: dict[str, F64 | None], v: flo
         if view is not None:
             view.setflags(write=False)
         out[name] = view
-    return KernelBlock(params=MappingProxyType(params), tables=MappingProxyType(out), v=v, space=space,
-                       energy_unit="J" if dynamic else "EU", kernel_version=version,
-                       kernel_digest=_binding.source_digest())
+    return KernelBlock(
+        params=MappingProxyType(params),
+        tables=MappingProxyType(out),
+        v=v,
+        space=space,
+        energy_unit="J" if dynamic else "EU",
+        kernel_version=version,
+        kernel_digest=_binding.source_digest(),
+    )
 
 
-__all__ = ["BINDING_NAMES", "OptimalPlanner", "OptimalSetpoint", "PlanResult", "Profile", "ShortBudgetError",
-           "TimingFlags", "TimingParams", "TimingStatus", "binding_text", "sample_profile"]
+__all__ = [
+    "BINDING_NAMES",
+    "OptimalPlanner",
+    "OptimalSetpoint",
+    "PlanResult",
+    "Profile",
+    "ShortBudgetError",
+    "TimingFlags",
+    "TimingParams",
+    "TimingStatus",
+    "binding_text",
+    "sample_profile",
+]

@@ -144,15 +144,20 @@ class FourierPath(GeometricPath):
         a0: shape (dim,); a, b: shape (dim, n_harmonics); omega [rad per unit s].
     """
 
-    def __init__(self, a0: Sequence[float], a: Sequence[Sequence[float]], b: Sequence[Sequence[float]],
-                 omega: float, space: Space = "joint"):
+    def __init__(
+        self,
+        a0: Sequence[float],
+        a: Sequence[Sequence[float]],
+        b: Sequence[Sequence[float]],
+        omega: float,
+        space: Space = "joint",
+    ):
         self._a0 = np.asarray(a0, dtype=float).reshape(-1)
         self._a = np.asarray(a, dtype=float)
         self._b = np.asarray(b, dtype=float)
         n = self._a0.size
         if self._a.ndim != 2 or self._a.shape[0] != n or self._b.shape != self._a.shape:
-            raise PathError("path.a", f"a and b need shape ({n}, n_harmonics), got {self._a.shape}, "
-                            f"{self._b.shape}")
+            raise PathError("path.a", f"a and b need shape ({n}, n_harmonics), got {self._a.shape}, {self._b.shape}")
         if not (np.all(np.isfinite(self._a0)) and np.all(np.isfinite(self._a)) and np.all(np.isfinite(self._b))):
             raise PathError("path", "non-finite Fourier coefficient")
         if not (math.isfinite(omega) and omega > 0):
@@ -219,8 +224,13 @@ class SplinePath(GeometricPath):
         bc: ``"clamped"`` (zero slope at the ends), ``"natural"`` or ``"not-a-knot"``.
     """
 
-    def __init__(self, waypoints: Sequence[Sequence[float]], knots: Sequence[float] | None = None,
-                 bc: Literal["clamped", "natural", "not-a-knot"] = "not-a-knot", space: Space = "joint"):
+    def __init__(
+        self,
+        waypoints: Sequence[Sequence[float]],
+        knots: Sequence[float] | None = None,
+        bc: Literal["clamped", "natural", "not-a-knot"] = "not-a-knot",
+        space: Space = "joint",
+    ):
         from scipy.interpolate import CubicSpline  # construction only
 
         w = np.asarray(waypoints, dtype=float)

@@ -67,8 +67,9 @@ class StepFlags(IntFlag):
 def _check_enums() -> None:
     try:
         check_members("StepStatus", {k: int(m) for k, m in StepStatus.__members__.items()}, LAYOUT.group("status"))
-        check_members("StepFlags", {k: int(m) for k, m in StepFlags.__members__.items()}, LAYOUT.group("flags"),
-                      extra=("NONE",))
+        check_members(
+            "StepFlags", {k: int(m) for k, m in StepFlags.__members__.items()}, LAYOUT.group("flags"), extra=("NONE",)
+        )
     except LayoutError as exc:
         raise KernelBuildError(str(exc)) from exc
 
@@ -307,8 +308,7 @@ class PredictionProbe:
 
 
 def _prediction(p: ctypes.Structure) -> Prediction:
-    return Prediction(J=p.J, dJ=p.dJ, e=p.e, mu=p.mu, m=p.m, flags=StepFlags(p.flags),
-                      evaluations=p.evaluations)
+    return Prediction(J=p.J, dJ=p.dJ, e=p.e, mu=p.mu, m=p.m, flags=StepFlags(p.flags), evaluations=p.evaluations)
 
 
 def _require(cond: bool, parameter: str, message: str) -> None:
@@ -327,8 +327,15 @@ class Planner:
         dynamic: full-dynamics tables (energy_model "dynamic"); None = linearized model.
     """
 
-    def __init__(self, path: GeometricPath, lifted: LiftedSystem, params: PlannerParams, v0: float,
-                 dynamic: DynamicTables | None = None, grid_n: int | None = None) -> None:
+    def __init__(
+        self,
+        path: GeometricPath,
+        lifted: LiftedSystem,
+        params: PlannerParams,
+        v0: float,
+        dynamic: DynamicTables | None = None,
+        grid_n: int | None = None,
+    ) -> None:
         lib = _binding.library()
         self._lib = lib
         self.params = params
@@ -340,24 +347,44 @@ class Planner:
         _require(math.isfinite(p.mu) and p.mu > 0, "planner.mu", f"must be positive, got {p.mu}")
         _require(p.update in _RULES, "planner.update", f"one of {list(_RULES)}, got {p.update!r}")
         _require(p.energy_sum in _SUMS, "planner.energy_sum", f"one of {list(_SUMS)}, got {p.energy_sum!r}")
-        _require(p.derivative in _DERIVS, "planner.derivative",
-                 f"one of {list(_DERIVS)}, got {p.derivative!r}")
+        _require(p.derivative in _DERIVS, "planner.derivative", f"one of {list(_DERIVS)}, got {p.derivative!r}")
         _require(0.0 < p.armijo_sigma < 1.0, "planner.armijo_sigma", f"in (0, 1), got {p.armijo_sigma}")
-        _require(p.armijo_delta >= 0.0 and math.isfinite(p.armijo_delta), "planner.armijo_delta",
-                 f"must be >= 0, got {p.armijo_delta}")
-        _require(isinstance(p.armijo_max_backtracks, int) and 0 <= p.armijo_max_backtracks <= 60,
-                 "planner.armijo_max_backtracks", f"in [0, 60], got {p.armijo_max_backtracks}")
-        _require(isinstance(p.predict_every, int) and p.predict_every >= 1, "planner.predict_every",
-                 f"must be an integer >= 1, got {p.predict_every}")
-        _require(isinstance(p.stride_nodes, int) and p.stride_nodes >= 0, "planner.stride_nodes",
-                 f"must be an integer >= 0, got {p.stride_nodes}")
-        _require(isinstance(p.freeze_ticks, int) and p.freeze_ticks >= 0, "planner.freeze_ticks",
-                 f"must be an integer >= 0, got {p.freeze_ticks}")
+        _require(
+            p.armijo_delta >= 0.0 and math.isfinite(p.armijo_delta),
+            "planner.armijo_delta",
+            f"must be >= 0, got {p.armijo_delta}",
+        )
+        _require(
+            isinstance(p.armijo_max_backtracks, int) and 0 <= p.armijo_max_backtracks <= 60,
+            "planner.armijo_max_backtracks",
+            f"in [0, 60], got {p.armijo_max_backtracks}",
+        )
+        _require(
+            isinstance(p.predict_every, int) and p.predict_every >= 1,
+            "planner.predict_every",
+            f"must be an integer >= 1, got {p.predict_every}",
+        )
+        _require(
+            isinstance(p.stride_nodes, int) and p.stride_nodes >= 0,
+            "planner.stride_nodes",
+            f"must be an integer >= 0, got {p.stride_nodes}",
+        )
+        _require(
+            isinstance(p.freeze_ticks, int) and p.freeze_ticks >= 0,
+            "planner.freeze_ticks",
+            f"must be an integer >= 0, got {p.freeze_ticks}",
+        )
         v_min = 1.001 * lifted.v_reach if p.v_min is None else p.v_min
-        _require(math.isfinite(v_min) and v_min * lifted.dc_gain > 1.0, "planner.v_min",
-                 f"must exceed 1/K_dc = {lifted.v_reach:.6g} so that s reaches 1, got {v_min}")
-        _require(math.isfinite(p.v_max) and p.v_max > v_min, "planner.v_max",
-                 f"must be finite and above v_min = {v_min:.6g}, got {p.v_max}")
+        _require(
+            math.isfinite(v_min) and v_min * lifted.dc_gain > 1.0,
+            "planner.v_min",
+            f"must exceed 1/K_dc = {lifted.v_reach:.6g} so that s reaches 1, got {v_min}",
+        )
+        _require(
+            math.isfinite(p.v_max) and p.v_max > v_min,
+            "planner.v_max",
+            f"must be finite and above v_min = {v_min:.6g}, got {p.v_max}",
+        )
         self.v_min, self.v_max = float(v_min), float(p.v_max)
 
         self._dynamic = dynamic
@@ -391,29 +418,47 @@ class Planner:
         self._attach(raw, "gamma", lifted.gamma)
         if dynamic is not None:
             tab = np.asarray(dynamic.table, dtype=float)
-            _require(tab.shape == (_DYN_ROWS, self.path.grid_n, dim), "energy.dynamic",
-                     f"tables need shape ({_DYN_ROWS}, {self.path.grid_n}, {dim}), got {tab.shape}")
+            _require(
+                tab.shape == (_DYN_ROWS, self.path.grid_n, dim),
+                "energy.dynamic",
+                f"tables need shape ({_DYN_ROWS}, {self.path.grid_n}, {dim}), got {tab.shape}",
+            )
             _require(bool(np.all(np.isfinite(tab))), "energy.dynamic", "non-finite torque table entry")
-            _require(p.energy_sum == "integral", "planner.energy_sum",
-                     'the dynamic model predicts joules: use energy_sum = "integral"')
-            _require(0.0 <= dynamic.regen_efficiency <= 1.0, "energy.regen_efficiency",
-                     f"in [0, 1], got {dynamic.regen_efficiency}")
+            _require(
+                p.energy_sum == "integral",
+                "planner.energy_sum",
+                'the dynamic model predicts joules: use energy_sum = "integral"',
+            )
+            _require(
+                0.0 <= dynamic.regen_efficiency <= 1.0,
+                "energy.regen_efficiency",
+                f"in [0, 1], got {dynamic.regen_efficiency}",
+            )
             self._attach(raw, "dyn", tab.transpose(1, 0, 2))
             raw.energy_model = _MODELS["dynamic"]
             raw.regeneration = int(dynamic.regeneration)
             raw.regen_efficiency = dynamic.regen_efficiency
             if dynamic.copper is not None:
                 cu = np.ascontiguousarray(dynamic.copper, dtype=float)
-                _require(cu.shape == (dim,) and bool(np.all(cu >= 0)), "energy.copper",
-                         f"need {dim} non-negative coefficients")
+                _require(
+                    cu.shape == (dim,) and bool(np.all(cu >= 0)),
+                    "energy.copper",
+                    f"need {dim} non-negative coefficients",
+                )
                 self._attach(raw, "copper", cu)
             if dynamic.coulomb is not None:
                 tc = np.ascontiguousarray(dynamic.coulomb, dtype=float)
-                _require(tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))), "energy.coulomb",
-                         f"need {dim} finite non-negative Coulomb torques")
+                _require(
+                    tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))),
+                    "energy.coulomb",
+                    f"need {dim} finite non-negative Coulomb torques",
+                )
                 cv = dynamic.coulomb_velocity
-                _require(math.isfinite(cv) and cv > 0.0, "energy.coulomb_velocity",
-                         f"must be positive with coulomb set, got {cv}")
+                _require(
+                    math.isfinite(cv) and cv > 0.0,
+                    "energy.coulomb_velocity",
+                    f"must be positive with coulomb set, got {cv}",
+                )
                 self._attach(raw, "coulomb", tc)
                 raw.coulomb_velocity = cv
         rc = lib.ebp_check_params(ctypes.byref(raw))
@@ -529,9 +574,15 @@ class Planner:
                 view.setflags(write=False)
             tables[name] = view
         dynamic = int(raw.energy_model) == _MODELS["dynamic"]
-        return KernelBlock(params=MappingProxyType(params), tables=MappingProxyType(tables), v=self.v,
-                           space=str(getattr(self.path, "space", "joint")), energy_unit="J" if dynamic else "EU",
-                           kernel_version=int(self._lib.ebp_version()), kernel_digest=_binding.source_digest())
+        return KernelBlock(
+            params=MappingProxyType(params),
+            tables=MappingProxyType(tables),
+            v=self.v,
+            space=str(getattr(self.path, "space", "joint")),
+            energy_unit="J" if dynamic else "EU",
+            kernel_version=int(self._lib.ebp_version()),
+            kernel_digest=_binding.source_digest(),
+        )
 
     def prediction_probe(self, z: Sequence[float] = (0.0, 0.0, 0.0), m_hint: int = 0) -> PredictionProbe:
         """Raw, allocation-free prediction/update calls at state ``z``, for benchmarks."""
@@ -540,5 +591,10 @@ class Planner:
     def with_params(self, v0: float | None = None, **changes: Any) -> Planner:
         """A new planner on the same path, lifted system and dynamic tables, with ``changes``
         applied to its :class:`PlannerParams`, starting at ``v0`` (default: this planner's v)."""
-        return Planner(self.path, self.lifted, dataclasses.replace(self.params, **changes),
-                       v0=self.v if v0 is None else v0, dynamic=self._dynamic)
+        return Planner(
+            self.path,
+            self.lifted,
+            dataclasses.replace(self.params, **changes),
+            v0=self.v if v0 is None else v0,
+            dynamic=self._dynamic,
+        )

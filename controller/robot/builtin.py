@@ -99,8 +99,16 @@ def one_joint_spec() -> DHRobot:
     m, length = 1.0, 0.5
     izz = m * length * length / 12.0
     link = DHLink(
-        a=length, alpha=0.0, d=0.0, mass=m, com=np.array([-length / 2.0, 0.0, 0.0]),
-        inertia=np.diag([1e-6, izz, izz]), jm=0.0, gear=1.0, rated_torque=10.0, name="link1",
+        a=length,
+        alpha=0.0,
+        d=0.0,
+        mass=m,
+        com=np.array([-length / 2.0, 0.0, 0.0]),
+        inertia=np.diag([1e-6, izz, izz]),
+        jm=0.0,
+        gear=1.0,
+        rated_torque=10.0,
+        name="link1",
     )
     return DHRobot(name="one-joint", links=(link,), gravity=np.array([0.0, 0.0, -9.81]))
 
@@ -111,16 +119,12 @@ def rr_planar_spec() -> DHRobot:
     i_bar = np.diag([0.1, i_l, i_l])
     zero3 = np.zeros((3, 3))
     # link 1 + stator of motor 2 (point mass at the DH frame 1 origin = joint 2)
-    m1, c1, i1 = combine_bodies(
-        [(m_l, (-(a - lc), 0.0, 0.0), i_bar), (m_m, (0.0, 0.0, 0.0), zero3)]
-    )
+    m1, c1, i1 = combine_bodies([(m_l, (-(a - lc), 0.0, 0.0), i_bar), (m_m, (0.0, 0.0, 0.0), zero3)])
     # link 2 + rotor of motor 2 (massless disc on the joint-2 axis, 1 m behind DH frame 2)
     rotor = np.diag([i_m / 2.0, i_m / 2.0, i_m])
     m2, c2, i2 = combine_bodies([(m_l, (-(a - lc), 0.0, 0.0), i_bar), (0.0, (-a, 0.0, 0.0), rotor)])
-    link1 = DHLink(a=a, alpha=0.0, d=0.0, mass=m1, com=c1, inertia=i1, jm=i_m, gear=k_r,
-                   name="link1")
-    link2 = DHLink(a=a, alpha=0.0, d=0.0, mass=m2, com=c2, inertia=i2, jm=0.0, gear=k_r,
-                   name="link2")
+    link1 = DHLink(a=a, alpha=0.0, d=0.0, mass=m1, com=c1, inertia=i1, jm=i_m, gear=k_r, name="link1")
+    link2 = DHLink(a=a, alpha=0.0, d=0.0, mass=m2, com=c2, inertia=i2, jm=0.0, gear=k_r, name="link2")
     return DHRobot(name="rr-planar", links=(link1, link2), gravity=np.array([0.0, -9.81, 0.0]))
 
 
@@ -134,23 +138,28 @@ def tetis_spec() -> DHRobot:
     e3, e4, e5, m5 = 0.320, 0.225, 0.16725, 0.057
     g_ratio = 100.0
     inertias = (
-        _inertia_gmm2((444442.46, -493.15, 38.88, -493.15, 351453.26, 16515.24,
-                       38.88, 16515.24, 480951.05)),
-        _inertia_gmm2((193184.65, -201.05, -9038.46, -201.05, 5776891.08, 16.52,
-                       -9038.46, 16.52, 5779194.58)),
-        _inertia_gmm2((198271.88, -260.27, -187130.34, -260.27, 2491276.83, 10.21,
-                       -187130.34, 10.21, 2477820.78)),
-        _inertia_gmm2((401293.05, 51869.93, 203652.40, 51869.93, 1010541.25, 16459.43,
-                       203652.40, 16459.43, 745681.16)),
+        _inertia_gmm2((444442.46, -493.15, 38.88, -493.15, 351453.26, 16515.24, 38.88, 16515.24, 480951.05)),
+        _inertia_gmm2((193184.65, -201.05, -9038.46, -201.05, 5776891.08, 16.52, -9038.46, 16.52, 5779194.58)),
+        _inertia_gmm2((198271.88, -260.27, -187130.34, -260.27, 2491276.83, 10.21, -187130.34, 10.21, 2477820.78)),
+        _inertia_gmm2((401293.05, 51869.93, 203652.40, 51869.93, 1010541.25, 16459.43, 203652.40, 16459.43, 745681.16)),
     )
-    coms = ((0.0, 0.0, 0.00534), (-0.04776, 0.0, -0.05023), (-0.02833, 0.0, -0.005),
-            (-0.06489, -0.002, 0.03115))
+    coms = ((0.0, 0.0, 0.00534), (-0.04776, 0.0, -0.05023), (-0.02833, 0.0, -0.005), (-0.06489, -0.002, 0.03115))
     masses = (0.687, 0.58671, 0.55646, 0.25696)
     jms = (0.067e-4, 0.067e-4, 0.029e-4, 0.029e-4)
     geometry = ((0.0, _PI / 2.0, 0.0), (e3, 0.0, 0.0), (e4, 0.0, 0.0), (e5, -_PI / 2.0, -m5))
     links = tuple(
-        DHLink(a=a, alpha=al, d=d, mass=masses[i], com=np.array(coms[i]), inertia=inertias[i],
-               jm=jms[i], gear=g_ratio, rated_torque=TETIS_RATED_TORQUE[i], name=f"link{i + 1}")
+        DHLink(
+            a=a,
+            alpha=al,
+            d=d,
+            mass=masses[i],
+            com=np.array(coms[i]),
+            inertia=inertias[i],
+            jm=jms[i],
+            gear=g_ratio,
+            rated_torque=TETIS_RATED_TORQUE[i],
+            name=f"link{i + 1}",
+        )
         for i, (a, al, d) in enumerate(geometry)
     )
     return DHRobot(name="tetis", links=links, gravity=np.array([0.0, 0.0, -9.81]))
@@ -215,11 +224,7 @@ def tetis_payload(mass: float = 0.2, base: RobotModel | None = None) -> RobotMod
     return robot.with_payload(mass, (0.0, 0.0, 0.0))
 
 
-def tetis_friction(
-    fraction: float = 0.3, base: RobotModel | None = None, coulomb_velocity: float = 0.0
-) -> RobotModel:
+def tetis_friction(fraction: float = 0.3, base: RobotModel | None = None, coulomb_velocity: float = 0.0) -> RobotModel:
     """Tetis (or ``base``) with Coulomb friction = ``fraction`` × rated torque (§4.3.3)."""
     robot = builtin("tetis") if base is None else base
-    return robot.with_friction(
-        coulomb=fraction * np.asarray(TETIS_RATED_TORQUE), coulomb_velocity=coulomb_velocity
-    )
+    return robot.with_friction(coulomb=fraction * np.asarray(TETIS_RATED_TORQUE), coulomb_velocity=coulomb_velocity)

@@ -183,8 +183,9 @@ def combine_bodies(
     """
     total = pin.Inertia.Zero()
     for m, c, inertia in bodies:
-        total += pin.Inertia(float(m), np.asarray(c, dtype=np.float64).reshape(3),
-                             np.asarray(inertia, dtype=np.float64).reshape(3, 3))
+        total += pin.Inertia(
+            float(m), np.asarray(c, dtype=np.float64).reshape(3), np.asarray(inertia, dtype=np.float64).reshape(3, 3)
+        )
     return float(total.mass), np.array(total.lever), np.array(total.inertia)
 
 
@@ -210,16 +211,12 @@ def build_model(robot: DHRobot) -> pin.Model:
         model.appendBodyToJoint(jid, pin.Inertia(link.mass, link.com, link.inertia), x_i)
         jframe = model.addJointFrame(jid, parent_frame)
         body = model.addBodyFrame(robot.link_name(i), jid, pin.SE3.Identity(), jframe)
-        parent_frame = model.addFrame(
-            pin.Frame(f"frame{i + 1}", jid, body, x_i, pin.FrameType.OP_FRAME)
-        )
+        parent_frame = model.addFrame(pin.Frame(f"frame{i + 1}", jid, body, x_i, pin.FrameType.OP_FRAME))
         armature[i] = link.armature
         parent = jid
         prev_x = x_i
     last = model.frames[parent_frame]
-    model.addFrame(
-        pin.Frame("ee", last.parentJoint, parent_frame, last.placement, pin.FrameType.OP_FRAME)
-    )
+    model.addFrame(pin.Frame("ee", last.parentJoint, parent_frame, last.placement, pin.FrameType.OP_FRAME))
     model.armature = armature
     model.gravity = pin.Motion(robot.gravity, np.zeros(3))
     model.lowerPositionLimit = np.full(robot.nq, -np.inf)

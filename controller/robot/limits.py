@@ -44,26 +44,35 @@ class JointLimits:
         inf = np.full(n, math.inf)
         return cls(-inf.copy(), inf.copy(), inf.copy(), inf.copy(), inf.copy())
 
-    def replaced(self, *, position: Sequence[tuple[float, float]] | None = None,
-                 velocity: Sequence[float] | None = None, acceleration: Sequence[float] | None = None,
-                 torque: Sequence[float] | None = None) -> JointLimits:
+    def replaced(
+        self,
+        *,
+        position: Sequence[tuple[float, float]] | None = None,
+        velocity: Sequence[float] | None = None,
+        acceleration: Sequence[float] | None = None,
+        torque: Sequence[float] | None = None,
+    ) -> JointLimits:
         """These limits with the given ones replacing them (None keeps the current ones)."""
         lo, hi = self.position_min, self.position_max
         if position is not None:
             lo = np.array([p[0] for p in position], dtype=float)
             hi = np.array([p[1] for p in position], dtype=float)
         return JointLimits(
-            position_min=lo, position_max=hi,
+            position_min=lo,
+            position_max=hi,
             velocity=self.velocity if velocity is None else np.array(velocity, dtype=float),
             acceleration=self.acceleration if acceleration is None else np.array(acceleration, dtype=float),
-            torque=self.torque if torque is None else np.array(torque, dtype=float))
+            torque=self.torque if torque is None else np.array(torque, dtype=float),
+        )
 
     def as_dict(self) -> dict[str, list[float] | list[list[float]]]:
         """JSON-able form (inf stays inf: callers write strict JSON through their own encoder)."""
-        return {"position_rad": [[float(a), float(b)] for a, b in zip(self.position_min, self.position_max,
-                                                                      strict=True)],
-                "velocity_rad_s": self.velocity.tolist(), "acceleration_rad_s2": self.acceleration.tolist(),
-                "torque_nm": self.torque.tolist()}
+        return {
+            "position_rad": [[float(a), float(b)] for a, b in zip(self.position_min, self.position_max, strict=True)],
+            "velocity_rad_s": self.velocity.tolist(),
+            "acceleration_rad_s2": self.acceleration.tolist(),
+            "torque_nm": self.torque.tolist(),
+        }
 
 
 def builtin_limits(name: str, n: int) -> JointLimits:

@@ -108,9 +108,7 @@ class RobotModel:
         self._name = name if name is not None else str(model.name)
         self._viscous = np.zeros(n) if viscous is None else _arr(viscous, n, "viscous").copy()
         self._coulomb = np.zeros(n) if coulomb is None else _arr(coulomb, n, "coulomb").copy()
-        self._rated = (
-            np.full(n, np.inf) if rated_torque is None else _arr(rated_torque, n, "rated").copy()
-        )
+        self._rated = np.full(n, np.inf) if rated_torque is None else _arr(rated_torque, n, "rated").copy()
         if coulomb_velocity < 0.0:
             raise ValueError("coulomb_velocity must be >= 0")
         self._coulomb_velocity = float(coulomb_velocity)
@@ -118,9 +116,7 @@ class RobotModel:
         if not model.existFrame(self._task.frame):
             raise ValueError(f"task frame {self._task.frame!r} not in the model")
         self._task_frame_id = int(model.getFrameId(self._task.frame))
-        names = (
-            list(link_frames) if link_frames is not None else [f"frame{i + 1}" for i in range(n)]
-        )
+        names = list(link_frames) if link_frames is not None else [f"frame{i + 1}" for i in range(n)]
         if len(names) != n or not all(model.existFrame(f) for f in names):
             raise ValueError(f"link frames {names} not all in the model")
         self._link_frames = tuple(names)
@@ -197,9 +193,7 @@ class RobotModel:
         return self._data
 
     # ------------------------------------------------------------------ dynamics
-    def rnea(
-        self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, out: FloatArray | None = None
-    ) -> FloatArray:
+    def rnea(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, out: FloatArray | None = None) -> FloatArray:
         """Rigid-body + armature inverse dynamics M(q)q̈ + C(q,q̇)q̇ + g(q) [N·m], shape (n,).
 
         No friction.  ``q`` [rad], ``qd`` [rad/s], ``qdd`` [rad/s²], each shape (n,).
@@ -284,7 +278,10 @@ class RobotModel:
         """Analytic Jacobian ∂p/∂q of ``task``, shape (task_dim, n)."""
         jac = np.asarray(
             pin.computeFrameJacobian(
-                self._model, self._data, q, self._task_frame_id,
+                self._model,
+                self._data,
+                q,
+                self._task_frame_id,
                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
             )
         ).reshape(6, self._nq)  # eigenpy returns a vector when nq == 1
@@ -354,9 +351,7 @@ class RobotModel:
         frame = self._model.frames[self._link_frame_ids[link_index]]
         return int(frame.parentJoint), pin.SE3(frame.placement)
 
-    def with_payload(
-        self, mass: float, com_in_last_link: ArrayLike, inertia: ArrayLike | None = None
-    ) -> RobotModel:
+    def with_payload(self, mass: float, com_in_last_link: ArrayLike, inertia: ArrayLike | None = None) -> RobotModel:
         """A new model with a payload rigidly added to the last link.
 
         Args:
@@ -379,9 +374,7 @@ class RobotModel:
         model.inertias[jid] = model.inertias[jid] + x_link.act(_rigid_inertia(mass, com, inertia))
         return self._derived(model)
 
-    def with_link_mass(
-        self, link_index: int, mass: float, inertia_about_com: ArrayLike, com: ArrayLike
-    ) -> RobotModel:
+    def with_link_mass(self, link_index: int, mass: float, inertia_about_com: ArrayLike, com: ArrayLike) -> RobotModel:
         """A new model where link ``link_index`` (0-based) has these inertial parameters.
 
         Replaces the link's mass [kg], centre of mass [m] (link frame, shape (3,)) and inertia

@@ -62,9 +62,15 @@ def _torque_terms(robot: RobotModel, q: F64, fp: F64, fpp: F64, coulomb_eps: F64
     return np.stack([m, c, g, b])
 
 
-def dynamic_tables(robot: RobotModel, path: TabulatedPath, source: GeometricPath | None = None,
-                   copper: MotorConstants | None = None, regeneration: bool = False,
-                   regen_efficiency: float = 0.0, delta_s: float = 1e-6) -> DynamicTables:
+def dynamic_tables(
+    robot: RobotModel,
+    path: TabulatedPath,
+    source: GeometricPath | None = None,
+    copper: MotorConstants | None = None,
+    regeneration: bool = False,
+    regen_efficiency: float = 0.0,
+    delta_s: float = 1e-6,
+) -> DynamicTables:
     """Tables of ``m, m', c, c', g, g', b, b'`` on ``path``'s grid (joint-space path, n = nq).
 
     Args:
@@ -74,8 +80,9 @@ def dynamic_tables(robot: RobotModel, path: TabulatedPath, source: GeometricPath
         delta_s: half step of the central differences in s.
     """
     if path.space != "joint" or path.dim != robot.nq:
-        raise PathError("path", f"need a joint-space path of {robot.nq} components (map task paths "
-                        "with joint_path_from_task first)")
+        raise PathError(
+            "path", f"need a joint-space path of {robot.nq} components (map task paths with joint_path_from_task first)"
+        )
     src = source or path
     grid = np.linspace(0.0, 1.0, path.grid_n)
     vals = src.values(np.clip(np.concatenate([grid - delta_s, grid, grid + delta_s]), 0.0, 1.0), order=2)
@@ -98,10 +105,14 @@ def dynamic_tables(robot: RobotModel, path: TabulatedPath, source: GeometricPath
         table[2 * r] = mid[:, r]
         table[2 * r + 1] = deriv[:, r]
     # table order m, m', c, c', g, g', b, b'
-    return DynamicTables(table=table, copper=None if copper is None else copper.copper_coefficients(),
-                         regeneration=regeneration, regen_efficiency=regen_efficiency,
-                         coulomb=robot.coulomb if smoothed else None,
-                         coulomb_velocity=robot.coulomb_velocity if smoothed else 0.0)
+    return DynamicTables(
+        table=table,
+        copper=None if copper is None else copper.copper_coefficients(),
+        regeneration=regeneration,
+        regen_efficiency=regen_efficiency,
+        coulomb=robot.coulomb if smoothed else None,
+        coulomb_velocity=robot.coulomb_velocity if smoothed else 0.0,
+    )
 
 
 def path_torque(robot: RobotModel, path: GeometricPath, s: float, sd: float, sdd: float) -> F64:

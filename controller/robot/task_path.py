@@ -15,8 +15,9 @@ from controller.planner.paths import GeometricPath
 from controller.robot.model import RobotModel
 
 
-def joint_path_from_task(robot: RobotModel, task_path: GeometricPath, q_start: npt.ArrayLike,
-                         grid_n: int = 2049, tol: float = 1e-6) -> tuple[TabulatedPath, float]:
+def joint_path_from_task(
+    robot: RobotModel, task_path: GeometricPath, q_start: npt.ArrayLike, grid_n: int = 2049, tol: float = 1e-6
+) -> tuple[TabulatedPath, float]:
     """Maps a task-space path to a tabulated joint path by IK on a grid.
 
     Damped least squares from ``q_start``, each node starting from the previous solution

@@ -109,5 +109,4 @@ def builtin_urdf(name: str) -> RobotModel:
     from controller.robot.builtin import builtin_spec, task_spec_for
 
     spec = builtin_spec(name)
-    return load_urdf(builtin_urdf_path(name), name=name, gravity=spec.gravity,
-                     task=task_spec_for(name))
+    return load_urdf(builtin_urdf_path(name), name=name, gravity=spec.gravity, task=task_spec_for(name))

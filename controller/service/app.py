@@ -89,9 +89,16 @@ class ControllerService:
             refuses the budget.
     """
 
-    def __init__(self, cfg: ServiceConfig, drives: DriveSetFactory, environ: dict[str, str] | None = None,
-                 out_dir: Path | None = None, out_base: Path | None = None, config_file: str | None = None,
-                 overrides: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        cfg: ServiceConfig,
+        drives: DriveSetFactory,
+        environ: dict[str, str] | None = None,
+        out_dir: Path | None = None,
+        out_base: Path | None = None,
+        config_file: str | None = None,
+        overrides: Sequence[str] = (),
+    ) -> None:
         if out_dir is not None and out_base is not None:
             raise ValueError("give out_dir or out_base, not both")
         self.cfg = cfg
@@ -126,12 +133,16 @@ class ControllerService:
         if not isinstance(self.budget, ReservoirBudget):
             problem = self._start_check(self.budget.initial_planner_units)
             if problem:
-                raise ConfigRefusedError(f"guard: budget.initial = {cfg.budget.initial:g} "
-                                         f"({self._budget_unit()}): {problem}")
+                raise ConfigRefusedError(
+                    f"guard: budget.initial = {cfg.budget.initial:g} ({self._budget_unit()}): {problem}"
+                )
 
     def _budget_unit(self) -> str:
-        return {"currents": "A·rad", "model": "planner units × budget.measured_per_model",
-                "reservoir": self.cfg.budget.reservoir_unit}[self.cfg.budget.source]
+        return {
+            "currents": "A·rad",
+            "model": "planner units × budget.measured_per_model",
+            "reservoir": self.cfg.budget.reservoir_unit,
+        }[self.cfg.budget.source]
 
     def _start_check(self, planner_units: float) -> str:
         """The guard's start check at a budget in planner units; the problem, or ""."""
@@ -232,8 +243,13 @@ class ControllerService:
             result = self._result(completed, reason, code, phase)
         finally:
             self._write_outputs_and_release(locals().get("result"))
-        logger.log(logging.INFO if code == ExitCode.OK else logging.ERROR, "run ended (exit %d): %s", int(code),
-                   reason, extra={"EBPLAN_EXIT_CODE": int(code), "EBPLAN_COMPLETED": int(completed)})
+        logger.log(
+            logging.INFO if code == ExitCode.OK else logging.ERROR,
+            "run ended (exit %d): %s",
+            int(code),
+            reason,
+            extra={"EBPLAN_EXIT_CODE": int(code), "EBPLAN_COMPLETED": int(completed)},
+        )
         return result
 
     def _write_outputs_and_release(self, result: RunResult | None) -> None:
@@ -260,20 +276,45 @@ class ControllerService:
         from controller.views.run_file import RUN_MCAP, RunInfo, config_text, write_run_mcap
 
         cfg = self.cfg
-        info = RunInfo(run_id=out.name, kind="service", robot_id=cfg.telemetry.robot_id,
-                       config_json=cfg.model_dump_json(), started_at_ns=self.started_at_ns,
-                       config_file=self.config_file, config_text=config_text(self.config_file),
-                       overrides=self.overrides, energy_unit=self.planner.kernel_block().energy_unit)
+        info = RunInfo(
+            run_id=out.name,
+            kind="service",
+            robot_id=cfg.telemetry.robot_id,
+            config_json=cfg.model_dump_json(),
+            started_at_ns=self.started_at_ns,
+            config_file=self.config_file,
+            config_text=config_text(self.config_file),
+            overrides=self.overrides,
+            energy_unit=self.planner.kernel_block().energy_unit,
+        )
         end_t = float(result.trace[-1, 0]) if result.trace.size else 0.0
-        log = [(0.0, INFO, f"run started: {self.motion.robot.name}, budget {self.budget.initial_planner_units:.4g} "
-                           f"{info.energy_unit}")]
+        log = [
+            (
+                0.0,
+                INFO,
+                f"run started: {self.motion.robot.name}, budget {self.budget.initial_planner_units:.4g} "
+                f"{info.energy_unit}",
+            )
+        ]
         if self.loop.stats.t_path_end is not None:
             log.append((self.loop.stats.t_path_end, INFO, "path finished"))
-        log.append((end_t, INFO if result.completed else WARNING,
-                    f"{'completed' if result.completed else 'NOT completed'}: {result.reason}"))
+        log.append(
+            (
+                end_t,
+                INFO if result.completed else WARNING,
+                f"{'completed' if result.completed else 'NOT completed'}: {result.reason}",
+            )
+        )
         try:
-            write_run_mcap(out / RUN_MCAP, result.columns, result.trace, info,
-                           TaskView.of(self.motion.robot, self.motion.joint_path), summary=result.summary, log=log)
+            write_run_mcap(
+                out / RUN_MCAP,
+                result.columns,
+                result.trace,
+                info,
+                TaskView.of(self.motion.robot, self.motion.joint_path),
+                summary=result.summary,
+                log=log,
+            )
         except (OSError, ValueError) as exc:
             logger.error("%s: cannot write %s: %s", out, RUN_MCAP, exc)
 
@@ -324,8 +365,10 @@ class ControllerService:
         np.copyto(tick.q, fb.q_rad)
         gap = float(np.max(np.abs(tick.q - self.motion.q_start)))
         if gap > cfg.control.start_tolerance_rad:
-            raise StartupError(f"the robot is {gap:.3f} rad from the path start {self.motion.q_start.tolist()} "
-                               f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad})")
+            raise StartupError(
+                f"the robot is {gap:.3f} rad from the path start {self.motion.q_start.tolist()} "
+                f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad})"
+            )
         if isinstance(self.budget, ReservoirBudget):
             await self._await_reservoir(axes, self.budget)
         if self.stop_requested:
@@ -343,9 +386,11 @@ class ControllerService:
         deadline = time.monotonic() + b.reservoir_timeout_s
         while not source.has_reading:
             if time.monotonic() > deadline:
-                raise StartupError(f"budget.source = \"reservoir\": no reading on "
-                                   f"{self.cfg.telemetry.key_prefix}/{b.reservoir_key} within "
-                                   f"budget.reservoir_timeout_s = {b.reservoir_timeout_s} s")
+                raise StartupError(
+                    f'budget.source = "reservoir": no reading on '
+                    f"{self.cfg.telemetry.key_prefix}/{b.reservoir_key} within "
+                    f"budget.reservoir_timeout_s = {b.reservoir_timeout_s} s"
+                )
             if self.stop_requested:
                 raise _StopError
             axes.tick(self.tick.cmd)
@@ -359,8 +404,10 @@ class ControllerService:
             await asyncio.wait({check}, timeout=self.dt)
         problem = check.result()
         if problem:
-            raise StartupError(f"guard: the first reading of {self.cfg.telemetry.key_prefix}/{b.reservoir_key} "
-                               f"({source.remaining(time.monotonic()):g} {b.reservoir_unit}): {problem}")
+            raise StartupError(
+                f"guard: the first reading of {self.cfg.telemetry.key_prefix}/{b.reservoir_key} "
+                f"({source.remaining(time.monotonic()):g} {b.reservoir_unit}): {problem}"
+            )
 
     async def _shutdown(self, axes: DriveSet) -> None:
         """Ramp to zero over ``loops.ramp_down_s``, disable; never raises (the bus is closed by
@@ -392,22 +439,26 @@ class ControllerService:
         from controller.telemetry import Telemetry, TelemetryError, ZenohSettings, history_samples
 
         self.notifier.status("starting telemetry")
-        settings = ZenohSettings(mode=tcfg.mode, listen=tuple(tcfg.listen), connect=tuple(tcfg.connect),
-                                 extra=tcfg.zenoh)
-        telemetry = Telemetry(settings, tcfg.key_prefix, self.cfg.model_dump_json(), capacity=tcfg.capacity,
-                              history=history_samples(tcfg.history_s, self.dt, tcfg.decimation))
+        settings = ZenohSettings(
+            mode=tcfg.mode, listen=tuple(tcfg.listen), connect=tuple(tcfg.connect), extra=tcfg.zenoh
+        )
+        telemetry = Telemetry(
+            settings,
+            tcfg.key_prefix,
+            self.cfg.model_dump_json(),
+            capacity=tcfg.capacity,
+            history=history_samples(tcfg.history_s, self.dt, tcfg.decimation),
+        )
         stack.callback(telemetry.stop)  # stop() also undoes a start() that failed halfway
         try:
             telemetry.start()
             if isinstance(self.budget, ReservoirBudget):
-                telemetry.subscribe_json(f"{tcfg.key_prefix}/{self.cfg.budget.reservoir_key}",
-                                         self.budget.on_reservoir)
+                telemetry.subscribe_json(f"{tcfg.key_prefix}/{self.cfg.budget.reservoir_key}", self.budget.on_reservoir)
         except TelemetryError as exc:
             raise StartupError(str(exc)) from None
         return telemetry
 
-    def _result(self, completed: bool, reason: str, code: ExitCode = ExitCode.OK,
-                phase: str = "running") -> RunResult:
+    def _result(self, completed: bool, reason: str, code: ExitCode = ExitCode.OK, phase: str = "running") -> RunResult:
         tick, stats = self.tick, self.loop.stats
         rows = np.array(tick.trace[: tick.rows])
         late = np.asarray(stats.late_s) if stats.late_s else np.zeros(1)
@@ -449,15 +500,21 @@ class ControllerService:
             "planner_step_p50_us": float(np.percentile(steps, 50) * 1e6),
             "planner_step_p99_us": float(np.percentile(steps, 99) * 1e6),
             "planner_fraction_of_period_p50": float(np.percentile(steps, 50) / self.dt),
-            "guard": None if guard is None else {
+            "guard": None
+            if guard is None
+            else {
                 "tripped": guard.code.name if guard.code else None,
                 "message": guard.message() or None,
-                "start_check": None if verdict is None else {
-                    "v": verdict.v, "duration_s": verdict.duration_s,
+                "start_check": None
+                if verdict is None
+                else {
+                    "v": verdict.v,
+                    "duration_s": verdict.duration_s,
                     "peak_joint_velocity_rad_s": verdict.peak_velocity.tolist(),
                     "peak_joint_acceleration_rad_s2": verdict.peak_acceleration.tolist(),
                     "peak_path_speed_step": verdict.peak_path_speed_step,
-                    "joint_velocity_limit_rad_s": guard.limits.velocity.tolist()},
+                    "joint_velocity_limit_rad_s": guard.limits.velocity.tolist(),
+                },
             },
             "run_dir": None if self.out_dir is None else str(self.out_dir),
             "trace_complete": None if trace_file is None else trace_file.complete,

@@ -163,6 +163,9 @@ class ReservoirBudget(BudgetSource):
 
 def budget_source(cfg: BudgetSourceConfig) -> BudgetSource:
     """The source ``cfg.source`` names."""
-    kinds: dict[str, type[BudgetSource]] = {"model": ModelBudget, "currents": CurrentsBudget,
-                                            "reservoir": ReservoirBudget}
+    kinds: dict[str, type[BudgetSource]] = {
+        "model": ModelBudget,
+        "currents": CurrentsBudget,
+        "reservoir": ReservoirBudget,
+    }
     return kinds[cfg.source](cfg)

@@ -37,9 +37,15 @@ def _ignore_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
-def run_command(config: str | None, overrides: Sequence[str], out: str | None,
-                factory: Callable[[ServiceConfig], DriveSetFactory], stderr: TextIO | None = None,
-                stdout: TextIO | None = None, log_level: str = "info") -> int:
+def run_command(
+    config: str | None,
+    overrides: Sequence[str],
+    out: str | None,
+    factory: Callable[[ServiceConfig], DriveSetFactory],
+    stderr: TextIO | None = None,
+    stdout: TextIO | None = None,
+    log_level: str = "info",
+) -> int:
     """Loads the configuration, builds and runs the service; returns the exit code.
 
     ``out`` is the base directory of the run directories (``--out``); ``factory`` chooses the
@@ -56,8 +62,15 @@ def run_command(config: str | None, overrides: Sequence[str], out: str | None,
             return int(ExitCode.OK)
 
 
-def _run(config: str | None, overrides: Sequence[str], out: str | None,
-         factory: Callable[[ServiceConfig], DriveSetFactory], err: TextIO, std: TextIO, log_level: str) -> int:
+def _run(
+    config: str | None,
+    overrides: Sequence[str],
+    out: str | None,
+    factory: Callable[[ServiceConfig], DriveSetFactory],
+    err: TextIO,
+    std: TextIO,
+    log_level: str,
+) -> int:
     try:
         cfg = load_service_config(config, overrides)
     except ConfigError as exc:
@@ -70,8 +83,9 @@ def _run(config: str | None, overrides: Sequence[str], out: str | None,
     setup_logging(log_level)
     try:
         # the model, the planner tables and the guard's start check: nothing starts yet
-        service = ControllerService(cfg, factory(cfg), out_base=Path(out) if out else None, config_file=config,
-                                    overrides=overrides)
+        service = ControllerService(
+            cfg, factory(cfg), out_base=Path(out) if out else None, config_file=config, overrides=overrides
+        )
     except (ServiceError, ValueError) as exc:
         err.write(f"ebplan run: {exc}\n")
         return int(ExitCode.CONFIG)
@@ -94,24 +108,26 @@ def banner(cfg: ServiceConfig, config: str | None, overrides: Sequence[str], out
     source = config or "the embedded demo (controller/config/demo.toml)"
     sets = f" with {len(overrides)} --set override{'s' if len(overrides) != 1 else ''}" if overrides else ""
     if cfg.sim.enabled:
-        bus = (f"{d.interface} bus {d.channel!r}, {len(d.axes)} simulated EPOS2 drives moving a simulated "
-               f"{cfg.robot.model}")
+        bus = (
+            f"{d.interface} bus {d.channel!r}, {len(d.axes)} simulated EPOS2 drives moving a simulated "
+            f"{cfg.robot.model}"
+        )
     elif d.interface == "socketcand":
         bus = f"socketcand {d.host}:{d.port} bus {d.channel!r}, {len(d.axes)} EPOS2 axes"
     else:
         bus = f"{d.interface} {d.channel}, {len(d.axes)} EPOS2 axes at {d.bitrate // 1000} kbit/s"
     if t.enabled:
         where = ", ".join(t.listen) or ", ".join(t.connect) or "no endpoint"
-        tele = (f"{t.key_prefix}/** on {where} "
-                f"(watch: ebplan monitor|record|view --connect {(t.listen or t.connect or ['?'])[0]})")
+        tele = (
+            f"{t.key_prefix}/** on {where} "
+            f"(watch: ebplan monitor|record|view --connect {(t.listen or t.connect or ['?'])[0]})"
+        )
     else:
         tele = "off (telemetry.enabled = false)"
-    outputs = (f"{out}/<UTC start>-<id>/ (and {out}/latest): trace.csv, run.mcap, summary.json" if out
-               else "none (no --out)")
-    return (f"ebplan run: config {source}{sets}\n"
-            f"  drives:    {bus}\n"
-            f"  telemetry: {tele}\n"
-            f"  outputs:   {outputs}\n")
+    outputs = (
+        f"{out}/<UTC start>-<id>/ (and {out}/latest): trace.csv, run.mcap, summary.json" if out else "none (no --out)"
+    )
+    return f"ebplan run: config {source}{sets}\n  drives:    {bus}\n  telemetry: {tele}\n  outputs:   {outputs}\n"
 
 
 def progress_line(service: ControllerService) -> str:
@@ -151,11 +167,13 @@ def _report(result: RunResult, service: ControllerService, err: TextIO, std: Tex
     else:
         left = s["budget_left_fraction"]
         left_text = f"{left * 100:.3f} %" if left == left else "n/a (the path end was not reached)"
-        std.write(f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
-                  f"{s['duration_s']:.2f} s, budget left {left_text} at the path end, "
-                  f"v = {s['v_final']:.4g}, max tracking error {s['max_tracking_error']:.4f} rad, "
-                  f"{s['overruns']} overruns, lateness p50/p99 {s['lateness_p50_ms']:.2f}/"
-                  f"{s['lateness_p99_ms']:.1f} ms\n")
+        std.write(
+            f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
+            f"{s['duration_s']:.2f} s, budget left {left_text} at the path end, "
+            f"v = {s['v_final']:.4g}, max tracking error {s['max_tracking_error']:.4f} rad, "
+            f"{s['overruns']} overruns, lateness p50/p99 {s['lateness_p50_ms']:.2f}/"
+            f"{s['lateness_p99_ms']:.1f} ms\n"
+        )
         if code == ExitCode.FAILED:
             err.write(f"ebplan run: the run failed: {result.reason}\n")
     if s.get("trace_error"):
@@ -167,4 +185,3 @@ def _report(result: RunResult, service: ControllerService, err: TextIO, std: Tex
         made = [name for name in ("trace.csv", "run.mcap", "summary.json") if (service.out_dir / name).exists()]
         std.write(f"  files: {', '.join(made) or 'none'} (figures: ebplan plot {service.out_dir / 'run.mcap'})\n")
     std.flush()
-

@@ -63,13 +63,19 @@ _WHAT = {
     GuardCode.SETPOINT_VELOCITY: ("setpoint velocity", "rad/s", "limits.joint_velocity_rad_s"),
     GuardCode.SETPOINT_ACCELERATION: ("setpoint acceleration", "rad/s²", "limits.joint_acceleration_rad_s2"),
     GuardCode.COMMAND_VELOCITY: ("commanded velocity", "rad/s", "limits.joint_velocity_rad_s"),
-    GuardCode.COMMAND_ACCELERATION: ("commanded acceleration (change of the command per tick / period)",
-                                     "rad/s²", "limits.joint_acceleration_rad_s2"),
+    GuardCode.COMMAND_ACCELERATION: (
+        "commanded acceleration (change of the command per tick / period)",
+        "rad/s²",
+        "limits.joint_acceleration_rad_s2",
+    ),
     GuardCode.PATH_SPEED_STEP: ("path speed change per tick |Δṡ|", "1/s", "guard.path_speed_step_max"),
     GuardCode.TRACKING_ERROR: ("tracking error |q_d − q|", "rad", "guard.tracking_error_rad"),
     GuardCode.MEASURED_POSITION: ("measured position", "rad", "limits.joint_position_rad"),
-    GuardCode.PATH_JUMP: ("path parameter step Δs in one tick (more than the path speed allows)", "",
-                          "guard.path_speed_step_max"),
+    GuardCode.PATH_JUMP: (
+        "path parameter step Δs in one tick (more than the path speed allows)",
+        "",
+        "guard.path_speed_step_max",
+    ),
 }
 
 
@@ -91,14 +97,27 @@ class GuardLimits:
         return int(self.velocity.shape[0])
 
     @classmethod
-    def of(cls, limits: JointLimits, *, path_speed_step: float, tracking_error: float, dt_s: float,
-           command_velocity: float = math.inf, tracking_unit: str = "rad") -> GuardLimits:
+    def of(
+        cls,
+        limits: JointLimits,
+        *,
+        path_speed_step: float,
+        tracking_error: float,
+        dt_s: float,
+        command_velocity: float = math.inf,
+        tracking_unit: str = "rad",
+    ) -> GuardLimits:
         """From the robot's :class:`JointLimits` (velocities capped at ``command_velocity``)."""
-        return cls(position_min=limits.position_min.astype(float).copy(),
-                   position_max=limits.position_max.astype(float).copy(),
-                   velocity=np.minimum(limits.velocity.astype(float), command_velocity),
-                   acceleration=limits.acceleration.astype(float).copy(), path_speed_step=float(path_speed_step),
-                   tracking_error=float(tracking_error), dt_s=float(dt_s), tracking_unit=tracking_unit)
+        return cls(
+            position_min=limits.position_min.astype(float).copy(),
+            position_max=limits.position_max.astype(float).copy(),
+            velocity=np.minimum(limits.velocity.astype(float), command_velocity),
+            acceleration=limits.acceleration.astype(float).copy(),
+            path_speed_step=float(path_speed_step),
+            tracking_error=float(tracking_error),
+            dt_s=float(dt_s),
+            tracking_unit=tracking_unit,
+        )
 
 
 class SetpointGuard:
@@ -303,8 +322,9 @@ class StartVerdict:
         return not self.problem
 
 
-def start_check(planner: PathPlanner, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None,
-                iterations: int = 40) -> StartVerdict:
+def start_check(
+    planner: PathPlanner, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None, iterations: int = 40
+) -> StartVerdict:
     """The planner's own prediction at ``budget`` (planner units), checked against ``limits``.
 
     ``v`` is iterated offline from the planner's current ``v`` at rest (thesis chapter 3) until
@@ -318,9 +338,15 @@ def start_check(planner: PathPlanner, budget: float, limits: GuardLimits, joint_
     """
     empty = np.zeros(0)
     if not (math.isfinite(budget) and budget > 0.0):
-        return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
-                            peak_acceleration=empty, peak_path_speed_step=math.inf,
-                            problem=f"the budget is {budget:g} planner units, not a finite positive number")
+        return StartVerdict(
+            budget=float(budget),
+            v=math.nan,
+            duration_s=math.inf,
+            peak_velocity=empty,
+            peak_acceleration=empty,
+            peak_path_speed_step=math.inf,
+            problem=f"the budget is {budget:g} planner units, not a finite positive number",
+        )
     reach: int | None
     if isinstance(planner, OptimalPlanner):
         # the optimal timing's own plan at this budget (its cold plan, made before moving), sampled
@@ -329,9 +355,15 @@ def start_check(planner: PathPlanner, budget: float, limits: GuardLimits, joint_
             if budget != planner.budget0:
                 planner.reset(budget)
         except PlannerError as exc:
-            return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
-                                peak_acceleration=empty, peak_path_speed_step=math.inf,
-                                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
+            return StartVerdict(
+                budget=float(budget),
+                v=math.nan,
+                duration_s=math.inf,
+                peak_velocity=empty,
+                peak_acceleration=empty,
+                peak_path_speed_step=math.inf,
+                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}",
+            )
         prof = planner.profile()
         v = planner.v
         s, sd, sdd = np.minimum(prof.s, 1.0), prof.sd, prof.sdd
@@ -340,9 +372,15 @@ def start_check(planner: PathPlanner, budget: float, limits: GuardLimits, joint_
         try:
             plan = plan_offline(planner, budget, planner.v, tol=1e-4, max_iterations=iterations)
         except PlannerParameterError as exc:
-            return StartVerdict(budget=float(budget), v=math.nan, duration_s=math.inf, peak_velocity=empty,
-                                peak_acceleration=empty, peak_path_speed_step=math.inf,
-                                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
+            return StartVerdict(
+                budget=float(budget),
+                v=math.nan,
+                duration_s=math.inf,
+                peak_velocity=empty,
+                peak_acceleration=empty,
+                peak_path_speed_step=math.inf,
+                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}",
+            )
         v = float(plan.v_final)
         lifted = planner.lifted
         reach = lifted.time_to_reach(v)
@@ -365,24 +403,42 @@ def start_check(planner: PathPlanner, budget: float, limits: GuardLimits, joint_
         peak_a = np.max(np.abs(qdd), axis=0)
         grid = joint_path.values(np.linspace(0.0, 1.0, joint_path.grid_n), order=0)[0]
         lo, hi = np.min(grid, axis=0), np.max(grid, axis=0)
-        problems.extend(f"the path takes joint {j + 1} over [{lo[j]:.4g}, {hi[j]:.4g}] rad, outside "
-                        f"[{limits.position_min[j]:.4g}, {limits.position_max[j]:.4g}] (limits.joint_position_rad)"
-                        for j in range(n) if lo[j] < limits.position_min[j] or hi[j] > limits.position_max[j])
+        problems.extend(
+            f"the path takes joint {j + 1} over [{lo[j]:.4g}, {hi[j]:.4g}] rad, outside "
+            f"[{limits.position_min[j]:.4g}, {limits.position_max[j]:.4g}] (limits.joint_position_rad)"
+            for j in range(n)
+            if lo[j] < limits.position_min[j] or hi[j] > limits.position_max[j]
+        )
         jv = int(np.argmax(peak_v / limits.velocity))
         if not peak_v[jv] <= limits.velocity[jv]:
-            problems.append(f"joint {jv + 1} at {peak_v[jv]:.4g} rad/s, beyond its {limits.velocity[jv]:.4g} rad/s "
-                            "(limits.joint_velocity_rad_s or control.max_joint_velocity_rad_s)")
+            problems.append(
+                f"joint {jv + 1} at {peak_v[jv]:.4g} rad/s, beyond its {limits.velocity[jv]:.4g} rad/s "
+                "(limits.joint_velocity_rad_s or control.max_joint_velocity_rad_s)"
+            )
         ja = int(np.argmax(peak_a / limits.acceleration))
         if not peak_a[ja] <= limits.acceleration[ja]:
-            problems.append(f"joint {ja + 1} at {peak_a[ja]:.4g} rad/s², beyond its {limits.acceleration[ja]:.4g} "
-                            "rad/s² (limits.joint_acceleration_rad_s2)")
+            problems.append(
+                f"joint {ja + 1} at {peak_a[ja]:.4g} rad/s², beyond its {limits.acceleration[ja]:.4g} "
+                "rad/s² (limits.joint_acceleration_rad_s2)"
+            )
     if not peak_step <= limits.path_speed_step:
-        problems.append(f"the path speed ṡ changing by {peak_step:.4g} 1/s in one tick, beyond "
-                        f"guard.path_speed_step_max = {limits.path_speed_step:.4g}")
+        problems.append(
+            f"the path speed ṡ changing by {peak_step:.4g} 1/s in one tick, beyond "
+            f"guard.path_speed_step_max = {limits.path_speed_step:.4g}"
+        )
     problem = ""
     if problems:
         took = f"{duration:.3g} s ({reach} ticks)" if reach is not None else "longer than the horizon"
-        problem = (f"at this budget ({budget:.4g} planner units) the planner's prediction (v = {v:.4g}) runs the "
-                   f"path in {took} with " + "; ".join(problems))
-    return StartVerdict(budget=float(budget), v=v, duration_s=duration, peak_velocity=peak_v,
-                        peak_acceleration=peak_a, peak_path_speed_step=peak_step, problem=problem)
+        problem = (
+            f"at this budget ({budget:.4g} planner units) the planner's prediction (v = {v:.4g}) runs the "
+            f"path in {took} with " + "; ".join(problems)
+        )
+    return StartVerdict(
+        budget=float(budget),
+        v=v,
+        duration_s=duration,
+        peak_velocity=peak_v,
+        peak_acceleration=peak_a,
+        peak_path_speed_step=peak_step,
+        problem=problem,
+    )

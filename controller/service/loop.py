@@ -34,8 +34,14 @@ class LoopStats:
 class ControlLoop:
     """Runs the path to its end (plus ``loops.hold_at_end_s`` at rest) or until a stop."""
 
-    def __init__(self, cfg: ServiceConfig, tick: ControlTick, notifier: Notifier, stop: asyncio.Event,
-                 publish_status: bool = True) -> None:
+    def __init__(
+        self,
+        cfg: ServiceConfig,
+        tick: ControlTick,
+        notifier: Notifier,
+        stop: asyncio.Event,
+        publish_status: bool = True,
+    ) -> None:
         self.cfg = cfg
         self.tick = tick
         self.notifier = notifier
@@ -93,8 +99,9 @@ class ControlLoop:
             if telemetry is not None and k % decimation == 0:
                 self._offer(telemetry, t, status, fb)
             if telemetry is not None and self.publish_status_every_s and k % status_every == 0:
-                self.publish_status(telemetry, "finished" if stats.t_path_end is not None else "running",
-                                    tick.status_message())
+                self.publish_status(
+                    telemetry, "finished" if stats.t_path_end is not None else "running", tick.status_message()
+                )
             if self.notifier.watchdog_due(mono):
                 self.notifier.watchdog()
             if status in (StepStatus.FINISHED, StepStatus.STOPPED):
@@ -104,8 +111,10 @@ class ControlLoop:
                     self.notifier.status("path finished" if status == StepStatus.FINISHED else "stopped short")
                 elif t - stats.t_path_end >= self.cfg.loops.hold_at_end_s:
                     if status == StepStatus.STOPPED:
-                        return False, (f"stopped at rest at s = {tick.planner.out.s:.4f}: the budget ran out "
-                                       "(planner.short_budget = \"stop\")")
+                        return False, (
+                            f"stopped at rest at s = {tick.planner.out.s:.4f}: the budget ran out "
+                            '(planner.short_budget = "stop")'
+                        )
                     return True, "path completed"
             k += 1
 
@@ -114,11 +123,36 @@ class ControlLoop:
 
         tick = self.tick
         out = tick.planner.out.raw
-        telemetry.offer(PLANNER, (t, out.s, out.sd, out.sdd, out.v, out.pred.e, tick.last_budget, out.pred.J,
-                                  tick.last_step_s * 1e6, out.pred.m, status))
+        telemetry.offer(
+            PLANNER,
+            (
+                t,
+                out.s,
+                out.sd,
+                out.sdd,
+                out.v,
+                out.pred.e,
+                tick.last_budget,
+                out.pred.J,
+                tick.last_step_s * 1e6,
+                out.pred.m,
+                status,
+            ),
+        )
         q, q_ref = fb.q_rad.tolist(), tick.planner.out.q.tolist()
-        telemetry.offer(JOINTS, (t, q, fb.qd_rad_s.tolist(), fb.current_a.tolist(), tick.cmd.tolist(), q_ref,
-                                 tick.planner.out.qd.tolist(), [r - m for r, m in zip(q_ref, q, strict=True)]))
+        telemetry.offer(
+            JOINTS,
+            (
+                t,
+                q,
+                fb.qd_rad_s.tolist(),
+                fb.current_a.tolist(),
+                tick.cmd.tolist(),
+                q_ref,
+                tick.planner.out.qd.tolist(),
+                [r - m for r, m in zip(q_ref, q, strict=True)],
+            ),
+        )
 
     def publish_status(self, telemetry: TelemetrySink | None, state: str, message: str) -> None:
         """A status sample (state name, overruns, drops, ticks, message)."""
@@ -126,5 +160,7 @@ class ControlLoop:
             return
         from controller.telemetry import STATUS
 
-        telemetry.offer(STATUS, (self.tick.rows * self.dt, state, [], self.stats.overruns, telemetry.dropped,
-                                 self.tick.rows, message))
+        telemetry.offer(
+            STATUS,
+            (self.tick.rows * self.dt, state, [], self.stats.overruns, telemetry.dropped, self.tick.rows, message),
+        )

@@ -55,23 +55,34 @@ def build_motion(cfg: ServiceConfig) -> Motion:
         # a setpoint faster than the command clamp cannot be followed: the plan keeps below it
         limits = limits.replaced(velocity=np.minimum(limits.velocity, cfg.control.max_joint_velocity_rad_s).tolist())
     torque = limits is not None and bool(np.any(np.isfinite(limits.torque)))
-    dynamic = (dynamic_tables(robot, joint_path, **cfg.planner.energy.table_options())
-               if cfg.planner.energy_model == "dynamic" or torque else None)
+    dynamic = (
+        dynamic_tables(robot, joint_path, **cfg.planner.energy.table_options())
+        if cfg.planner.energy_model == "dynamic" or torque
+        else None
+    )
     budget = cfg.budget.initial / cfg.budget.measured_per_model  # planner units
     try:
-        planner = build_planner(cfg.planner, joint_path, cfg.lifted.build(), dynamic=dynamic, limits=limits,
-                                budget=budget)
+        planner = build_planner(
+            cfg.planner, joint_path, cfg.lifted.build(), dynamic=dynamic, limits=limits, budget=budget
+        )
     except ShortBudgetError as exc:
         unit = budget_unit(cfg)
         mpm = cfg.budget.measured_per_model
-        raise MotionError(f"budget.initial = {cfg.budget.initial:.6g} {unit} is below the least energy the path needs "
-                          f"within the limits, {exc.least_energy * mpm:.6g} {unit} (planner.short_budget = "
-                          f"\"refuse\"): not starting") from None
+        raise MotionError(
+            f"budget.initial = {cfg.budget.initial:.6g} {unit} is below the least energy the path needs "
+            f"within the limits, {exc.least_energy * mpm:.6g} {unit} (planner.short_budget = "
+            f'"refuse"): not starting'
+        ) from None
     if isinstance(planner, OptimalPlanner):
         plan = planner.cold_plan
-        logger.info("optimal timing: %.3f s to rest at s = 1 planned, %s binding; least energy %s",
-                    plan.time, plan.binding, "not needed" if plan.energy_least < 0 else
-                    f"{plan.energy_least * cfg.budget.measured_per_model:.6g} {budget_unit(cfg)}")
+        logger.info(
+            "optimal timing: %.3f s to rest at s = 1 planned, %s binding; least energy %s",
+            plan.time,
+            plan.binding,
+            "not needed"
+            if plan.energy_least < 0
+            else f"{plan.energy_least * cfg.budget.measured_per_model:.6g} {budget_unit(cfg)}",
+        )
     q_start = joint_path.values([0.0], order=0)[0, 0].copy()
     return Motion(robot=robot, joint_path=joint_path, planner=planner, q_start=q_start)
 
@@ -117,9 +128,11 @@ def restart(planner: PathPlanner, cfg: ServiceConfig, budget: float | None = Non
             planner.reset(units)
         except ShortBudgetError as exc:
             unit = budget_unit(cfg)
-            raise MotionError(f"the budget {units * cfg.budget.measured_per_model:.6g} {unit} is below the least "
-                              f"energy the path needs within the limits, "
-                              f"{exc.least_energy * cfg.budget.measured_per_model:.6g} {unit}") from None
+            raise MotionError(
+                f"the budget {units * cfg.budget.measured_per_model:.6g} {unit} is below the least "
+                f"energy the path needs within the limits, "
+                f"{exc.least_energy * cfg.budget.measured_per_model:.6g} {unit}"
+            ) from None
         return
     if cfg.planner.v0 is None:  # the config requires v0 with the thesis timing
         raise MotionError('planner.v0: required with planner.timing = "thesis"')

@@ -32,10 +32,14 @@ def timing_summary(planner: Any) -> dict[str, Any]:
     }
     if isinstance(planner, OptimalPlanner):
         cold = planner.cold_plan
-        out["optimal"] = {"time_at_rest_s": planner.time_at_rest, "binding": planner.binding,
-                          "planned_time_s": cold.time, "planned_binding": cold.binding,
-                          "peak_tau_ratio_planned": cold.peak_tau_ratio,
-                          "peak_joint_speed_planned_rad_s": cold.peak_velocity}
+        out["optimal"] = {
+            "time_at_rest_s": planner.time_at_rest,
+            "binding": planner.binding,
+            "planned_time_s": cold.time,
+            "planned_binding": cold.binding,
+            "peak_tau_ratio_planned": cold.peak_tau_ratio,
+            "peak_joint_speed_planned_rad_s": cold.peak_velocity,
+        }
     return out
 
 

@@ -42,9 +42,13 @@ def guard_limits(cfg: ServiceConfig, joints: int) -> GuardLimits:
     """The service's guard bounds: ``[limits]`` over the robot's built-in limits, velocities capped
     at ``control.max_joint_velocity_rad_s``, and ``[guard]``."""
     robot = cfg.robot.model if cfg.robot.urdf is None else "urdf"
-    return GuardLimits.of(cfg.limits.resolve(robot, joints), path_speed_step=cfg.guard.path_speed_step_max,
-                          tracking_error=cfg.guard.tracking_error_rad, dt_s=cfg.lifted.dt_s,
-                          command_velocity=cfg.control.max_joint_velocity_rad_s)
+    return GuardLimits.of(
+        cfg.limits.resolve(robot, joints),
+        path_speed_step=cfg.guard.path_speed_step_max,
+        tracking_error=cfg.guard.tracking_error_rad,
+        dt_s=cfg.lifted.dt_s,
+        command_velocity=cfg.control.max_joint_velocity_rad_s,
+    )
 
 
 class ControlTick:
@@ -83,11 +87,25 @@ class ControlTick:
         self._model_tick = 0.0  #: the model energy of the last executed tick
         self._meter_tick = math.nan
         c = self.schema.index
-        self._col_core = (c("t"), c("s"), c("sd"), c("sdd"), c("v"), c("budget"), c("energy_error"), c("status"),
-                          c("flags"), c("energy_tick"), c("meter_tick"), c("meter_used"), c("tracking_error"))
+        self._col_core = (
+            c("t"),
+            c("s"),
+            c("sd"),
+            c("sdd"),
+            c("v"),
+            c("budget"),
+            c("energy_error"),
+            c("status"),
+            c("flags"),
+            c("energy_tick"),
+            c("meter_tick"),
+            c("meter_used"),
+            c("tracking_error"),
+        )
         j = self.schema.joint_index
-        self._col_joint = tuple((j("q{i}", i), j("q{i}_d", i), j("qd{i}", i), j("qd{i}_d", i), j("u{i}", i),
-                                 j("i{i}", i)) for i in range(n))
+        self._col_joint = tuple(
+            (j("q{i}", i), j("q{i}_d", i), j("qd{i}", i), j("qd{i}_d", i), j("u{i}", i), j("i{i}", i)) for i in range(n)
+        )
 
     def use_trace(self, trace: F64) -> None:
         """Record into ``trace`` (e.g. the run's file mapping) instead; before the first tick."""
@@ -127,8 +145,11 @@ class ControlTick:
         guard = self.guard
         if guard is not None:
             stopping = status in (StepStatus.FINISHED, StepStatus.STOPPED)
-            if (guard.check_setpoint(out.q, out.qd, out.qdd, out.raw.s, out.raw.sd, stopping)
-                    or guard.check_command(cand, stopping) or guard.check_tracking(out.q, self.q)):
+            if (
+                guard.check_setpoint(out.q, out.qd, out.qdd, out.raw.s, out.raw.sd, stopping)
+                or guard.check_command(cand, stopping)
+                or guard.check_tracking(out.q, self.q)
+            ):
                 return GUARD_TRIPPED
         np.copyto(self.cmd, cand)
         return status

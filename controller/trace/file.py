@@ -60,7 +60,7 @@ def format_rows(rows: F64, chunk: int = 0) -> bytes:
     for i in range(0, len(rows), step):
         if i:
             time.sleep(0)  # releases the GIL: the control loop runs if it is waiting for it
-        parts.extend(line % tuple(r) for r in rows[i:i + step].tolist())
+        parts.extend(line % tuple(r) for r in rows[i : i + step].tolist())
     return "".join(parts).encode("ascii")
 
 
@@ -100,8 +100,13 @@ def raw_trace(out_dir: Path, columns: Sequence[str], rows: int) -> F64:
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     size = rows * len(columns) * 8
-    meta = {"columns": list(columns), "dtype": "<f8", "shape": [rows, len(columns)], "order": "C",
-            "valid": "rows before the first NaN in column t"}
+    meta = {
+        "columns": list(columns),
+        "dtype": "<f8",
+        "shape": [rows, len(columns)],
+        "order": "C",
+        "valid": "rows before the first NaN in column t",
+    }
     path = out_dir / RAW_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
     try:
@@ -110,8 +115,11 @@ def raw_trace(out_dir: Path, columns: Sequence[str], rows: int) -> F64:
         os.close(fd)
         path.unlink(missing_ok=True)
         if exc.errno == errno.ENOSPC:
-            raise OSError(errno.ENOSPC, f"no room for {RAW_NAME} ({size / 2**20:.1f} MiB for {rows} rows of "
-                                        f"loops.max_duration_s / lifted.dt_s): no space left on the device") from None
+            raise OSError(
+                errno.ENOSPC,
+                f"no room for {RAW_NAME} ({size / 2**20:.1f} MiB for {rows} rows of "
+                f"loops.max_duration_s / lifted.dt_s): no space left on the device",
+            ) from None
         raise
     os.close(fd)
     write_atomic(out_dir / RAW_META, dumps_json(meta))
@@ -134,11 +142,20 @@ def _raw_meta(out_dir: Path) -> tuple[list[str], tuple[int, int]]:
     if not isinstance(meta, dict):
         raise RecoverError(f"{out_dir / RAW_META}: not a JSON object")
     columns, shape = meta.get("columns"), meta.get("shape")
-    if (not isinstance(columns, list) or not columns or not all(isinstance(c, str) for c in columns)
-            or len(set(columns)) != len(columns) or "t" not in columns):
+    if (
+        not isinstance(columns, list)
+        or not columns
+        or not all(isinstance(c, str) for c in columns)
+        or len(set(columns)) != len(columns)
+        or "t" not in columns
+    ):
         raise RecoverError(f"{out_dir / RAW_META}: `columns` must be distinct names including t")
-    if (not isinstance(shape, list) or len(shape) != 2 or not all(isinstance(x, int) and x > 0 for x in shape)
-            or shape[1] != len(columns)):
+    if (
+        not isinstance(shape, list)
+        or len(shape) != 2
+        or not all(isinstance(x, int) and x > 0 for x in shape)
+        or shape[1] != len(columns)
+    ):
         raise RecoverError(f"{out_dir / RAW_META}: `shape` must be [rows, {len(columns)}]")
     if meta.get("dtype") != "<f8" or meta.get("order", "C") != "C":
         raise RecoverError(f"{out_dir / RAW_META}: only little-endian float64 rows (dtype <f8, order C)")
@@ -171,8 +188,9 @@ def _valid_rows(raw: F64, columns: list[str]) -> int:
     isnan = np.isnan(rows)
     mixed = np.flatnonzero(np.any(isnan, axis=0) & ~np.all(isnan, axis=0))
     if mixed.size:
-        raise RecoverError(f"column {columns[int(mixed[0])]!r} is NaN in some recorded rows only: "
-                           "trace.f64 is corrupted")
+        raise RecoverError(
+            f"column {columns[int(mixed[0])]!r} is NaN in some recorded rows only: trace.f64 is corrupted"
+        )
     return n
 
 
@@ -203,8 +221,9 @@ def recover(out_dir: Path) -> int:
         if old_rows > n:
             raise RecoverError(f"{csv_path} has {old_rows} rows, trace.f64 only {n}: not replaced")
         if not data.startswith(whole):
-            first = next((k for k, (a, b) in enumerate(zip(whole.split(b"\n"), data.split(b"\n"), strict=False))
-                          if a != b), 0)
+            first = next(
+                (k for k, (a, b) in enumerate(zip(whole.split(b"\n"), data.split(b"\n"), strict=False)) if a != b), 0
+            )
             raise RecoverError(f"{csv_path} and trace.f64 disagree at line {first + 1}: not replaced")
     write_atomic(csv_path, data)
     return n
@@ -229,8 +248,15 @@ class TraceFile:
         OSError: ``out_dir`` cannot be created or ``trace.csv`` cannot be written.
     """
 
-    def __init__(self, out_dir: Path, columns: Sequence[str], trace: F64, row_count: Callable[[], int],
-                 period_s: float, fsync: bool = True) -> None:
+    def __init__(
+        self,
+        out_dir: Path,
+        columns: Sequence[str],
+        trace: F64,
+        row_count: Callable[[], int],
+        period_s: float,
+        fsync: bool = True,
+    ) -> None:
         self.out_dir = out_dir
         self.trace_path = out_dir / "trace.csv"
         self.progress_path = out_dir / "progress.json"
@@ -304,10 +330,15 @@ class TraceFile:
         """Why ``trace.csv`` is incomplete (empty when it is not)."""
         if self.complete or self.error is None:
             return ""
-        why = "no space left on the device" if self.error.errno == errno.ENOSPC else (
-            self.error.strerror or str(self.error))
-        return (f"trace.csv has {self.flushed} of {self._row_count()} rows ({why}); every tick is in "
-                f"{self.out_dir / RAW_NAME}: ebplan trace-recover {self.out_dir} once there is room")
+        why = (
+            "no space left on the device"
+            if self.error.errno == errno.ENOSPC
+            else (self.error.strerror or str(self.error))
+        )
+        return (
+            f"trace.csv has {self.flushed} of {self._row_count()} rows ({why}); every tick is in "
+            f"{self.out_dir / RAW_NAME}: ebplan trace-recover {self.out_dir} once there is room"
+        )
 
     # -- the thread --------------------------------------------------------------------------
     def _run(self) -> None:
@@ -316,8 +347,12 @@ class TraceFile:
                 self.flush()
             except OSError as exc:
                 self.error = exc
-                logger.error("--out %s: trace flush failed (%s); trace.f64 keeps recording, the trace is "
-                             "written at the end if there is room", self.out_dir, exc)
+                logger.error(
+                    "--out %s: trace flush failed (%s); trace.f64 keeps recording, the trace is "
+                    "written at the end if there is room",
+                    self.out_dir,
+                    exc,
+                )
                 return
 
     def flush(self) -> int:
@@ -330,7 +365,7 @@ class TraceFile:
             if n <= self.flushed:
                 return 0
             t0 = time.perf_counter()
-            self._write(format_rows(self._trace[self.flushed:n], chunk=FORMAT_CHUNK_ROWS))
+            self._write(format_rows(self._trace[self.flushed : n], chunk=FORMAT_CHUNK_ROWS))
             if self._fsync:
                 os.fsync(self._fh.fileno())
             written = n - self.flushed

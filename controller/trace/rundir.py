@@ -142,8 +142,12 @@ class RunDir:
 
 
 def _write_meta(path: Path, meta: dict[str, Any]) -> None:
-    data = {"pid": os.getpid(), "host": socket.gethostname(),
-            "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"), **meta}
+    data = {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
+        **meta,
+    }
     (path / META_NAME).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
@@ -174,8 +178,9 @@ def claim_dir(path: Path, meta: dict[str, Any] | None = None) -> RunDir:
     return RunDir(path, fd)
 
 
-def open_run_dir(base: Path, keep_runs: int = 0, meta: dict[str, Any] | None = None,
-                 now: _dt.datetime | None = None) -> RunDir:
+def open_run_dir(
+    base: Path, keep_runs: int = 0, meta: dict[str, Any] | None = None, now: _dt.datetime | None = None
+) -> RunDir:
     """A new ``base/<UTC start time>-<id>/`` for one run, locked; ``base/latest`` points at it; the
     oldest run directories beyond ``keep_runs`` (0 = keep all) are removed, never a live one.
 
@@ -187,8 +192,10 @@ def open_run_dir(base: Path, keep_runs: int = 0, meta: dict[str, Any] | None = N
         raise RunDirError(f"--out {base}: cannot create the directory: {_why(exc)}") from None
     found = holds_run_data(base)
     if found is not None:
-        raise RunDirError(f"--out {base}: holds a run's data ({found}); --out takes a base directory, and "
-                          "each run writes its own directory inside it")
+        raise RunDirError(
+            f"--out {base}: holds a run's data ({found}); --out takes a base directory, and "
+            "each run writes its own directory inside it"
+        )
     stamp = (now or _dt.datetime.now(_dt.UTC)).strftime("%Y%m%dT%H%M%SZ")
     path = base
     run_id = ""

@@ -106,37 +106,63 @@ class TaskView:
     def pose(self, q: Sequence[float]) -> dict[str, Any]:
         """A ``foxglove.Pose`` of the end effector."""
         m = self.placement(q)
-        return {"position": {"x": float(m[0, 3]), "y": float(m[1, 3]), "z": float(m[2, 3])},
-                "orientation": _quaternion(m[:3, :3])}
+        return {
+            "position": {"x": float(m[0, 3]), "y": float(m[1, 3]), "z": float(m[2, 3])},
+            "orientation": _quaternion(m[:3, :3]),
+        }
 
     @classmethod
     def of(cls, robot: Any, joint_path: Any) -> TaskView:
         """From a :class:`controller.robot.RobotModel` and a tabulated joint path."""
         s = np.linspace(0.0, 1.0, REFERENCE_POINTS)
         q = np.asarray(joint_path.values(s, order=0)[0], dtype=np.float64)
-        return cls(placement=lambda qq: np.asarray(robot.frame_placement(np.asarray(qq, dtype=np.float64))),
-                   reference_q=q)
+        return cls(
+            placement=lambda qq: np.asarray(robot.frame_placement(np.asarray(qq, dtype=np.float64))), reference_q=q
+        )
 
 
 def _entity(ns: int, ent_id: str, lines: list[dict[str, Any]]) -> dict[str, Any]:
     # foxglove.SceneEntity's JSON Schema marks every field required: the empty arrays stay
-    return {"timestamp": stamp(ns), "frame_id": "world", "id": ent_id, "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": False, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
-            "lines": lines, "triangles": [], "texts": [], "models": []}
+    return {
+        "timestamp": stamp(ns),
+        "frame_id": "world",
+        "id": ent_id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [],
+        "arrows": [],
+        "cubes": [],
+        "spheres": [],
+        "cylinders": [],
+        "lines": lines,
+        "triangles": [],
+        "texts": [],
+        "models": [],
+    }
 
 
 def _line(points: list[dict[str, float]], rgba: tuple[float, float, float, float], thickness: float) -> dict[str, Any]:
-    return {"type": 0, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": IDENTITY},
-            "thickness": thickness, "scale_invariant": True, "points": points,
-            "color": dict(zip("rgba", rgba, strict=True)), "colors": [], "indices": []}
+    return {
+        "type": 0,
+        "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": IDENTITY},
+        "thickness": thickness,
+        "scale_invariant": True,
+        "points": points,
+        "color": dict(zip("rgba", rgba, strict=True)),
+        "colors": [],
+        "indices": [],
+    }
 
 
 def scene(ns: int, reference: list[dict[str, float]], travelled: list[dict[str, float]]) -> dict[str, Any]:
     """``foxglove.SceneUpdate``: the reference path (grey) and the path travelled (blue), LINE_STRIPs."""
-    return {"deletions": [], "entities": [
-        _entity(ns, "reference", [_line(reference, (0.6, 0.6, 0.6, 1.0), 2.0)] if len(reference) > 1 else []),
-        _entity(ns, "travelled", [_line(travelled, (0.12, 0.47, 0.71, 1.0), 4.0)] if len(travelled) > 1 else []),
-    ]}
+    return {
+        "deletions": [],
+        "entities": [
+            _entity(ns, "reference", [_line(reference, (0.6, 0.6, 0.6, 1.0), 2.0)] if len(reference) > 1 else []),
+            _entity(ns, "travelled", [_line(travelled, (0.12, 0.47, 0.71, 1.0), 4.0)] if len(travelled) > 1 else []),
+        ],
+    }
 
 
 def log_message(ns: int, level: int, text: str, name: str) -> dict[str, Any]:
@@ -173,8 +199,13 @@ class Translator:
             time; 0: with every joints sample) [s]. ``/joints`` always has every sample.
     """
 
-    def __init__(self, name: str, task: TaskView | None = None, scene_period_s: float = TASK_PATH_PERIOD_S,
-                 derived_period_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        name: str,
+        task: TaskView | None = None,
+        scene_period_s: float = TASK_PATH_PERIOD_S,
+        derived_period_s: float = 0.0,
+    ) -> None:
         self.name = name
         self.task = task
         self.scene_period_s = scene_period_s
@@ -251,8 +282,20 @@ class Translator:
         pose = task.pose(msg["q"])
         out: list[tuple[str, dict[str, Any]]] = [
             ("/ee_pose", {"timestamp": stamp(ns), "frame_id": "world", "pose": pose}),
-            ("/tf", {"transforms": [{"timestamp": stamp(ns), "parent_frame_id": "world", "child_frame_id": "ee",
-                                     "translation": pose["position"], "rotation": pose["orientation"]}]}),
+            (
+                "/tf",
+                {
+                    "transforms": [
+                        {
+                            "timestamp": stamp(ns),
+                            "parent_frame_id": "world",
+                            "child_frame_id": "ee",
+                            "translation": pose["position"],
+                            "rotation": pose["orientation"],
+                        }
+                    ]
+                },
+            ),
         ]
         self._joints_seen += 1
         if self._joints_seen % self._stride == 0:

@@ -81,6 +81,7 @@ def energy_label(unit: str) -> str:
 
 # ---- reading --------------------------------------------------------------------------------
 
+
 def _beside(path: Path) -> dict[str, Any]:
     summary = path.with_name("summary.json")
     if not summary.is_file():
@@ -122,12 +123,19 @@ def _from_csv(path: Path) -> RunData:
     if data.shape[1] != len(header):
         raise FigureError(f"{path}: rows of {data.shape[1]} values under a header of {len(header)}")
     summary, config = _beside(path), _run_config(path)
-    unit = summary.get("budget_unit") or summary.get("energy_unit") or (
-        "J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit")
+    unit = (
+        summary.get("budget_unit")
+        or summary.get("energy_unit")
+        or ("J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit")
+    )
     # path.resolve(): a run read through BASE/latest is named by its own directory
-    run = RunData({c: data[:, k] for k, c in enumerate(header)},
-                  title=summary.get("scenario") or path.resolve().parent.name, energy_unit=str(unit),
-                  task_units=[str(u) for u in summary.get("task_units", [])], timing=_timing(summary, config))
+    run = RunData(
+        {c: data[:, k] for k, c in enumerate(header)},
+        title=summary.get("scenario") or path.resolve().parent.name,
+        energy_unit=str(unit),
+        task_units=[str(u) for u in summary.get("task_units", [])],
+        timing=_timing(summary, config),
+    )
     run.disturbances = budget_drops(run)
     return run
 
@@ -142,8 +150,13 @@ def _stack(samples: list[dict[str, Any]], key: str, width: int) -> F64:
     return out
 
 
-def from_samples(planner: list[dict[str, Any]], joints: list[dict[str, Any]], title: str,
-                 energy_unit: str = "planner unit", timing: str = "thesis") -> RunData:
+def from_samples(
+    planner: list[dict[str, Any]],
+    joints: list[dict[str, Any]],
+    title: str,
+    energy_unit: str = "planner unit",
+    timing: str = "thesis",
+) -> RunData:
     """Telemetry samples (``ebplan.planner/v1``, ``ebplan.joints/v2``) as trace columns."""
     if not planner:
         raise FigureError(f"{title}: nothing to plot: no planner samples")
@@ -158,12 +171,20 @@ def from_samples(planner: list[dict[str, Any]], joints: list[dict[str, Any]], ti
         tj = scalar(joints, "t")
         n = max((len(j["q"]) for j in joints if isinstance(j.get("q"), list)), default=0)
         stacked = {f: _stack(joints, f, n) for f in ("q", "q_ref", "qd", "qd_ref", "command", "current", "tau")}
-        names = {"q": "q{i}", "q_ref": "q{i}_d", "qd": "qd{i}", "qd_ref": "qd{i}_d", "command": "u{i}",
-                 "current": "i{i}", "tau": "tau{i}"}
+        names = {
+            "q": "q{i}",
+            "q_ref": "q{i}_d",
+            "qd": "qd{i}",
+            "qd_ref": "qd{i}_d",
+            "command": "u{i}",
+            "current": "i{i}",
+            "tau": "tau{i}",
+        }
         for i in range(n):  # joints sampled on their own clock: put them on the planner's
             for f, tpl in names.items():
-                cols[tpl.format(i=i + 1)] = np.interp(cols["t"], tj, stacked[f][:, i]) if len(tj) > 1 else (
-                    np.full(len(cols["t"]), np.nan))
+                cols[tpl.format(i=i + 1)] = (
+                    np.interp(cols["t"], tj, stacked[f][:, i]) if len(tj) > 1 else (np.full(len(cols["t"]), np.nan))
+                )
     run = RunData(cols, title=title, energy_unit=energy_unit, timing=timing)
     run.disturbances = budget_drops(run)
     return run
@@ -185,8 +206,13 @@ def _from_mcap(path: Path) -> RunData:
     title = run_meta.get("run_id") or path.stem
     config = _config_attachment(path)
     unit = "J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit"
-    return from_samples(planner, joints, f"{title} ({run_meta.get('kind', 'recording')})",
-                        energy_unit=units.get("budget", unit), timing=_timing({}, config))
+    return from_samples(
+        planner,
+        joints,
+        f"{title} ({run_meta.get('kind', 'recording')})",
+        energy_unit=units.get("budget", unit),
+        timing=_timing({}, config),
+    )
 
 
 def _config_attachment(path: Path) -> dict[str, Any]:
@@ -254,6 +280,7 @@ def budget_drops(run: RunData) -> list[tuple[float, str]]:
 
 # ---- drawing --------------------------------------------------------------------------------
 
+
 def _mark(axes: list[Any], run: RunData) -> None:
     for k, (t, label) in enumerate(run.disturbances):
         for j, ax in enumerate(axes):
@@ -288,8 +315,14 @@ def _budget_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
     if budget is not None:
         axs[0].plot(t, budget, color=COLORS[0], label="budget left (given to the planner)")
         if e is not None:
-            axs[0].plot(t, budget + e, color=COLORS[1], ls="--", lw=1.0,
-                        label="predicted energy of the rest of the path (the thesis's J)")
+            axs[0].plot(
+                t,
+                budget + e,
+                color=COLORS[1],
+                ls="--",
+                lw=1.0,
+                label="predicted energy of the rest of the path (the thesis's J)",
+            )
         top = float(np.nanmax(budget))
         if math.isfinite(top) and top > 0:  # the first predictions (v far off) would flatten the budget
             axs[0].set_ylim(min(0.0, float(np.nanmin(budget))) - 0.05 * top, 1.3 * top)

@@ -36,9 +36,20 @@ def _series(value: str, label: str, color: str) -> dict[str, Any]:
 
 
 def _plot(title: str, paths: list[dict[str, Any]], y_label: str) -> dict[str, Any]:
-    return {"foxglovePanelTitle": title, "lichtblickPanelTitle": title, "paths": paths, "showXAxisLabels": True,
-            "showYAxisLabels": True, "showLegend": True, "legendDisplay": "floating", "showPlotValuesInLegend": True,
-            "isSynced": True, "xAxisVal": "timestamp", "followingViewWidth": 30, "yAxisLabel": y_label}
+    return {
+        "foxglovePanelTitle": title,
+        "lichtblickPanelTitle": title,
+        "paths": paths,
+        "showXAxisLabels": True,
+        "showYAxisLabels": True,
+        "showLegend": True,
+        "legendDisplay": "floating",
+        "showPlotValuesInLegend": True,
+        "isSynced": True,
+        "xAxisVal": "timestamp",
+        "followingViewWidth": 30,
+        "yAxisLabel": y_label,
+    }
 
 
 def _split(first: Any, second: Any, direction: str, pct: float) -> dict[str, Any]:
@@ -49,48 +60,100 @@ def build(joints: int = 4) -> dict[str, Any]:
     """The layout for a robot with ``joints`` joints (labels from 1, as the trace)."""
     js = range(joints)
     cfg: dict[str, Any] = {
-        "Plot!budget": _plot("Budget and predicted energy", [
-            _series("/planner.budget", "budget", COLORS[0]),
-            _series("/planner.predicted_energy", "predicted energy J", COLORS[1])],
-            "planner unit (J with the dynamic model)"),
+        "Plot!budget": _plot(
+            "Budget and predicted energy",
+            [
+                _series("/planner.budget", "budget", COLORS[0]),
+                _series("/planner.predicted_energy", "predicted energy J", COLORS[1]),
+            ],
+            "planner unit (J with the dynamic model)",
+        ),
         "Plot!v": _plot("v (pace) and s", [_series("/planner.v", "v", COLORS[2])], "v [1]"),
-        "Plot!joints": _plot("Joints vs setpoints", [
-            p for i in js for p in (_series(f"/joints.q[{i}]", f"q{i + 1}", COLORS[i % 8]),
-                                    _series(f"/joints.q_ref[{i}]", f"q{i + 1} setpoint", LIGHT[i % 8]))],
-            "rad"),
-        "Plot!error": _plot("Tracking error q_ref - q", [
-            _series(f"/joints.e[{i}]", f"e{i + 1}", COLORS[i % 8]) for i in js], "rad"),
-        "Plot!currents": _plot("Motor currents", [
-            _series(f"/joints.current[{i}]", f"I{i + 1}", COLORS[i % 8]) for i in js], "A"),
-        "Plot!commands": _plot("Velocity commands", [
-            _series(f"/joints.command[{i}]", f"u{i + 1}", COLORS[i % 8]) for i in js], "rad/s"),
+        "Plot!joints": _plot(
+            "Joints vs setpoints",
+            [
+                p
+                for i in js
+                for p in (
+                    _series(f"/joints.q[{i}]", f"q{i + 1}", COLORS[i % 8]),
+                    _series(f"/joints.q_ref[{i}]", f"q{i + 1} setpoint", LIGHT[i % 8]),
+                )
+            ],
+            "rad",
+        ),
+        "Plot!error": _plot(
+            "Tracking error q_ref - q", [_series(f"/joints.e[{i}]", f"e{i + 1}", COLORS[i % 8]) for i in js], "rad"
+        ),
+        "Plot!currents": _plot(
+            "Motor currents", [_series(f"/joints.current[{i}]", f"I{i + 1}", COLORS[i % 8]) for i in js], "A"
+        ),
+        "Plot!commands": _plot(
+            "Velocity commands", [_series(f"/joints.command[{i}]", f"u{i + 1}", COLORS[i % 8]) for i in js], "rad/s"
+        ),
         "3D!path": {
-            "foxglovePanelTitle": "Task path", "lichtblickPanelTitle": "Task path",
-            "followTf": "world", "followMode": "follow-none", "scene": {}, "transforms": {}, "layers": {},
-            "topics": {"/task_path": {"visible": True},
-                       "/ee_pose": {"visible": True, "type": "axis", "axisScale": 0.05}, "/tf": {"visible": True}},
-            "cameraState": {"distance": 1.5, "perspective": True, "phi": 60, "thetaOffset": 45, "target": [0.3, 0, 0.1],
-                            "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1], "fovy": 45, "near": 0.01,
-                            "far": 100},
+            "foxglovePanelTitle": "Task path",
+            "lichtblickPanelTitle": "Task path",
+            "followTf": "world",
+            "followMode": "follow-none",
+            "scene": {},
+            "transforms": {},
+            "layers": {},
+            "topics": {
+                "/task_path": {"visible": True},
+                "/ee_pose": {"visible": True, "type": "axis", "axisScale": 0.05},
+                "/tf": {"visible": True},
+            },
+            "cameraState": {
+                "distance": 1.5,
+                "perspective": True,
+                "phi": 60,
+                "thetaOffset": 45,
+                "target": [0.3, 0, 0.1],
+                "targetOffset": [0, 0, 0],
+                "targetOrientation": [0, 0, 0, 1],
+                "fovy": 45,
+                "near": 0.01,
+                "far": 100,
+            },
         },
-        "RosOut!log": {"foxglovePanelTitle": "Status log", "lichtblickPanelTitle": "Status log", "searchTerms": [],
-                       "minLogLevel": 1, "topicToRender": "/log"},
-        "RawMessages!status": {"foxglovePanelTitle": "Status", "lichtblickPanelTitle": "Status", "topicPath": "/status",
-                               "diffEnabled": False, "diffMethod": "custom", "diffTopicPath": "",
-                               "showFullMessageForDiff": False},
+        "RosOut!log": {
+            "foxglovePanelTitle": "Status log",
+            "lichtblickPanelTitle": "Status log",
+            "searchTerms": [],
+            "minLogLevel": 1,
+            "topicToRender": "/log",
+        },
+        "RawMessages!status": {
+            "foxglovePanelTitle": "Status",
+            "lichtblickPanelTitle": "Status",
+            "topicPath": "/status",
+            "diffEnabled": False,
+            "diffMethod": "custom",
+            "diffTopicPath": "",
+            "showFullMessageForDiff": False,
+        },
     }
-    plots = _split(_split(_split("Plot!budget", "Plot!v", "column", 60), "Plot!joints", "column", 50),
-                   _split("Plot!error", _split("Plot!currents", "Plot!commands", "column", 50), "column", 34),
-                   "column", 55)
+    plots = _split(
+        _split(_split("Plot!budget", "Plot!v", "column", 60), "Plot!joints", "column", 50),
+        _split("Plot!error", _split("Plot!currents", "Plot!commands", "column", 50), "column", 34),
+        "column",
+        55,
+    )
     right = _split("3D!path", _split("RosOut!log", "RawMessages!status", "column", 60), "column", 55)
-    return {"configById": cfg, "globalVariables": {}, "userNodes": {}, "playbackConfig": {"speed": 1},
-            "layout": _split(plots, right, "row", 62)}
+    return {
+        "configById": cfg,
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1},
+        "layout": _split(plots, right, "row", 62),
+    }
 
 
 def shipped() -> dict[str, Any]:
     """The committed ``layout.json``."""
-    layout: dict[str, Any] = json.loads(resources.files("controller.views").joinpath(LAYOUT_FILE)
-                                        .read_text(encoding="utf-8"))
+    layout: dict[str, Any] = json.loads(
+        resources.files("controller.views").joinpath(LAYOUT_FILE).read_text(encoding="utf-8")
+    )
     return layout
 
 
@@ -130,8 +193,11 @@ def check(layout: dict[str, Any]) -> list[str]:
             kind = field_type(schemas.schema(TOPICS[topic]), rest.split("."))
             if kind not in ("number", "integer"):
                 problems.append(f"{pid}: {p['value']} is {kind!r}, not a number")
-        problems += [f"{pid}: {key} {cfg[key]} is not a topic" for key in ("topicToRender", "topicPath")
-                     if key in cfg and cfg[key] not in TOPICS]
+        problems += [
+            f"{pid}: {key} {cfg[key]} is not a topic"
+            for key in ("topicToRender", "topicPath")
+            if key in cfg and cfg[key] not in TOPICS
+        ]
         problems += [f"{pid}: 3D topic {t} unknown" for t in cfg.get("topics", {}) if t not in TOPICS]
     return problems
 

@@ -63,8 +63,9 @@ class LiveView:
             self._server = fg.start_server(name=name, host=host, port=port, context=self._ctx)
         except Exception as exc:  # the SDK raises its own RuntimeError subclasses: name the cause
             raise ViewError(f"cannot serve on {host}:{port}: {exc}") from exc
-        self._channels = {topic: fg.Channel(topic, schema=schemas.schema(name_), context=self._ctx)
-                          for topic, name_ in TOPICS.items()}
+        self._channels = {
+            topic: fg.Channel(topic, schema=schemas.schema(name_), context=self._ctx) for topic, name_ in TOPICS.items()
+        }
         self.host = host
         self.stats = ViewStats()
         self._lock = threading.Lock()
@@ -87,9 +88,16 @@ class LiveView:
         self._server.stop()
 
 
-def serve(prefix: str, connect: list[str], host: str = "127.0.0.1", port: int = DEFAULT_PORT,
-          duration_s: float | None = None, mode: str = "peer", on_ready: Callable[[LiveView], None] | None = None,
-          stop: threading.Event | None = None) -> ViewStats:
+def serve(
+    prefix: str,
+    connect: list[str],
+    host: str = "127.0.0.1",
+    port: int = DEFAULT_PORT,
+    duration_s: float | None = None,
+    mode: str = "peer",
+    on_ready: Callable[[LiveView], None] | None = None,
+    stop: threading.Event | None = None,
+) -> ViewStats:
     """Bridges ``<prefix>/**`` to a Foxglove WebSocket server until ``duration_s``, ``stop`` or
     SIGTERM/SIGINT; ``on_ready(view)`` once the server listens (e.g. to print its URL)."""
     view = LiveView(host, port)

@@ -115,8 +115,14 @@ class McapWriter:
         self._channels[topic] = cid
         return cid
 
-    def write(self, topic: str, schema_name: str, message: dict[str, Any], log_time_ns: int,
-              publish_time_ns: int | None = None) -> None:
+    def write(
+        self,
+        topic: str,
+        schema_name: str,
+        message: dict[str, Any],
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+    ) -> None:
         """One message (strict JSON); ``publish_time`` defaults to ``log_time`` (PlotJuggler plots
         against it)."""
         data = schemas.encode(message)
@@ -126,9 +132,13 @@ class McapWriter:
             cid = self._channel(topic, schema_name, {})
             seq = self._seq.get(cid, 0)
             self._seq[cid] = seq + 1
-            self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=data,
-                                     publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
-                                     sequence=seq)
+            self._writer.add_message(
+                channel_id=cid,
+                log_time=log_time_ns,
+                data=data,
+                publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+                sequence=seq,
+            )
             self.messages += 1
             now = time.monotonic()
             if now - self._last_flush >= self.flush_s:
@@ -154,6 +164,7 @@ class McapWriter:
 
 
 # ---- reading ----------------------------------------------------------------------------------
+
 
 @dataclass
 class Message:
@@ -205,11 +216,15 @@ class CheckReport:
 
     def lines(self) -> list[str]:
         """A human summary, one line per topic."""
-        out = [f"{self.path}: {self.messages} messages on {len(self.per_topic)} channels, "
-               f"{self.duration_s:.2f} s, {self.error_count} schema errors"]
+        out = [
+            f"{self.path}: {self.messages} messages on {len(self.per_topic)} channels, "
+            f"{self.duration_s:.2f} s, {self.error_count} schema errors"
+        ]
         out += [f"  {topic:14} {self.schemas[topic]:22} {n:7d} messages" for topic, n in sorted(self.per_topic.items())]
-        out.append(f"  metadata: {', '.join(sorted(self.metadata)) or 'none'}; attachments: "
-                   + (", ".join(f"{k} ({v} B)" for k, v in sorted(self.attachments.items())) or "none"))
+        out.append(
+            f"  metadata: {', '.join(sorted(self.metadata)) or 'none'}; attachments: "
+            + (", ".join(f"{k} ({v} B)" for k, v in sorted(self.attachments.items())) or "none")
+        )
         out += [f"  error: {e}" for e in self.errors]
         return out
 
@@ -276,15 +291,17 @@ def recover(src: Path, dst: Path) -> int:
                 if isinstance(rec, Schema) and rec.id not in schema_ids:
                     schema_ids[rec.id] = writer.register_schema(rec.name, rec.encoding, rec.data)
                 elif isinstance(rec, Channel) and rec.id not in channel_ids:
-                    channel_ids[rec.id] = writer.register_channel(rec.topic, rec.message_encoding,
-                                                                  schema_ids.get(rec.schema_id, 0), dict(rec.metadata))
+                    channel_ids[rec.id] = writer.register_channel(
+                        rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0), dict(rec.metadata)
+                    )
                 elif isinstance(rec, Metadata):
                     writer.add_metadata(rec.name, dict(rec.metadata))
                 elif isinstance(rec, Attachment):
                     writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
                 elif isinstance(rec, McapMessage) and rec.channel_id in channel_ids:
-                    writer.add_message(channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
-                                       rec.sequence)
+                    writer.add_message(
+                        channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence
+                    )
                     kept += 1
         except Exception as exc:  # the cut: a truncated record, whatever the stream reader raises there
             logger.info("%s: read up to the cut (%s: %s)", src, type(exc).__name__, exc)

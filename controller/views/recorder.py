@@ -66,8 +66,9 @@ class Recording:
         #: joints samples seen before the robot's kinematics were known (their poses come later)
         self._early: list[tuple[dict[str, Any], int]] | None = []
         self.writer.metadata("ebplan.versions", versions())
-        self.writer.metadata("ebplan.recording", {"prefix": prefix, "tool": "ebplan record",
-                                                  "started_at_ns": str(time.time_ns())})
+        self.writer.metadata(
+            "ebplan.recording", {"prefix": prefix, "tool": "ebplan record", "started_at_ns": str(time.time_ns())}
+        )
         for topic, schema in self.translator.topics.items():
             self.writer.channel(topic, schema)
 
@@ -95,8 +96,9 @@ class Recording:
 
         self.writer.attach("config.json", "application/json", json.dumps(config).encode())
         telemetry = config.get("telemetry", {}) if isinstance(config.get("telemetry"), dict) else {}
-        self.writer.metadata("ebplan.run", {"robot_id": str(telemetry.get("robot_id", "")), "kind": "telemetry",
-                                            "prefix": self.prefix})
+        self.writer.metadata(
+            "ebplan.run", {"robot_id": str(telemetry.get("robot_id", "")), "kind": "telemetry", "prefix": self.prefix}
+        )
         task = task_view_of(config)
         with self.lock:
             early, self._early = self._early or [], None
@@ -121,9 +123,17 @@ class Recording:
         self.writer.close()
 
 
-def record_mcap(prefix: str, out: Path, connect: list[str], duration_s: float | None = None, mode: str = "peer",
-                until_stopped: Callable[[], bool] | None = None, wait_s: float | None = None,
-                on_first: Callable[[], None] | None = None, arrivals: Arrivals | None = None) -> Recording:
+def record_mcap(
+    prefix: str,
+    out: Path,
+    connect: list[str],
+    duration_s: float | None = None,
+    mode: str = "peer",
+    until_stopped: Callable[[], bool] | None = None,
+    wait_s: float | None = None,
+    on_first: Callable[[], None] | None = None,
+    arrivals: Arrivals | None = None,
+) -> Recording:
     """Records ``<prefix>/**`` into ``out`` (MCAP) until the service stops, ``duration_s``, ``wait_s``
     with nothing seen, ``until_stopped()`` or SIGTERM/SIGINT; returns the finished recording.
     ``arrivals`` counts the samples per stream (what ``ebplan record`` reports)."""

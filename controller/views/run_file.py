@@ -34,12 +34,29 @@ RUN_SCENE_PERIOD_S = 5.0
 RUN_DERIVED_PERIOD_S = 0.02
 
 #: planner fields ← trace columns
-PLANNER_COLUMNS = {"t": "t", "s": "s", "sd": "sd", "sdd": "sdd", "v": "v", "error": "energy_error",
-                   "budget": "budget", "status": "status", "energy_tick": "energy_tick", "meter_used": "meter_used",
-                   "tracking_error": "tracking_error"}
+PLANNER_COLUMNS = {
+    "t": "t",
+    "s": "s",
+    "sd": "sd",
+    "sdd": "sdd",
+    "v": "v",
+    "error": "energy_error",
+    "budget": "budget",
+    "status": "status",
+    "energy_tick": "energy_tick",
+    "meter_used": "meter_used",
+    "tracking_error": "tracking_error",
+}
 #: joints fields ← per-joint trace column templates
-JOINT_COLUMNS = {"q": "q{i}", "qd": "qd{i}", "current": "i{i}", "command": "u{i}", "q_ref": "q{i}_d",
-                 "qd_ref": "qd{i}_d", "tau": "tau{i}"}
+JOINT_COLUMNS = {
+    "q": "q{i}",
+    "qd": "qd{i}",
+    "current": "i{i}",
+    "command": "u{i}",
+    "q_ref": "q{i}_d",
+    "qd_ref": "qd{i}_d",
+    "tau": "tau{i}",
+}
 INT_FIELDS = ("status",)
 
 
@@ -81,30 +98,56 @@ def trace_payloads(columns: Sequence[str], rows: F64) -> tuple[list[dict[str, An
     return planner, joints
 
 
-def write_run_mcap(path: Path, columns: Sequence[str], rows: F64, info: RunInfo, task: TaskView | None = None,
-                   summary: dict[str, Any] | None = None, log: Sequence[tuple[float, int, str]] = ()) -> int:
+def write_run_mcap(
+    path: Path,
+    columns: Sequence[str],
+    rows: F64,
+    info: RunInfo,
+    task: TaskView | None = None,
+    summary: dict[str, Any] | None = None,
+    log: Sequence[tuple[float, int, str]] = (),
+) -> int:
     """Writes ``path`` from the trace ``rows``; returns the messages written.
 
     ``log``: ``(t, foxglove level, text)`` lines for ``/log`` (e.g. start and end of the run).
     """
     # a file is read whole: the path travelled every RUN_SCENE_PERIOD_S is enough (and keeps it small)
     # and Foxglove's standard joint and pose messages at 50 Hz (the data itself is in /joints, every tick)
-    translator = Translator(f"ebplan/{info.robot_id}", task, scene_period_s=RUN_SCENE_PERIOD_S,
-                            derived_period_s=RUN_DERIVED_PERIOD_S)
+    translator = Translator(
+        f"ebplan/{info.robot_id}", task, scene_period_s=RUN_SCENE_PERIOD_S, derived_period_s=RUN_DERIVED_PERIOD_S
+    )
     t0 = info.started_at_ns
     with McapWriter(path, library=f"ebplan {info.kind} {ebplan_version()}", flush_s=3600.0) as w:
-        w.metadata("ebplan.run", {"run_id": info.run_id, "kind": info.kind, "robot_id": info.robot_id,
-                                  "started_at_ns": str(t0), "config_file": info.config_file or "",
-                                  "overrides": list(info.overrides), **info.extra})
+        w.metadata(
+            "ebplan.run",
+            {
+                "run_id": info.run_id,
+                "kind": info.kind,
+                "robot_id": info.robot_id,
+                "started_at_ns": str(t0),
+                "config_file": info.config_file or "",
+                "overrides": list(info.overrides),
+                **info.extra,
+            },
+        )
         w.metadata("ebplan.versions", versions())
-        w.metadata("ebplan.units", {"budget": info.energy_unit, "energy_error": info.energy_unit,
-                                    "q": "rad", "qd": "rad/s", "current": "A", "command": "rad/s", "t": "s"})
+        w.metadata(
+            "ebplan.units",
+            {
+                "budget": info.energy_unit,
+                "energy_error": info.energy_unit,
+                "q": "rad",
+                "qd": "rad/s",
+                "current": "A",
+                "command": "rad/s",
+                "t": "s",
+            },
+        )
         w.attach("config.json", "application/json", info.config_json.encode(), t0)
         try:
             from controller.config.reference import to_toml
 
-            w.attach("effective.toml", "application/toml",
-                     (to_toml(json.loads(info.config_json)) + "\n").encode(), t0)
+            w.attach("effective.toml", "application/toml", (to_toml(json.loads(info.config_json)) + "\n").encode(), t0)
         except (TypeError, ValueError):  # a config that is not a table: the JSON says it all
             pass
         if info.config_text is not None:
@@ -151,6 +194,7 @@ def config_text(path: str | None) -> str | None:
 
 def summary_json(summary: dict[str, Any]) -> str:
     """Strict JSON of a summary (NaN → null)."""
+
     def fix(x: Any) -> Any:
         if isinstance(x, float):
             return x if x == x and abs(x) != float("inf") else None
@@ -159,4 +203,5 @@ def summary_json(summary: dict[str, Any]) -> str:
         if isinstance(x, list | tuple):
             return [fix(v) for v in x]
         return x
+
     return json.dumps(fix(summary), allow_nan=False)

@@ -107,8 +107,13 @@ STATUS: dict[str, Any] = {
 EBPLAN: dict[str, dict[str, Any]] = {s["title"]: s for s in (PLANNER, JOINTS, STATUS)}
 
 #: Foxglove's schemas this project writes
-FOXGLOVE_NAMES = ("foxglove.Log", "foxglove.JointStates", "foxglove.SceneUpdate", "foxglove.PoseInFrame",
-                  "foxglove.FrameTransforms")
+FOXGLOVE_NAMES = (
+    "foxglove.Log",
+    "foxglove.JointStates",
+    "foxglove.SceneUpdate",
+    "foxglove.PoseInFrame",
+    "foxglove.FrameTransforms",
+)
 
 
 @functools.cache

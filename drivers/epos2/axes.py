@@ -128,8 +128,7 @@ class Epos2Axes:
         self._receiver = Receiver(n)
         self._rx_lock = self._receiver.lock
         self._rx = self._receiver.state
-        cast("list[can.Listener]", self._network.listeners).append(
-            FrameCounter(self._rx, self._network.subscribers))
+        cast("list[can.Listener]", self._network.listeners).append(FrameCounter(self._rx, self._network.subscribers))
         self._master_watch = MasterWatch([a.node_id for a in config.axes], config.host_node_id)
         cast("list[can.Listener]", self._network.listeners).append(self._master_watch)
         self._nodes: list[canopen.RemoteNode] = []
@@ -269,13 +268,13 @@ class Epos2Axes:
         if watch.nmt:
             heard.append(f"{watch.nmt} NMT command(s) (0x000)")
         others = sorted(watch.others)
-        who = (f"heartbeat from node(s) {others} (not an axis of this host)" if others
-               else "no heartbeat naming it")
+        who = f"heartbeat from node(s) {others} (not an axis of this host)" if others else "no heartbeat naming it"
         if watch.host_id_seen:
             who += f"; node {self.config.host_node_id} (this host's node id) is already beating"
         raise OtherMasterError(
             f"another CANopen master is on the bus: {', '.join(heard) or 'a heartbeat'} in {listen_s:g} s, {who}; "
-            "refusing to take the bus (two masters would reset and command each other's drives)")
+            "refusing to take the bus (two masters would reset and command each other's drives)"
+        )
 
     def _configure(self, axis: int) -> None:
         """Run the start-up plan of one axis in PRE-OPERATIONAL (:func:`~drivers.epos2.setup.startup_plan`)."""
@@ -416,8 +415,9 @@ class Epos2Axes:
                 raise DriveCommandError(f"home(): no axis {k} (axes 0..{self.n_axes - 1})")
             h = self.config.axes[k].homing
             if h is None:
-                raise DriveConfigError(f"axis {k} (node {self.config.axes[k].node_id}): no homing configured "
-                                       "(drives.axes[].homing)")
+                raise DriveConfigError(
+                    f"axis {k} (node {self.config.axes[k].node_id}): no homing configured (drives.axes[].homing)"
+                )
             plans[k] = h
         if not plans:
             return []
@@ -426,8 +426,9 @@ class Epos2Axes:
         try:
             for k in plans:
                 await asyncio.to_thread(self._run_plan, k, homing_plan(self.config.axes[k]))
-            durations = await run_homing(self._cycle, self._receiver.statuswords, plans,
-                                         [a.node_id for a in self.config.axes])
+            durations = await run_homing(
+                self._cycle, self._receiver.statuswords, plans, [a.node_id for a in self.config.axes]
+            )
             failed = False
         finally:
             if self._bus_lost is None and self._supervisor.bus_silent is None:
@@ -442,8 +443,14 @@ class Epos2Axes:
         results = []
         for k, h in plans.items():
             qc = await self.read_object(k, od.POSITION_ACTUAL)
-            r = HomingResult(axis=k, node_id=self.config.axes[k].node_id, method=h.method, position_qc=qc,
-                             q_rad=self.joints.joint_rad(k, qc), duration_s=durations.get(k, time.monotonic() - t0))
+            r = HomingResult(
+                axis=k,
+                node_id=self.config.axes[k].node_id,
+                method=h.method,
+                position_qc=qc,
+                q_rad=self.joints.joint_rad(k, qc),
+                duration_s=durations.get(k, time.monotonic() - t0),
+            )
             logger.info("%s", r.line(), extra={"EBPLAN_AXIS": k, "EBPLAN_NODE_ID": r.node_id})
             results.append(r)
         return results

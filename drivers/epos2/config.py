@@ -49,11 +49,14 @@ class HomingConfig:
         for name in ("speed_switch_rpm", "speed_zero_rpm"):
             value = getattr(self, name)
             if not 1 <= value <= axis.max_velocity_rpm:
-                raise DriveConfigError(f"{what}.{name} = {value} outside 1..{axis.max_velocity_rpm} "
-                                       "(max_velocity_rpm, 0x607F)")
+                raise DriveConfigError(
+                    f"{what}.{name} = {value} outside 1..{axis.max_velocity_rpm} (max_velocity_rpm, 0x607F)"
+                )
         if self.speed_zero_rpm > self.speed_switch_rpm:
-            raise DriveConfigError(f"{what}.speed_zero_rpm = {self.speed_zero_rpm} above speed_switch_rpm = "
-                                   f"{self.speed_switch_rpm}: the edge is searched slower than the switch")
+            raise DriveConfigError(
+                f"{what}.speed_zero_rpm = {self.speed_zero_rpm} above speed_switch_rpm = "
+                f"{self.speed_switch_rpm}: the edge is searched slower than the switch"
+            )
         if not 1 <= self.acceleration_rpm_s <= 0xFFFF_FFFF:
             raise DriveConfigError(f"{what}.acceleration_rpm_s = {self.acceleration_rpm_s} must be >= 1")
         if not -(2**31) <= self.home_offset_qc < 2**31:
@@ -61,8 +64,10 @@ class HomingConfig:
         if not (math.isfinite(self.timeout_s) and 0 < self.timeout_s <= 3600):
             raise DriveConfigError(f"{what}.timeout_s = {self.timeout_s} outside (0, 3600] s")
         if m.index and axis.sensor_type != 1:
-            raise DriveConfigError(f"{what}.method = {self.method} ({m.name}) needs the encoder's index pulse, "
-                                   f"but sensor_type = {axis.sensor_type} (0x2210:02: 1 = encoder with index)")
+            raise DriveConfigError(
+                f"{what}.method = {self.method} ({m.name}) needs the encoder's index pulse, "
+                f"but sensor_type = {axis.sensor_type} (0x2210:02: 1 = encoder with index)"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,18 +105,23 @@ class AxisConfig:
             self.homing.check(nid, self)
         lo, hi = ENCODER_PULSES_RANGE
         if not lo <= self.encoder_lines <= hi:
-            raise DriveConfigError(f"node {nid}: encoder lines {self.encoder_lines} outside {lo}..{hi} "
-                                   f"({od.ENCODER_PULSES})")
+            raise DriveConfigError(
+                f"node {nid}: encoder lines {self.encoder_lines} outside {lo}..{hi} ({od.ENCODER_PULSES})"
+            )
         if self.model not in MODELS:
-            raise DriveConfigError(f"node {nid}: EPOS2 model {self.model!r} not supported "
-                                   f"(supported: {', '.join(MODELS)})")
+            raise DriveConfigError(
+                f"node {nid}: EPOS2 model {self.model!r} not supported (supported: {', '.join(MODELS)})"
+            )
         if self.sensor_type not in od.QUADRATURE_SENSOR_TYPES:
-            raise DriveConfigError(f"node {nid}: sensor type {self.sensor_type} ({od.SENSOR_TYPE}) not supported: "
-                                   f"the driver converts quadcounts of an incremental encoder "
-                                   f"(types {sorted(od.QUADRATURE_SENSOR_TYPES)})")
+            raise DriveConfigError(
+                f"node {nid}: sensor type {self.sensor_type} ({od.SENSOR_TYPE}) not supported: "
+                f"the driver converts quadcounts of an incremental encoder "
+                f"(types {sorted(od.QUADRATURE_SENSOR_TYPES)})"
+            )
         if not 0 <= self.sensor_polarity <= 0xFFFF:
-            raise DriveConfigError(f"node {nid}: sensor polarity {self.sensor_polarity} outside 0..65535 "
-                                   f"({od.SENSOR_POLARITY})")
+            raise DriveConfigError(
+                f"node {nid}: sensor polarity {self.sensor_polarity} outside 0..65535 ({od.SENSOR_POLARITY})"
+            )
         m = MODELS[self.model]
         for sub, field in MODEL_SUBINDEX_FIELDS.items():
             value = getattr(self, field)

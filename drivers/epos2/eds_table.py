@@ -30,8 +30,15 @@ from drivers.epos2.setup import Check, Log, Write, homing_plan, startup_plan, ve
 
 DOC: Final = Path("docs") / "epos2-objects.md"
 
-_TYPE: Final = {cod.INTEGER8: "INT8", cod.INTEGER16: "INT16", cod.INTEGER32: "INT32", cod.UNSIGNED8: "UINT8",
-                cod.UNSIGNED16: "UINT16", cod.UNSIGNED32: "UINT32", cod.VISIBLE_STRING: "VISIBLE_STRING"}
+_TYPE: Final = {
+    cod.INTEGER8: "INT8",
+    cod.INTEGER16: "INT16",
+    cod.INTEGER32: "INT32",
+    cod.UNSIGNED8: "UINT8",
+    cod.UNSIGNED16: "UINT16",
+    cod.UNSIGNED32: "UINT32",
+    cod.VISIBLE_STRING: "VISIBLE_STRING",
+}
 
 #: Why each object matters here (keys "0xIIII" for the whole object or "0xIIII:SS").
 WHY: Final[dict[str, str]] = {
@@ -70,7 +77,7 @@ WHY: Final[dict[str, str]] = {
     "0x2210:04": "bit 0 inverts the encoder: the sign of every position and velocity; refused unless configured",
     "0x2230": "gear configuration of the drive; not used (the host applies the gear ratio)",
     "0x6007": "what a silent host (0x1016) does: 0 nothing, 1 fault (reaction 0x605E), 2 disable voltage, "
-              "3 quick stop; written 1",
+    "3 quick stop; written 1",
     "0x6040": "controlword in RxPDO1",
     "0x6041": "statusword in TxPDO1: the CiA 402 state",
     "0x605B": "shutdown option code; disable() ramps to standstill before shutdown, so not set",
@@ -124,7 +131,7 @@ def _sources(text: str) -> dict[tuple[int, int | None], str]:
     pending: str | None = None
     for line in text.splitlines():
         if line.startswith("; src:"):
-            pending = line[len("; src:"):].split(" - ")[0].strip()
+            pending = line[len("; src:") :].split(" - ")[0].strip()
             continue
         m = re.match(r"^\[([0-9A-F]{4})(?:sub([0-9A-F]+))?\]$", line)
         if m and pending is not None:
@@ -234,8 +241,10 @@ def render() -> str:
         elif 0x1600 <= index <= 0x17FF or 0x1A00 <= index <= 0x1BFF:
             subs = declared_subindices(obj)
             defaults = [_default(obj[s]) for s in subs[1:] if obj[s].default not in (0, None)]
-            rows = [(_key(index, 0), obj[0], ""),
-                    (f"0x{index:04X}:01..{subs[-1]:02X}", obj[1], ", ".join(str(x) for x in defaults))]
+            rows = [
+                (_key(index, 0), obj[0], ""),
+                (f"0x{index:04X}:01..{subs[-1]:02X}", obj[1], ", ".join(str(x) for x in defaults)),
+            ]
         else:
             rows = [(_key(index, s), obj[s], "") for s in declared_subindices(obj)]
         first = True  # the object's reason goes on its first row (not on the sub-index count)
@@ -257,21 +266,54 @@ def render() -> str:
             dflt = default or _default(var)
             tag = src.get((index, sub), obj_src) if own else obj_src
             dtype = var.data_type or 0
-            lines.append(_row((key, name, _TYPE.get(dtype, hex(dtype)), var.access_type,
-                               "yes" if var.pdo_mappable else "", _range(var), dflt, tag, who, why)))
+            lines.append(
+                _row(
+                    (
+                        key,
+                        name,
+                        _TYPE.get(dtype, hex(dtype)),
+                        var.access_type,
+                        "yes" if var.pdo_mappable else "",
+                        _range(var),
+                        dflt,
+                        tag,
+                        who,
+                        why,
+                    )
+                )
+            )
     lines += [
         "",
         "## Per model (`drivers/epos2/models.toml`)",
         "",
-        _row(("model", "status", "product code 0x1018:02", "hardware 0x2003:02", "0x6410:01 [mA]", "0x6410:02 [mA]",
-              "0x6410:05 [100 ms]", "basis")),
+        _row(
+            (
+                "model",
+                "status",
+                "product code 0x1018:02",
+                "hardware 0x2003:02",
+                "0x6410:01 [mA]",
+                "0x6410:02 [mA]",
+                "0x6410:05 [100 ms]",
+                "basis",
+            )
+        ),
         "|" + "---|" * 8,
     ]
     for m in MODELS.values():
         lim = [m.limit(f) for f in MODEL_SUBINDEX_FIELDS.values()]
-        lines.append(_row((m.name, m.status, f"0x{m.product_code:08X}" if m.product_code else "unknown",
-                           f"0x{m.hardware_version:04X}" if m.hardware_version else "unknown",
-                           *(f"{x.low}..{x.high} (default {x.default})" for x in lim), m.basis)))
+        lines.append(
+            _row(
+                (
+                    m.name,
+                    m.status,
+                    f"0x{m.product_code:08X}" if m.product_code else "unknown",
+                    f"0x{m.hardware_version:04X}" if m.hardware_version else "unknown",
+                    *(f"{x.low}..{x.high} (default {x.default})" for x in lim),
+                    m.basis,
+                )
+            )
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -54,8 +54,10 @@ class HomingResult:
         """``axis 1 (node 2): homed (method 23) in 3.2 s: 0x6064 = -120 qc, joint 0.1234 rad``; the axis
         as ``number`` if given (the CLI counts from 1), else its index."""
         axis = self.axis if number is None else number
-        return (f"axis {axis} (node {self.node_id}): homed (method {self.method}) in {self.duration_s:.1f} s: "
-                f"0x6064 = {self.position_qc} qc, joint {self.q_rad:.4f} rad")
+        return (
+            f"axis {axis} (node {self.node_id}): homed (method {self.method}) in {self.duration_s:.1f} s: "
+            f"0x6064 = {self.position_qc} qc, joint {self.q_rad:.4f} rad"
+        )
 
 
 def attained(statusword: int) -> bool:
@@ -63,8 +65,9 @@ def attained(statusword: int) -> bool:
     return statusword & (od.SW_HOMING_ATTAINED | 0x0400) == od.SW_HOMING_ATTAINED | 0x0400
 
 
-async def run_homing(io: CycleIO, statuswords: Callable[[], list[int]], homing: dict[int, HomingConfig],
-                     node_ids: Sequence[int]) -> dict[int, float]:
+async def run_homing(
+    io: CycleIO, statuswords: Callable[[], list[int]], homing: dict[int, HomingConfig], node_ids: Sequence[int]
+) -> dict[int, float]:
     """Cycle until every axis in ``homing`` (axis → its configuration, already in Homing Mode) has
     attained its home (module docstring); returns axis → seconds it took."""
     n = len(node_ids)
@@ -81,21 +84,29 @@ async def run_homing(io: CycleIO, statuswords: Callable[[], list[int]], homing: 
             if s in _FAULTY:
                 raise io.fault_of(k)
             if s is not State.OPERATION_ENABLED:
-                raise DriveLostError(f"homing: axis {k} (node {node_ids[k]}) left OPERATION ENABLED "
-                                     f"(statusword 0x{sw[k]:04X}, {s.name})", k)
+                raise DriveLostError(
+                    f"homing: axis {k} (node {node_ids[k]}) left OPERATION ENABLED "
+                    f"(statusword 0x{sw[k]:04X}, {s.name})",
+                    k,
+                )
         failure: HomingError | None = None
         for k, h in homing.items():
             if k in done or cycle < 2:  # before the drive has seen the edge: bit 12 may be an old home
                 continue
             if sw[k] & od.SW_HOMING_ERROR:
-                failure = HomingError(k, node_ids[k], h.method, f"the drive reports a homing error "
-                                      f"(statusword 0x{sw[k]:04X}, bit 13)")
+                failure = HomingError(
+                    k, node_ids[k], h.method, f"the drive reports a homing error (statusword 0x{sw[k]:04X}, bit 13)"
+                )
                 break
             if attained(sw[k]):
                 done[k] = now - t_start
             elif now - t_start > h.timeout_s:
-                failure = HomingTimeoutError(k, node_ids[k], h.method, f"home not attained within "
-                                             f"{h.timeout_s:g} s (statusword 0x{sw[k]:04X}); halted")
+                failure = HomingTimeoutError(
+                    k,
+                    node_ids[k],
+                    h.method,
+                    f"home not attained within {h.timeout_s:g} s (statusword 0x{sw[k]:04X}); halted",
+                )
                 break
         if failure is not None:
             await io.finish_cycle(t0, [_HALT if k in homing else int(Controlword.ENABLE_OPERATION) for k in range(n)])

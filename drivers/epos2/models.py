@@ -119,8 +119,9 @@ class HomingMethod:
 
 #: The homing methods supported here, by 0x6098 value.
 HOMING_METHODS: Final[dict[int, HomingMethod]] = {
-    int(code): HomingMethod(code=int(code), name=row["name"], direction=row["direction"], switch=row["switch"],
-                            index=row["index"])
+    int(code): HomingMethod(
+        code=int(code), name=row["name"], direction=row["direction"], switch=row["switch"], index=row["index"]
+    )
     for code, row in _DATA["homing"]["methods"].items()
 }
 

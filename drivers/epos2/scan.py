@@ -26,10 +26,14 @@ from drivers.epos2.models import MODELS, VENDOR_ID, is_epos2
 from drivers.epos2.rx import MasterWatch
 from drivers.errors import BusError, OtherMasterError
 
-_IDENTITY = (("vendor_id", od.VENDOR_ID), ("product_code", od.PRODUCT_CODE), ("revision", od.REVISION_NUMBER),
-             ("serial", od.Entry(0x1018, 4, "I", "serial number")),
-             ("software_version", od.Entry(0x2003, 1, "H", "software version")),
-             ("hardware_version", od.Entry(0x2003, 2, "H", "hardware version")))
+_IDENTITY = (
+    ("vendor_id", od.VENDOR_ID),
+    ("product_code", od.PRODUCT_CODE),
+    ("revision", od.REVISION_NUMBER),
+    ("serial", od.Entry(0x1018, 4, "I", "serial number")),
+    ("software_version", od.Entry(0x2003, 1, "H", "software version")),
+    ("hardware_version", od.Entry(0x2003, 2, "H", "hardware version")),
+)
 
 
 @dataclass
@@ -61,12 +65,19 @@ class NodeInfo:
             return f"node {self.node_id}: no SDO answer ({'; '.join(self.errors) or 'silent'})"
         vendor = "maxon" if self.vendor_id == VENDOR_ID else f"vendor 0x{self.vendor_id:08X}"
         pc = self.product_code or 0
-        kind = (f"EPOS2 {self.model}" if self.model else "EPOS2 (model not in models.toml)" if is_epos2(pc)
-                else "not an EPOS2")
+        kind = (
+            f"EPOS2 {self.model}"
+            if self.model
+            else "EPOS2 (model not in models.toml)"
+            if is_epos2(pc)
+            else "not an EPOS2"
+        )
         fw = f"0x{(self.revision or 0) >> 16:04X}"
         hw = "?" if self.hardware_version is None else f"0x{self.hardware_version:04X}"
-        return (f"node {self.node_id}: {vendor} {kind} (product 0x{pc:08X}), firmware {fw}, hardware {hw}, "
-                f"serial {self.serial}")
+        return (
+            f"node {self.node_id}: {vendor} {kind} (product 0x{pc:08X}), firmware {fw}, hardware {hw}, "
+            f"serial {self.serial}"
+        )
 
 
 class _Heard(can.Listener):
@@ -93,8 +104,15 @@ class _Heard(can.Listener):
         """Nothing to release."""
 
 
-def scan(bus: can.BusABC, *, listen_s: float = 1.0, master_listen_s: float = 0.3, reset: bool = True,
-         host_node_id: int = 0x7F, sdo_timeout_s: float = 0.3) -> list[NodeInfo]:
+def scan(
+    bus: can.BusABC,
+    *,
+    listen_s: float = 1.0,
+    master_listen_s: float = 0.3,
+    reset: bool = True,
+    host_node_id: int = 0x7F,
+    sdo_timeout_s: float = 0.3,
+) -> list[NodeInfo]:
     """The nodes on ``bus`` by node id (module docstring; blocking, seconds); takes the bus and shuts it down.
 
     Raises :class:`~drivers.errors.OtherMasterError` if another master is heard first,
@@ -112,9 +130,11 @@ def scan(bus: can.BusABC, *, listen_s: float = 1.0, master_listen_s: float = 0.3
             time.sleep(master_listen_s)
             watch.active = False
             if watch.sync or watch.nmt:
-                raise OtherMasterError(f"another CANopen master is on the bus ({watch.sync} SYNC, {watch.nmt} "
-                                       f"NMT frames in {master_listen_s:g} s): not scanning (a reset would stop "
-                                       "its drives)")
+                raise OtherMasterError(
+                    f"another CANopen master is on the bus ({watch.sync} SYNC, {watch.nmt} "
+                    f"NMT frames in {master_listen_s:g} s): not scanning (a reset would stop "
+                    "its drives)"
+                )
         heard.active = True
         if reset:
             try:

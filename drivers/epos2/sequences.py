@@ -96,7 +96,8 @@ async def ramp_to_standstill(io: CycleIO, *, stopping: bool) -> None:
         io.require_heard("disable")
         vel = io.velocities_rpm()
         cws = [
-            int(Controlword.ENABLE_OPERATION) if s is State.OPERATION_ENABLED and not stopping
+            int(Controlword.ENABLE_OPERATION)
+            if s is State.OPERATION_ENABLED and not stopping
             else int(Controlword.QUICK_STOP)
             for s in states
         ]

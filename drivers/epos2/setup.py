@@ -66,8 +66,7 @@ class Check:
         f = self.fmt
         if self.mask is None:
             return f"{self.entry} reads {value:{f}}, expected {self.expected:{f}} ({self.why})"
-        return (f"{self.entry} reads {value:{f}}, expected {self.expected:{f}} in the bits {self.mask:{f}} "
-                f"({self.why})")
+        return f"{self.entry} reads {value:{f}}, expected {self.expected:{f}} in the bits {self.mask:{f}} ({self.why})"
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,8 +118,13 @@ def identity_plan(axis: AxisConfig) -> list[Step]:
     if m.product_code is not None:
         product = Check(od.PRODUCT_CODE, m.product_code, f"EPOS2 {m.name}", fmt="#010x")
     else:
-        product = Check(od.PRODUCT_CODE, FAMILY_VALUE, f"an EPOS2; the product code of the {m.name} is not known",
-                        mask=FAMILY_MASK, fmt="#010x")
+        product = Check(
+            od.PRODUCT_CODE,
+            FAMILY_VALUE,
+            f"an EPOS2; the product code of the {m.name} is not known",
+            mask=FAMILY_MASK,
+            fmt="#010x",
+        )
     return [Check(od.VENDOR_ID, VENDOR_ID, "maxon motor ag", fmt="#010x"), product, Log(od.REVISION_NUMBER)]
 
 

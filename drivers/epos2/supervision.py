@@ -47,8 +47,13 @@ class Snapshot:
     @classmethod
     def empty(cls, n_axes: int) -> Snapshot:
         """Buffers for ``n_axes`` axes (filled in place every tick)."""
-        return cls(statusword=[0] * n_axes, heartbeat_t=[0.0] * n_axes, heartbeat_state=[-1] * n_axes,
-                   operational_seen=[False] * n_axes, tpdo1_count=[0] * n_axes)
+        return cls(
+            statusword=[0] * n_axes,
+            heartbeat_t=[0.0] * n_axes,
+            heartbeat_state=[-1] * n_axes,
+            operational_seen=[False] * n_axes,
+            tpdo1_count=[0] * n_axes,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,14 +140,19 @@ class Supervisor:
             quiet = now - snap.last_frame_t
             if quiet > timeout / 2:
                 self.faulted = [True] * self.n_axes
-                self.bus_silent = (f"CAN bus silent: no frame from any of the {self.n_axes} drives "
-                                   f"(nodes {list(self.node_ids)}) for {quiet:.3f} s")
+                self.bus_silent = (
+                    f"CAN bus silent: no frame from any of the {self.n_axes} drives "
+                    f"(nodes {list(self.node_ids)}) for {quiet:.3f} s"
+                )
                 return Verdict(DriveLostError(self.bus_silent))
         for k in range(self.n_axes):  # frozen feedback: TxPDO1 stopped coming from one drive
             if now - self.tpdo_t[k] > timeout and not faulted[k]:
                 faulted[k] = True
-                return Verdict(DriveLostError(
-                    f"{self._axis(k)}: no TPDO feedback for {now - self.tpdo_t[k]:.3f} s (feedback frozen)", k))
+                return Verdict(
+                    DriveLostError(
+                        f"{self._axis(k)}: no TPDO feedback for {now - self.tpdo_t[k]:.3f} s (feedback frozen)", k
+                    )
+                )
         if now - hb_t > timeout:
             ages = [now - t for t in snap.heartbeat_t]
             k = max(range(self.n_axes), key=ages.__getitem__)
@@ -155,12 +165,16 @@ class Supervisor:
                 left = hb == od.NMT_STATE_BOOTUP or (snap.operational_seen[k] and hb != od.NMT_STATE_OPERATIONAL)
                 if left and not faulted[k]:
                     faulted[k] = True
-                    return Verdict(DriveLostError(
-                        f"{self._axis(k)}: NMT state 0x{hb:02X} (rebooted or left OPERATIONAL)", k))
+                    return Verdict(
+                        DriveLostError(f"{self._axis(k)}: NMT state 0x{hb:02X} (rebooted or left OPERATIONAL)", k)
+                    )
                 sw = snap.statusword[k]
                 state = state_from_statusword(sw)
                 if state is not State.OPERATION_ENABLED and not faulted[k]:
                     faulted[k] = True
-                    return Verdict(DriveLostError(
-                        f"{self._axis(k)}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state.name})", k))
+                    return Verdict(
+                        DriveLostError(
+                            f"{self._axis(k)}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state.name})", k
+                        )
+                    )
         return OK

@@ -72,8 +72,16 @@ class ComputedTorquePD:
 class JointPlant:
     """State ``(q, q̇)`` of the true robot, advanced one tick at a time under a held torque."""
 
-    def __init__(self, true_model: RobotModel, q0: F64, qd0: F64 | None = None, *,
-                 current_scale: F64 | None = None, rtol: float = 1e-8, atol: float = 1e-10) -> None:
+    def __init__(
+        self,
+        true_model: RobotModel,
+        q0: F64,
+        qd0: F64 | None = None,
+        *,
+        current_scale: F64 | None = None,
+        rtol: float = 1e-8,
+        atol: float = 1e-10,
+    ) -> None:
         n = true_model.nq
         self.model = true_model
         self.n = n
@@ -88,32 +96,33 @@ class JointPlant:
 
     def _rhs(self, _t: float, x: F64, tau: F64, abs_i: F64) -> F64:
         n = self.n
-        q, qd = x[:n], x[n:2 * n]
+        q, qd = x[:n], x[n : 2 * n]
         qdd = self.model.forward_dynamics(q, qd, tau)
         aq = np.abs(qd)
         return np.concatenate((qd, qdd, [float(aq @ np.abs(tau)), float(aq @ abs_i)]))
 
     def _rhs_ctl(self, t: float, x: F64, ctl: ComputedTorquePD, sp: tuple[F64, F64, F64, F64]) -> F64:
         n = self.n
-        q, qd = x[:n], x[n:2 * n]
+        q, qd = x[:n], x[n : 2 * n]
         q_d, qd_d, qdd_d, jerk = sp
         tt = 0.5 * t * t
-        tau = ctl.torque(q, qd, q_d + t * qd_d + tt * qdd_d + (t * tt / 3.0) * jerk,
-                         qd_d + t * qdd_d + tt * jerk, qdd_d + t * jerk)
+        tau = ctl.torque(
+            q, qd, q_d + t * qd_d + tt * qdd_d + (t * tt / 3.0) * jerk, qd_d + t * qdd_d + tt * jerk, qdd_d + t * jerk
+        )
         qdd = self.model.forward_dynamics(q, qd, tau)
         aq = np.abs(qd)
         at = np.abs(tau)
         return np.concatenate((qd, qdd, [float(aq @ at), float(aq @ (at * self.current_scale))]))
 
-    def advance_continuous(self, ctl: ComputedTorquePD, q_d: F64, qd_d: F64, qdd_d: F64,
-                           dt: float, qddd_d: F64 | None = None) -> TickResult:
+    def advance_continuous(
+        self, ctl: ComputedTorquePD, q_d: F64, qd_d: F64, qdd_d: F64, dt: float, qddd_d: F64 | None = None
+    ) -> TickResult:
         """Integrates ``dt`` with the control law evaluated inside the solver (see module doc);
         with ``qddd_d`` (the planned jerk) the setpoint is extended to third order."""
         n = self.n
         tau0 = np.array(ctl.torque(self.q, self.qd, q_d, qd_d, qdd_d))
         x0 = np.concatenate((self.q, self.qd, [0.0, 0.0]))
-        sp = (np.array(q_d), np.array(qd_d), np.array(qdd_d),
-              np.zeros(n) if qddd_d is None else np.array(qddd_d))
+        sp = (np.array(q_d), np.array(qd_d), np.array(qdd_d), np.zeros(n) if qddd_d is None else np.array(qddd_d))
         return self._integrate(self._rhs_ctl, (ctl, sp), x0, dt, tau0)
 
     def advance(self, tau: F64, dt: float) -> TickResult:
@@ -133,7 +142,11 @@ class JointPlant:
         x1 = sol.y[:, -1]
         qd_old = self.qd
         self.q = np.array(x1[:n])
-        self.qd = np.array(x1[n:2 * n])
+        self.qd = np.array(x1[n : 2 * n])
         self.t += dt
-        return TickResult(work_j=float(x1[2 * n]), current_energy=float(x1[2 * n + 1]),
-                          qdd_mean=(self.qd - qd_old) / dt, command=command)
+        return TickResult(
+            work_j=float(x1[2 * n]),
+            current_energy=float(x1[2 * n + 1]),
+            qdd_mean=(self.qd - qd_old) / dt,
+            command=command,
+        )

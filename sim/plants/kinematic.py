@@ -59,8 +59,7 @@ class KinematicController:
 class KinematicPlant:
     """Joints with first-order velocity lag; torques from the true model's inverse dynamics."""
 
-    def __init__(self, true_model: RobotModel, q0: F64, lag_s: float, *,
-                 current_scale: F64 | None = None) -> None:
+    def __init__(self, true_model: RobotModel, q0: F64, lag_s: float, *, current_scale: F64 | None = None) -> None:
         n = true_model.nq
         self.model = true_model
         self.n = n
@@ -94,5 +93,4 @@ class KinematicPlant:
         q1, qd1, _ = self._state(q0, qd0, u, dt)
         self.q, self.qd = q1, qd1
         self.t += dt
-        return TickResult(work_j=work, current_energy=cur, qdd_mean=(qd1 - qd0) / dt,
-                          command=np.array(u, dtype=float))
+        return TickResult(work_j=work, current_energy=cur, qdd_mean=(qd1 - qd0) / dt, command=np.array(u, dtype=float))

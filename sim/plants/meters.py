@@ -53,8 +53,18 @@ class BudgetMeter:
         if self.kind not in METERS:
             raise ValueError(f"budget.meter: one of {METERS}, got {self.kind!r}")
 
-    def reading(self, *, model_tick: float, sd: float, x_prev: F64, x_next: F64, xd_prev: F64,
-                xd_next: F64, work_j: float, current_energy: float) -> float:
+    def reading(
+        self,
+        *,
+        model_tick: float,
+        sd: float,
+        x_prev: F64,
+        x_next: F64,
+        xd_prev: F64,
+        xd_next: F64,
+        work_j: float,
+        current_energy: float,
+    ) -> float:
         if self.kind == "model":
             return model_tick
         if self.kind == "plant-work":

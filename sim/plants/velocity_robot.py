@@ -27,8 +27,15 @@ class VelocityDrivenRobot:
     ``stuck``: 0-based joints that do not move whatever their drive demands (fault injection: a
     seized gear or a brake left on; the drive reports the demand it was given, the joint stays)."""
 
-    def __init__(self, robot: RobotModel, gear_ratios: Sequence[float], kt_nm_per_a: Sequence[float],
-                 lag_s: float, q0: Sequence[float] | F64, stuck: Sequence[int] = ()) -> None:
+    def __init__(
+        self,
+        robot: RobotModel,
+        gear_ratios: Sequence[float],
+        kt_nm_per_a: Sequence[float],
+        lag_s: float,
+        q0: Sequence[float] | F64,
+        stuck: Sequence[int] = (),
+    ) -> None:
         self.robot = robot
         self.gear = np.asarray(gear_ratios, dtype=float)
         self.kt = np.asarray(kt_nm_per_a, dtype=float)

@@ -113,8 +113,10 @@ class BudgetMeterConfig(_Model):
     @classmethod
     def _old_ratio(cls, data: Any) -> Any:
         if isinstance(data, dict) and "calibration_ratio" in data:
-            raise ValueError("calibration_ratio was renamed measured_per_model (same value in scenario files: "
-                             "meter / model, eq. 3.22)")
+            raise ValueError(
+                "calibration_ratio was renamed measured_per_model (same value in scenario files: "
+                "meter / model, eq. 3.22)"
+            )
         return data
 
 
@@ -161,11 +163,15 @@ class ControlLawConfig(_Model):
     k: float = Field(default=0.0, ge=0.0)
     jacobian_inverse: Literal["auto", "solve", "lstsq"] = "auto"
     torque_update: Literal["zoh", "continuous"] = Field(
-        default="zoh", description="joint plant: torque held per tick, or the law inside the ODE")
+        default="zoh", description="joint plant: torque held per tick, or the law inside the ODE"
+    )
     setpoint_extrapolation: Literal["quadratic", "cubic"] = Field(
-        default="quadratic", description=(
+        default="quadratic",
+        description=(
             "continuous law: the tick's setpoint extended over the tick to second order (q_d, q̇_d, q̈_d), "
-            "or to third order with the planned jerk q⃛_d (follows the lifted trajectory between ticks)"))
+            "or to third order with the planned jerk q⃛_d (follows the lifted trajectory between ticks)"
+        ),
+    )
 
 
 class RunConfig(_Model):
@@ -191,28 +197,37 @@ class ScenarioConfig(_Model):
     run: RunConfig = RunConfig()
     limits: LimitsConfig = LimitsConfig()
     guard: GuardConfig = GuardConfig()
-    energy_tables_friction: bool = Field(default=False, description=(
-        'planner.energy_model = "dynamic": tabulate the plant\'s Coulomb friction too (modelled)'))
-    energy_tables_payload: bool = Field(default=False, description=(
-        'planner.energy_model = "dynamic": tabulate the plant\'s payload too (the energy model knows '
-        'it; the controller\'s computed torque still uses the nominal robot)'))
+    energy_tables_friction: bool = Field(
+        default=False,
+        description=('planner.energy_model = "dynamic": tabulate the plant\'s Coulomb friction too (modelled)'),
+    )
+    energy_tables_payload: bool = Field(
+        default=False,
+        description=(
+            'planner.energy_model = "dynamic": tabulate the plant\'s payload too (the energy model knows '
+            "it; the controller's computed torque still uses the nominal robot)"
+        ),
+    )
     reported: dict[str, str | float | list[float]] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _consistent(self) -> ScenarioConfig:
         if self.plant.kind == "joint" and self.path.space != "joint":
-            raise ValueError("a joint plant needs a joint-space path (path.space = \"joint\")")
+            raise ValueError('a joint plant needs a joint-space path (path.space = "joint")')
         if self.plant.kind == "kinematic" and self.path.space != "task":
-            raise ValueError("a kinematic plant needs a task-space path (path.space = \"task\")")
+            raise ValueError('a kinematic plant needs a task-space path (path.space = "task")')
         joints = ROBOT_JOINTS[self.plant.robot]
         for name, count in self.limits.lengths().items():
             if count != joints:
-                raise ValueError(f"limits.{name}: need {joints} entries (one per joint of {self.plant.robot}), "
-                                 f"got {count}")
+                raise ValueError(
+                    f"limits.{name}: need {joints} entries (one per joint of {self.plant.robot}), got {count}"
+                )
         ticks = self.run.max_time_s / self.lifted.dt_s
         if ticks > MAX_TICKS:
-            raise ValueError(f"run.max_time_s: {self.run.max_time_s} s at lifted.dt_s = {self.lifted.dt_s} s is "
-                             f"{ticks:.3g} ticks, above {MAX_TICKS:.0e} (a run must end)")
+            raise ValueError(
+                f"run.max_time_s: {self.run.max_time_s} s at lifted.dt_s = {self.lifted.dt_s} s is "
+                f"{ticks:.3g} ticks, above {MAX_TICKS:.0e} (a run must end)"
+            )
         return self
 
 
@@ -242,8 +257,7 @@ def _set_path(data: dict[str, Any], parts: Sequence[str], value: Any) -> None:
         raise ScenarioError(str(exc)) from None
 
 
-def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
-                  variant: str | None = None) -> ScenarioConfig:
+def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (), variant: str | None = None) -> ScenarioConfig:
     """Loads a built-in scenario by name or a TOML file, applies a variant and ``--set`` overrides.
 
     ``overrides`` are ``dotted.key=value`` strings applied in order after the variant; the special
@@ -253,8 +267,10 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
     if path.suffix != ".toml":
         path = scenario_dir() / f"{scenario}.toml"
         if not path.is_file():
-            raise ScenarioError(f"unknown scenario {str(scenario)!r}; built-ins: "
-                                f"{', '.join(builtin_scenarios())}, or a path to a .toml file")
+            raise ScenarioError(
+                f"unknown scenario {str(scenario)!r}; built-ins: "
+                f"{', '.join(builtin_scenarios())}, or a path to a .toml file"
+            )
     if not path.is_file():
         raise ScenarioError(f"scenario file {str(path)!r} not found")
     try:
@@ -270,8 +286,10 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (),
             variant = str(value)
     if variant is not None:
         if variant not in variants:
-            raise ScenarioError(f"variant: unknown variant {variant!r} of {data.get('name', path.stem)}; "
-                                f"available: {', '.join(sorted(variants)) or 'none'}")
+            raise ScenarioError(
+                f"variant: unknown variant {variant!r} of {data.get('name', path.stem)}; "
+                f"available: {', '.join(sorted(variants)) or 'none'}"
+            )
         data = deep_merge(data, variants[variant])
         data["name"] = f"{data.get('name', path.stem)}@{variant}"
     for parts, value in parsed:
@@ -291,4 +309,3 @@ def variants_of(scenario: str | FsPath) -> list[str]:
     data = tomllib.loads(path.read_text(encoding="utf-8"))
     v = data.get("variants", {})
     return sorted(v) if isinstance(v, dict) else []
-

@@ -19,8 +19,12 @@ if TYPE_CHECKING:
 def run_data(result: Result) -> RunData:
     """The run as the figures read it: trace columns, units, disturbances."""
     sm = result.summary
-    run = RunData(dict(result.trace), title=str(result.config.name), energy_unit=str(sm.get("budget_unit", "")),
-                  task_units=[str(u) for u in sm.get("task_units", [])])
+    run = RunData(
+        dict(result.trace),
+        title=str(result.config.name),
+        energy_unit=str(sm.get("budget_unit", "")),
+        task_units=[str(u) for u in sm.get("task_units", [])],
+    )
     run.disturbances = budget_drops(run)
     return run
 

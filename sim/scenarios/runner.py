@@ -51,8 +51,16 @@ from sim.scenarios.config import ROBOT_JOINTS, ScenarioConfig, ScenarioError, lo
 
 F64 = npt.NDArray[np.float64]
 
-__all__ = ["Result", "build_path", "build_plant_model", "main", "run_scenario", "scenario_limits", "scenario_planner",
-           "write_outputs"]
+__all__ = [
+    "Result",
+    "build_path",
+    "build_plant_model",
+    "main",
+    "run_scenario",
+    "scenario_limits",
+    "scenario_planner",
+    "write_outputs",
+]
 
 
 @dataclass
@@ -75,8 +83,11 @@ def _with_payload(cfg: ScenarioConfig) -> RobotModel:
     """The nominal built-in robot with the scenario's payload (mass / inertia) added."""
     pc = cfg.plant
     if pc.robot == "rr-planar":
-        return rr_planar_payload(pc.payload_kg, pc.payload_inertia_zz) if (
-            pc.payload_kg or pc.payload_inertia_zz) else builtin("rr-planar")
+        return (
+            rr_planar_payload(pc.payload_kg, pc.payload_inertia_zz)
+            if (pc.payload_kg or pc.payload_inertia_zz)
+            else builtin("rr-planar")
+        )
     if pc.robot == "tetis":
         return tetis_payload(pc.payload_kg) if pc.payload_kg else builtin("tetis")
     robot = builtin(pc.robot)
@@ -135,12 +146,13 @@ def _planner(cfg: ScenarioConfig, path: GeometricPath, budget: float = math.nan)
         try:
             return build_planner(cfg.planner, tab, cfg.lifted.build(), dynamic=tables, limits=limits, budget=budget)
         except ShortBudgetError as exc:
-            raise ScenarioError(f"planner.short_budget = \"refuse\": {exc}") from None
+            raise ScenarioError(f'planner.short_budget = "refuse": {exc}') from None
     try:
-        return build_planner(cfg.planner, path, cfg.lifted.build(), grid_n=cfg.path.grid_n, limits=limits,
-                             budget=budget)
+        return build_planner(
+            cfg.planner, path, cfg.lifted.build(), grid_n=cfg.path.grid_n, limits=limits, budget=budget
+        )
     except ShortBudgetError as exc:
-        raise ScenarioError(f"planner.short_budget = \"refuse\": {exc}") from None
+        raise ScenarioError(f'planner.short_budget = "refuse": {exc}') from None
 
 
 def scenario_planner(cfg: ScenarioConfig, budget: float = math.nan) -> PathPlanner:
@@ -157,21 +169,26 @@ def run_scenario(cfg: ScenarioConfig, progress: Callable[[float], None] | None =
     ratio = cfg.budget.measured_per_model
     calibration: dict[str, float] | None = None
     if cfg.budget.calibrate and cfg.budget.meter != "model":
-        ref = cfg.model_copy(update={"budget": cfg.budget.model_copy(
-            update={"meter": "model", "calibrate": False, "disturbances": []})})
+        ref = cfg.model_copy(
+            update={"budget": cfg.budget.model_copy(update={"meter": "model", "calibrate": False, "disturbances": []})}
+        )
         ref_res = run_scenario(ref)
         tot = ref_res.summary["meter_totals"]
         ratio = tot[cfg.budget.meter] / tot["model"]
-        calibration = {"reference_model_energy": tot["model"],
-                       "reference_meter_energy": tot[cfg.budget.meter], "ratio": ratio}
+        calibration = {
+            "reference_model_energy": tot["model"],
+            "reference_meter_energy": tot[cfg.budget.meter],
+            "ratio": ratio,
+        }
     try:
         return _run(cfg, ratio, calibration, progress)
     except PlannerError as exc:
         raise ScenarioError(str(exc)) from None
 
 
-def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None,
-         progress: Callable[[float], None] | None) -> Result:
+def _run(
+    cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None, progress: Callable[[float], None] | None
+) -> Result:
     path = build_path(cfg)
     nominal = builtin(cfg.plant.robot)
     true_model = build_plant_model(cfg)
@@ -180,8 +197,9 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
     kinematic = cfg.plant.kind == "kinematic"
     continuous = not kinematic and cfg.controller.torque_update == "continuous"
     if kinematic and dim != nominal.task_dim:
-        raise ScenarioError(f"path: task-space path has {dim} entries, the {cfg.plant.robot} task "
-                            f"vector has {nominal.task_dim}")
+        raise ScenarioError(
+            f"path: task-space path has {dim} entries, the {cfg.plant.robot} task vector has {nominal.task_dim}"
+        )
     if not kinematic and dim != n:
         raise ScenarioError(f"path: joint path has {dim} entries, {cfg.plant.robot} has {n} joints")
     planner = _planner(cfg, path, cfg.budget.initial)
@@ -191,7 +209,7 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
         verdict = start_check(planner, cfg.budget.initial, guard.limits, None if kinematic else planner.path)
         if not verdict.ok:
             raise ScenarioError(f"guard: budget.initial = {cfg.budget.initial:g}: {verdict.problem}")
-    jerk_path = (planner.path if continuous and cfg.controller.setpoint_extrapolation == "cubic" else None)
+    jerk_path = planner.path if continuous and cfg.controller.setpoint_extrapolation == "cubic" else None
     jerk_row, jerk_input = planner.lifted.a_z[2], float(planner.lifted.b_z[2])
     tau_limit = scenario_limits(cfg).torque if optimal else None
     peak_torque = np.zeros(n)
@@ -265,8 +283,11 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
             assert ctl_j is not None
             cmd = ctl_j.torque(plant.q, plant.qd, sp_q, sp_qd, sp_qdd)
         if guard is not None:  # before the command reaches the plant
-            guard_code = (guard.check_path_speed(out.s, out.sd) or guard.check_command(np.asarray(cmd, dtype=float))
-                          if kinematic else guard.check_setpoint(sp_q, sp_qd, sp_qdd, out.s, out.sd))
+            guard_code = (
+                guard.check_path_speed(out.s, out.sd) or guard.check_command(np.asarray(cmd, dtype=float))
+                if kinematic
+                else guard.check_setpoint(sp_q, sp_qd, sp_qdd, out.s, out.sd)
+            )
             if guard_code:
                 break
         if continuous:
@@ -277,9 +298,12 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
                 # the planned jerk: f3 sd^3 + 3 f2 sd sdd + f1 s3, with s3 = (A_z z + B_z v)[2] at
                 # the tick start (f1..f3 the path's derivatives in s)
                 f = jerk_path.values([min(out.s, 1.0)], order=3)[:, 0]
-                s3 = (planner.path_jerk() if isinstance(planner, OptimalPlanner) else
-                      float(jerk_row @ np.array([out.s, out.sd, out.sdd])) + jerk_input * out.v)
-                jerk = f[3] * out.sd ** 3 + 3.0 * f[2] * out.sd * out.sdd + f[1] * s3
+                s3 = (
+                    planner.path_jerk()
+                    if isinstance(planner, OptimalPlanner)
+                    else float(jerk_row @ np.array([out.s, out.sd, out.sdd])) + jerk_input * out.v
+                )
+                jerk = f[3] * out.sd**3 + 3.0 * f[2] * out.sd * out.sdd + f[1] * s3
             tick = plant.advance_continuous(ctl_j, sp_q, sp_qd, sp_qdd, dt, jerk)
         else:
             tick = plant.advance(cmd, dt)
@@ -287,21 +311,34 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
         if optimal and not kinematic:
             np.maximum(peak_torque, np.abs(tick.command), out=peak_torque)
         x_new, xd_new = path_coords(plant.q, plant.qd)
-        reading = meter.reading(model_tick=out.energy_tick, sd=out.sd, x_prev=x, x_next=x_new,
-                                xd_prev=xd, xd_next=xd_new, work_j=tick.work_j,
-                                current_energy=tick.current_energy)
+        reading = meter.reading(
+            model_tick=out.energy_tick,
+            sd=out.sd,
+            x_prev=x,
+            x_next=x_new,
+            xd_prev=xd,
+            xd_next=xd_new,
+            work_j=tick.work_j,
+            current_energy=tick.current_energy,
+        )
         totals["model"] += out.energy_tick
         totals["plant-linearized"] += lin_meter.reading(
-            model_tick=out.energy_tick, sd=out.sd, x_prev=x, x_next=x_new, xd_prev=xd,
-            xd_next=xd_new, work_j=tick.work_j, current_energy=tick.current_energy)
+            model_tick=out.energy_tick,
+            sd=out.sd,
+            x_prev=x,
+            x_next=x_new,
+            xd_prev=xd,
+            xd_next=xd_new,
+            work_j=tick.work_j,
+            current_energy=tick.current_energy,
+        )
         totals["plant-work"] += tick.work_j
         totals["currents"] += tick.current_energy
         budget -= reading / ratio
         if correction is not None:
             correction.observe(out.energy_tick, reading / ratio)
         for i, d in enumerate(cfg.budget.disturbances):
-            if not fired[i] and ((d.at_s is not None and out.s >= d.at_s) or
-                                 (d.at_t is not None and t >= d.at_t)):
+            if not fired[i] and ((d.at_s is not None and out.s >= d.at_s) or (d.at_t is not None and t >= d.at_t)):
                 fired[i] = True
                 v_at_drop.append(out.v)
                 drop_ticks.append(len(rows))
@@ -309,17 +346,37 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
         x, xd = x_new, xd_new
         err = sp_q - x
         if guard is not None:  # the tracking error after the tick, and the joints within their limits
-            guard_code = (guard.check_position(np.asarray(plant.q, dtype=float))
-                          or guard.check_error(np.asarray(err[pos_idx], dtype=float)))
+            guard_code = guard.check_position(np.asarray(plant.q, dtype=float)) or guard.check_error(
+                np.asarray(err[pos_idx], dtype=float)
+            )
         meter_used += reading
         nan = math.nan
-        row = [t, out.s, out.sd, out.sdd, out.v, budget, out.raw.pred.e, float(status), float(out.raw.flags),
-               out.energy_tick,
-               reading / ratio, meter_used, float(np.max(np.abs(err[pos_idx])))]
+        row = [
+            t,
+            out.s,
+            out.sd,
+            out.sdd,
+            out.v,
+            budget,
+            out.raw.pred.e,
+            float(status),
+            float(out.raw.flags),
+            out.energy_tick,
+            reading / ratio,
+            meter_used,
+            float(np.max(np.abs(err[pos_idx]))),
+        ]
         cmd_now = tick.command
         for i in range(n):
-            row += [plant.q[i], nan if kinematic else sp_q[i], plant.qd[i], nan if kinematic else sp_qd[i],
-                    cmd_now[i] if kinematic else nan, nan if kinematic else cmd_now[i], nan]
+            row += [
+                plant.q[i],
+                nan if kinematic else sp_q[i],
+                plant.qd[i],
+                nan if kinematic else sp_qd[i],
+                cmd_now[i] if kinematic else nan,
+                nan if kinematic else cmd_now[i],
+                nan,
+            ]
         p_now, p_ref = (x, sp_q) if kinematic else (nominal.task(plant.q), nominal.task(sp_q))
         for i in range(schema.task):
             row += [p_now[i], p_ref[i]]
@@ -340,8 +397,23 @@ def _run(cfg: ScenarioConfig, ratio: float, calibration: dict[str, float] | None
     data = np.asarray(rows, dtype=float).reshape(-1, len(cols))
     trace: dict[str, F64] = {c: data[:, j] for j, c in enumerate(cols)}
     err_arr = np.asarray(errors, dtype=float).reshape(-1, dim)
-    summary = _summary(cfg, trace, err_arr, budget0, budget, status, predictions, last_pred, v_at_drop,
-                       drop_ticks, totals, ratio, calibration, kinematic, pos_idx)
+    summary = _summary(
+        cfg,
+        trace,
+        err_arr,
+        budget0,
+        budget,
+        status,
+        predictions,
+        last_pred,
+        v_at_drop,
+        drop_ticks,
+        totals,
+        ratio,
+        calibration,
+        kinematic,
+        pos_idx,
+    )
     summary["model_correction"] = None if correction is None else correction.summary()
     if guard is not None and guard_code:  # a run that did not keep the bounds is not FINISHED
         summary["status"] = f"GUARD_{GuardCode(guard_code).name}"
@@ -361,26 +433,42 @@ def _guard(cfg: ScenarioConfig, n: int, kinematic: bool) -> SetpointGuard | None
     if not cfg.guard.enabled:
         return None
     g = cfg.guard
-    limits = GuardLimits.of(cfg.limits.resolve(cfg.plant.robot, n), path_speed_step=g.path_speed_step_max,
-                            tracking_error=g.tracking_error_mm if kinematic else g.tracking_error_rad,
-                            dt_s=cfg.lifted.dt_s, tracking_unit="mm" if kinematic else "rad")
+    limits = GuardLimits.of(
+        cfg.limits.resolve(cfg.plant.robot, n),
+        path_speed_step=g.path_speed_step_max,
+        tracking_error=g.tracking_error_mm if kinematic else g.tracking_error_rad,
+        dt_s=cfg.lifted.dt_s,
+        tracking_unit="mm" if kinematic else "rad",
+    )
     return SetpointGuard(limits)
 
 
-def _optimal_summary(planner: OptimalPlanner, status: int, peak_torque: F64 | None,
-                     tau_limit: F64 | None) -> dict[str, Any]:
+def _optimal_summary(
+    planner: OptimalPlanner, status: int, peak_torque: F64 | None, tau_limit: F64 | None
+) -> dict[str, Any]:
     """What the optimal timing planned and did: the cold plan, the rest, the binding limit."""
     cold = planner.cold_plan
     out: dict[str, Any] = {
-        "time_at_rest_s": planner.time_at_rest, "at_rest": planner.finished,
-        "stopped_short": status == StepStatus.STOPPED, "s_rest": planner.state[0] if planner.finished else None,
-        "cold_plan": {"status": cold.status.name, "time_s": cold.time, "energy": cold.energy,
-                      "least_energy": cold.energy_least if cold.energy_least >= 0 else None,
-                      "quasi_static_floor": cold.energy_floor_qs, "binding": cold.binding,
-                      "peak_tau_ratio": cold.peak_tau_ratio, "peak_joint_speed_rad_s": cold.peak_velocity,
-                      "iterations": cold.iterations},
-        "last_plan": {"status": planner.last_plan.status.name, "binding": planner.last_plan.binding,
-                      "least_energy": planner.least_energy if planner.least_energy >= 0 else None},
+        "time_at_rest_s": planner.time_at_rest,
+        "at_rest": planner.finished,
+        "stopped_short": status == StepStatus.STOPPED,
+        "s_rest": planner.state[0] if planner.finished else None,
+        "cold_plan": {
+            "status": cold.status.name,
+            "time_s": cold.time,
+            "energy": cold.energy,
+            "least_energy": cold.energy_least if cold.energy_least >= 0 else None,
+            "quasi_static_floor": cold.energy_floor_qs,
+            "binding": cold.binding,
+            "peak_tau_ratio": cold.peak_tau_ratio,
+            "peak_joint_speed_rad_s": cold.peak_velocity,
+            "iterations": cold.iterations,
+        },
+        "last_plan": {
+            "status": planner.last_plan.status.name,
+            "binding": planner.last_plan.binding,
+            "least_energy": planner.least_energy if planner.least_energy >= 0 else None,
+        },
         "binding": planner.binding,
     }
     if peak_torque is not None and tau_limit is not None and bool(np.any(np.isfinite(tau_limit))):
@@ -391,17 +479,30 @@ def _optimal_summary(planner: OptimalPlanner, status: int, peak_torque: F64 | No
     return out
 
 
-def _summary(cfg: ScenarioConfig, tr: dict[str, F64], err: F64, budget0: float, budget: float, status: int,
-             predictions: int, last_pred: dict[str, float], v_at_drop: list[float],
-             drop_ticks: list[int], totals: dict[str, float], ratio: float, calibration: dict[str, float] | None,
-             kinematic: bool, pos_idx: list[int]) -> dict[str, Any]:
+def _summary(
+    cfg: ScenarioConfig,
+    tr: dict[str, F64],
+    err: F64,
+    budget0: float,
+    budget: float,
+    status: int,
+    predictions: int,
+    last_pred: dict[str, float],
+    v_at_drop: list[float],
+    drop_ticks: list[int],
+    totals: dict[str, float],
+    ratio: float,
+    calibration: dict[str, float] | None,
+    kinematic: bool,
+    pos_idx: list[int],
+) -> dict[str, Any]:
     t = tr["t"]
     v = tr["v"]
     s = tr["s"]
     n_ticks = int(t.size)
     settled = s >= 0.05
     max_err = np.max(np.abs(err), axis=0) if n_ticks else np.zeros(err.shape[1])
-    max_err_settled = (np.max(np.abs(err[settled]), axis=0) if np.any(settled) else max_err)
+    max_err_settled = np.max(np.abs(err[settled]), axis=0) if np.any(settled) else max_err
     # v plateaus: the value held just before each disturbance, and the final value.
     plateaus = [*v_at_drop, float(v[-1]) if n_ticks else math.nan]
     # time for v to come within 1 % of its first plateau
@@ -411,8 +512,11 @@ def _summary(cfg: ScenarioConfig, tr: dict[str, F64], err: F64, budget0: float, 
         first_drop = drop_ticks[0] if drop_ticks else n_ticks
         window = v[:first_drop]
         outside = np.flatnonzero(np.abs(window - target) > 0.01 * abs(target))
-        settle_t = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < window.size else (
-            float(t[0]) if not outside.size else math.nan)
+        settle_t = (
+            float(t[outside[-1] + 1])
+            if outside.size and outside[-1] + 1 < window.size
+            else (float(t[0]) if not outside.size else math.nan)
+        )
     unit = "mm" if kinematic else "rad"
     summary: dict[str, Any] = {
         "scenario": cfg.name,
@@ -487,8 +591,7 @@ def write_outputs(result: Result, out_dir: FsPath, plot: bool = False) -> list[F
             w.writerow([f"{x:.10g}" for x in row])
     written.append(trace_path)
     summary_path = out_dir / "summary.json"
-    summary_path.write_text(json.dumps(_jsonable(result.summary), indent=2, allow_nan=False) + "\n",
-                            encoding="utf-8")
+    summary_path.write_text(json.dumps(_jsonable(result.summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     written.append(summary_path)
     written.append(write_run_file(result, out_dir, data))
     if plot:
@@ -508,17 +611,30 @@ def write_run_file(result: Result, out_dir: FsPath, data: F64) -> FsPath:
     robot = builtin(cfg.plant.robot)
     n = robot.nq
     task = None
-    ref = np.column_stack([result.trace[f"q{i}_d"] for i in range(1, n + 1)]) if all(
-        f"q{i}_d" in result.trace for i in range(1, n + 1)) else None
+    ref = (
+        np.column_stack([result.trace[f"q{i}_d"] for i in range(1, n + 1)])
+        if all(f"q{i}_d" in result.trace for i in range(1, n + 1))
+        else None
+    )
     if ref is not None and np.all(np.isfinite(ref)) and len(ref) > 1:
         pick = np.linspace(0, len(ref) - 1, min(REFERENCE_POINTS, len(ref))).astype(int)
-        task = TaskView(placement=lambda q: np.asarray(robot.frame_placement(np.asarray(q, dtype=np.float64))),
-                        reference_q=ref[pick])
-    info = RunInfo(run_id=out_dir.name, kind="sim", robot_id=cfg.plant.robot, config_json=cfg.model_dump_json(),
-                   energy_unit=str(result.summary.get("budget_unit", "planner unit")), extra={"scenario": cfg.name})
+        task = TaskView(
+            placement=lambda q: np.asarray(robot.frame_placement(np.asarray(q, dtype=np.float64))),
+            reference_q=ref[pick],
+        )
+    info = RunInfo(
+        run_id=out_dir.name,
+        kind="sim",
+        robot_id=cfg.plant.robot,
+        config_json=cfg.model_dump_json(),
+        energy_unit=str(result.summary.get("budget_unit", "planner unit")),
+        extra={"scenario": cfg.name},
+    )
     path = out_dir / RUN_MCAP
     write_run_mcap(path, result.columns, data, info, task, summary=_jsonable(result.summary))
     return path
+
+
 def _check_writable(out_dir: FsPath) -> None:
     """``out_dir`` exists (created) and takes a file; ScenarioError naming it otherwise."""
     try:
@@ -541,6 +657,7 @@ def _progress(stream: Any) -> Callable[[float], None]:
             progress.done(f"{bar(1.0)} s = 1.000")
         else:
             progress.update(f"{bar(s)} s = {s:5.3f}")
+
     return show
 
 
@@ -560,14 +677,28 @@ def scenario_list() -> str:
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``ebplan sim`` (on the parser the CLI gives)."""
-    ap.add_argument("scenario", nargs="?", metavar="SCENARIO",
-                    help="a built-in scenario (ebplan sim --list) or a scenario .toml file")
+    ap.add_argument(
+        "scenario",
+        nargs="?",
+        metavar="SCENARIO",
+        help="a built-in scenario (ebplan sim --list) or a scenario .toml file",
+    )
     ap.add_argument("--list", action="store_true", help="list the built-in scenarios and their variants, then exit")
     ap.add_argument("--variant", default=None, help="a [variants.NAME] table of the scenario (see --list)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a scenario key, the value as TOML (repeatable; docs/config.md)")
-    ap.add_argument("--out", default=None, metavar="DIR",
-                    help="output directory: trace.csv, summary.json, run.mcap (default: sim-out/<scenario>)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, the value as TOML (repeatable; docs/config.md)",
+    )
+    ap.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output directory: trace.csv, summary.json, run.mcap (default: sim-out/<scenario>)",
+    )
     ap.add_argument("--plot", action="store_true", help="also write the figures (PNG; the plot extra)")
     ap.add_argument("--quiet", action="store_true", help="no progress")
 
@@ -620,10 +751,12 @@ def run(args: argparse.Namespace) -> int:
         timing += f", binding {opt['binding']}"
     else:
         timing = f"v plateaus {', '.join(f'{x:.4g}' for x in sm['v_plateaus'])}"
-    sys.stdout.write(f"{cfg.name}: {sm['status']} in {sm['duration_s']:.2f} s, {timing}, "
-          f"budget left {sm['budget_left']:.4g} "
-          f"({100 * sm['budget_left_fraction']:.3f} %), max error {sm['max_tracking_error']:.4g} "
-          f"{sm['error_unit']}\n")
+    sys.stdout.write(
+        f"{cfg.name}: {sm['status']} in {sm['duration_s']:.2f} s, {timing}, "
+        f"budget left {sm['budget_left']:.4g} "
+        f"({100 * sm['budget_left_fraction']:.3f} %), max error {sm['max_tracking_error']:.4g} "
+        f"{sm['error_unit']}\n"
+    )
     for p in paths:
         sys.stdout.write(f"  wrote {p}\n")
     if sm.get("guard"):

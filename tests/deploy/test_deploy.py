@@ -109,10 +109,19 @@ def test_security_exposure_is_low(tmp_path: Path) -> None:
 def test_unit_allows_only_loopback_ip_and_no_wx_memory() -> None:
     """The settings behind the score, by name (a drop-in may widen IPAddressAllow= for a LAN
     router; the shipped unit does not)."""
-    settings = [line.strip() for line in (DEPLOY / "ebplan.service").read_text().splitlines()
-                if line.strip() and not line.startswith("#")]
-    for expected in ("IPAddressDeny=any", "IPAddressAllow=localhost", "MemoryDenyWriteExecute=yes",
-                     "PrivateUsers=yes", "PrivateMounts=yes", "RemoveIPC=yes"):
+    settings = [
+        line.strip()
+        for line in (DEPLOY / "ebplan.service").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
+    for expected in (
+        "IPAddressDeny=any",
+        "IPAddressAllow=localhost",
+        "MemoryDenyWriteExecute=yes",
+        "PrivateUsers=yes",
+        "PrivateMounts=yes",
+        "RemoveIPC=yes",
+    ):
         assert expected in settings, expected
     assert [s for s in settings if s.startswith("IPAddressAllow=")] == ["IPAddressAllow=localhost"]
 
@@ -137,18 +146,26 @@ def test_shipped_configuration_validates() -> None:
 
 # ---- deploy/install.sh ------------------------------------------------------------------
 
+
 def run_install(tmp_path: Path, python: str, *args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, DESTDIR=str(tmp_path / "root"), PYTHON=python)
-    return subprocess.run(["bash", str(DEPLOY / "install.sh"), "--no-systemctl", *args], capture_output=True,
-                          text=True, check=False, env=env)
+    return subprocess.run(
+        ["bash", str(DEPLOY / "install.sh"), "--no-systemctl", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+    )
 
 
 def fake_interpreter(tmp_path: Path, executable: str, stdlib: str = "/usr/lib/python3.11") -> str:
     """A stand-in interpreter that reports these real paths (install.sh asks the interpreter)."""
     fake = tmp_path / "fake-python"
-    fake.write_text("#!/bin/sh\n"
-                    f'case "$*" in *realpath*) printf "%s\\n%s\\n" "{executable}" "{stdlib}" ;;\n'
-                    f'  *) exec "{sys.executable}" "$@" ;; esac\n')
+    fake.write_text(
+        "#!/bin/sh\n"
+        f'case "$*" in *realpath*) printf "%s\\n%s\\n" "{executable}" "{stdlib}" ;;\n'
+        f'  *) exec "{sys.executable}" "$@" ;; esac\n'
+    )
     fake.chmod(0o755)
     return str(fake)
 
@@ -178,8 +195,10 @@ def test_install_refuses_an_interpreter_that_is_not_world_executable(tmp_path: P
     assert f"{private} is not world-executable" in proc.stderr
 
 
-@pytest.mark.skipif(not os.path.realpath(sys.executable).startswith(("/root/", "/home/")),
-                    reason="this interpreter is not under a home directory")
+@pytest.mark.skipif(
+    not os.path.realpath(sys.executable).startswith(("/root/", "/home/")),
+    reason="this interpreter is not under a home directory",
+)
 def test_install_refuses_this_home_directory_interpreter(tmp_path: Path) -> None:
     proc = run_install(tmp_path, sys.executable)
     assert proc.returncode == 2
@@ -223,14 +242,28 @@ def test_install_stages_into_a_destdir(tmp_path: Path) -> None:
     assert (root / "usr/lib/tmpfiles.d/ebplan.conf").read_text() == (DEPLOY / "ebplan.tmpfiles").read_text()
     assert (root / "usr/lib/sysusers.d/ebplan.conf").read_text() == (DEPLOY / "ebplan.sysusers").read_text()
     assert (root / "etc/systemd/system/ebplan.service").exists()
-    smoke = subprocess.run([str(venv / "bin/python"), "-P", "-c",
-                            "from controller.planner import _binding; print(_binding._built_library())"],
-                           capture_output=True, text=True, check=True, cwd="/")
+    smoke = subprocess.run(
+        [
+            str(venv / "bin/python"),
+            "-P",
+            "-c",
+            "from controller.planner import _binding; print(_binding._built_library())",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd="/",
+    )
     assert smoke.stdout.strip().startswith(str(venv))  # the wheel's prebuilt kernel, no compile on demand
 
     conf.write_text("# the site's configuration\n")
-    build = subprocess.run([str(ROOT / "scripts/build-wheel"), str(tmp_path / "dist")], capture_output=True,
-                           text=True, check=True, env=dict(os.environ, BUILD_PYTHON=sys.executable))
+    build = subprocess.run(
+        [str(ROOT / "scripts/build-wheel"), str(tmp_path / "dist")],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=dict(os.environ, BUILD_PYTHON=sys.executable),
+    )
     again = run_install(tmp_path, SYSTEM_PYTHON, "--wheel", build.stdout.strip())  # a prebuilt wheel, the venv replaced
     assert again.returncode == 0, again.stderr
     assert conf.read_text() == "# the site's configuration\n"  # never overwritten
@@ -239,8 +272,9 @@ def test_install_stages_into_a_destdir(tmp_path: Path) -> None:
     if os.geteuid() == 0 and sysusers and tmpfiles:
         subprocess.run([sysusers, f"--root={root}"], check=True, capture_output=True)
         subprocess.run([tmpfiles, f"--root={root}", "--create"], check=True, capture_output=True)
-        gid = next(int(ln.split(":")[2]) for ln in (root / "etc/group").read_text().splitlines()
-                   if ln.startswith("ebplan:"))
+        gid = next(
+            int(ln.split(":")[2]) for ln in (root / "etc/group").read_text().splitlines() if ln.startswith("ebplan:")
+        )
         st = conf.stat()
         assert (st.st_mode & 0o777, st.st_uid, st.st_gid) == (0o640, 0, gid)
 
@@ -276,8 +310,15 @@ def test_shipped_robot_template_validates_and_refuses_to_run() -> None:
     assert "docs/commissioning.md" in problem
     assert commissioning_problem(load_service_config(path, ["commissioning.done=true"])) is None
     text = path.read_text()
-    for key in ("gear_ratio", "encoder_lines", "sign", "zero_offset_rad", "continuous_current_ma",
-                "output_current_ma", "thermal_time_constant_100ms"):
+    for key in (
+        "gear_ratio",
+        "encoder_lines",
+        "sign",
+        "zero_offset_rad",
+        "continuous_current_ma",
+        "output_current_ma",
+        "thermal_time_constant_100ms",
+    ):
         lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} =")]
         assert len(lines) == 4, key
         assert all("# TODO" in ln for ln in lines), key
@@ -289,8 +330,13 @@ def test_shipped_robot_template_validates_and_refuses_to_run() -> None:
 
 
 def test_run_refuses_the_uncommissioned_template() -> None:
-    proc = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(DEPLOY / "config.toml")],
-                          capture_output=True, text=True, check=False, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "controller.cli", "run", "--config", str(DEPLOY / "config.toml")],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert "not commissioned (commissioning.done = false)" in proc.stderr
     assert "docs/commissioning.md" in proc.stderr

@@ -59,8 +59,9 @@ def wheel(tmp_path: Path, version: str) -> Path:
 
 
 def script(name: str, env: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["bash", str(DEPLOY / name), "--no-systemctl", *args], capture_output=True, text=True,
-                          check=False, env=env)
+    return subprocess.run(
+        ["bash", str(DEPLOY / name), "--no-systemctl", *args], capture_output=True, text=True, check=False, env=env
+    )
 
 
 def links(root: Path) -> tuple[str, str | None]:
@@ -69,8 +70,9 @@ def links(root: Path) -> tuple[str, str | None]:
     return os.readlink(base / "current"), prev
 
 
-def test_upgrade_builds_a_versioned_venv_and_keeps_the_previous(tmp_path: Path,
-                                                                  staged: tuple[Path, dict[str, str]]) -> None:
+def test_upgrade_builds_a_versioned_venv_and_keeps_the_previous(
+    tmp_path: Path, staged: tuple[Path, dict[str, str]]
+) -> None:
     root, env = staged
     h = lock_hash()
     proc = script("upgrade.sh", env, "--wheel", str(wheel(tmp_path, "0.2.0")))
@@ -104,16 +106,26 @@ def test_a_failed_build_changes_nothing(tmp_path: Path, staged: tuple[Path, dict
     assert sorted(p.name for p in (root / "opt/ebplan/venvs").iterdir()) == [f"0.1.0-{lock_hash()}"]
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    ((), "--wheel FILE is required"),
-    (("--wheel", "/nonexistent/ebplan-1-py3-none-any.whl"), "no wheel"),
-    (("--wheel", "README.md"), "not an ebplan wheel"),
-])
-def test_upgrade_refuses_bad_arguments(staged: tuple[Path, dict[str, str]], args: tuple[str, ...],
-                                       message: str) -> None:
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((), "--wheel FILE is required"),
+        (("--wheel", "/nonexistent/ebplan-1-py3-none-any.whl"), "no wheel"),
+        (("--wheel", "README.md"), "not an ebplan wheel"),
+    ],
+)
+def test_upgrade_refuses_bad_arguments(
+    staged: tuple[Path, dict[str, str]], args: tuple[str, ...], message: str
+) -> None:
     _, env = staged
-    proc = subprocess.run(["bash", str(DEPLOY / "upgrade.sh"), "--no-systemctl", *args], capture_output=True,
-                          text=True, check=False, env=env, cwd=ROOT)
+    proc = subprocess.run(
+        ["bash", str(DEPLOY / "upgrade.sh"), "--no-systemctl", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert message in proc.stderr
 
@@ -153,10 +165,13 @@ def test_a_process_started_through_current_keeps_its_venv(tmp_path: Path) -> Non
     real = tmp_path / "venvs" / "a"
     real.mkdir(parents=True)
     os.symlink("venvs/a", tmp_path / "current")
-    code = ("import sys, controller.cli as c; sys.prefix = sys.argv[1]; sys.path.insert(0, sys.argv[1] + '/lib');"
-            "c._pin_install(); print(sys.path[0])")
-    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "current")], capture_output=True, text=True,
-                          check=True, cwd=ROOT)
+    code = (
+        "import sys, controller.cli as c; sys.prefix = sys.argv[1]; sys.path.insert(0, sys.argv[1] + '/lib');"
+        "c._pin_install(); print(sys.path[0])"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "current")], capture_output=True, text=True, check=True, cwd=ROOT
+    )
     assert proc.stdout.strip() == f"{real}/lib"
 
 
@@ -170,8 +185,13 @@ def test_install_upgrade_rollback_real_venvs(tmp_path: Path) -> None:
     leaves `current` runnable (the unit's command line imports the CLI from /)."""
     root = tmp_path / "root"
     env = dict(os.environ, DESTDIR=str(root), PYTHON=SYSTEM_PYTHON)
-    build = subprocess.run([str(ROOT / "scripts/build-wheel"), str(tmp_path / "dist")], capture_output=True,
-                           text=True, check=True, env=dict(os.environ, BUILD_PYTHON=sys.executable))
+    build = subprocess.run(
+        [str(ROOT / "scripts/build-wheel"), str(tmp_path / "dist")],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=dict(os.environ, BUILD_PYTHON=sys.executable),
+    )
     w = Path(build.stdout.strip())
     assert script("install.sh", env, "--wheel", str(w)).returncode == 0
     newer = tmp_path / w.name.replace(w.name.split("-")[1], "99.0.0")
@@ -182,8 +202,13 @@ def test_install_upgrade_rollback_real_venvs(tmp_path: Path) -> None:
     assert cur.startswith("venvs/99.0.0-")
     assert prev is not None
     for _ in range(2):
-        smoke = subprocess.run([str(root / "opt/ebplan/current/bin/python"), "-P", "-m", "controller.cli", "--help"],
-                               capture_output=True, text=True, check=False, cwd="/")
+        smoke = subprocess.run(
+            [str(root / "opt/ebplan/current/bin/python"), "-P", "-m", "controller.cli", "--help"],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd="/",
+        )
         assert smoke.returncode == 0, smoke.stderr
         assert script("rollback.sh", env).returncode == 0
     assert links(root) == (cur, prev)

@@ -26,8 +26,13 @@ LOCKS = ROOT / "requirements"
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> zipfile.ZipFile:
     """Built once (2-4 s) with this environment's setuptools (dev.lock's, as build.lock's)."""
     out = tmp_path_factory.mktemp("dist")
-    proc = subprocess.run([str(ROOT / "scripts" / "build-wheel"), str(out)], capture_output=True, text=True,
-                          check=False, env=dict(os.environ, BUILD_PYTHON=sys.executable))
+    proc = subprocess.run(
+        [str(ROOT / "scripts" / "build-wheel"), str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=dict(os.environ, BUILD_PYTHON=sys.executable),
+    )
     assert proc.returncode == 0, proc.stderr
     return zipfile.ZipFile(proc.stdout.strip().splitlines()[-1])
 
@@ -39,8 +44,12 @@ def source_files() -> set[str]:
     for top in PACKAGES:
         for p in (ROOT / top).rglob("*"):
             rel = p.relative_to(ROOT).as_posix()
-            if (p.is_file() and "__pycache__" not in p.parts and not p.name.endswith((".so", ".src-digest", ".pyc"))
-                    and p.name != "README.md"):
+            if (
+                p.is_file()
+                and "__pycache__" not in p.parts
+                and not p.name.endswith((".so", ".src-digest", ".pyc"))
+                and p.name != "README.md"
+            ):
                 out.add(rel)
     return out
 
@@ -49,9 +58,18 @@ def test_wheel_has_every_module_and_data_file(wheel: zipfile.ZipFile) -> None:
     names = set(wheel.namelist())
     missing = sorted(source_files() - names)
     assert missing == []
-    for must in ("controller/config/demo.toml", "controller/planner/kernel.c", "controller/planner/kernel.h",
-                 "fmu/c/ebplan_fmu.c", "fmu/c/plant_joints.c", "fmu/c/fmi2Functions.h", "fmu/c/fmi2FunctionTypes.h",
-                 "fmu/c/fmi2TypesPlatform.h", "sim/scenarios/rr-planar.toml", "controller/robot/urdf/tetis.urdf"):
+    for must in (
+        "controller/config/demo.toml",
+        "controller/planner/kernel.c",
+        "controller/planner/kernel.h",
+        "fmu/c/ebplan_fmu.c",
+        "fmu/c/plant_joints.c",
+        "fmu/c/fmi2Functions.h",
+        "fmu/c/fmi2FunctionTypes.h",
+        "fmu/c/fmi2TypesPlatform.h",
+        "sim/scenarios/rr-planar.toml",
+        "controller/robot/urdf/tetis.urdf",
+    ):
         assert must in names
 
 
@@ -80,6 +98,7 @@ def test_wheel_metadata_runtime_dependencies_and_extras(wheel: zipfile.ZipFile) 
 
 
 # ---- lock files ---------------------------------------------------------------------------
+
 
 def pins(lock: str) -> dict[str, tuple[str, str | None, int]]:
     """name -> (version, marker, number of hashes) of every requirement of a lock file."""
@@ -119,8 +138,10 @@ def test_runtime_and_build_locks_are_dev_lock_versions() -> None:
 
 def satisfied(lock: str, requirement: str) -> bool:
     req = Requirement(requirement)
-    return any(key.split(" ; ")[0] == canonicalize_name(req.name) and req.specifier.contains(version)
-               for key, (version, _, _) in pins(lock).items())
+    return any(
+        key.split(" ; ")[0] == canonicalize_name(req.name) and req.specifier.contains(version)
+        for key, (version, _, _) in pins(lock).items()
+    )
 
 
 def test_locks_are_current_with_pyproject() -> None:

@@ -14,8 +14,16 @@ import pytest
 from tests.support.processes import PREFIX, Rig, wait_for
 
 pytestmark = pytest.mark.integration
-RESERVOIR = ("--set", 'budget.source="reservoir"', "--set", "budget.measured_per_model=1.0",
-             "--set", "budget.reservoir_timeout_s=2.0", "--set", "budget.initial=4.0")
+RESERVOIR = (
+    "--set",
+    'budget.source="reservoir"',
+    "--set",
+    "budget.measured_per_model=1.0",
+    "--set",
+    "budget.reservoir_timeout_s=2.0",
+    "--set",
+    "budget.initial=4.0",
+)
 TIMEOUT_S = 2.0
 
 

@@ -83,8 +83,10 @@ def test_bus_silent_mid_path_stops_the_service_and_the_drives(rig: Rig, how: str
     stopping = [t for t, p in statuses if p["state"] == "stopping"]
     assert stopping, statuses
     t_detect = stopping[0] - t_fault
-    sys.stdout.write(f"\n{how}: stopping status after {t_detect:.3f} s, service exit after {t_exit:.3f} s, "
-                     f"every drive FAULT and at rest after {t_rest:.3f} s\n")
+    sys.stdout.write(
+        f"\n{how}: stopping status after {t_detect:.3f} s, service exit after {t_exit:.3f} s, "
+        f"every drive FAULT and at rest after {t_rest:.3f} s\n"
+    )
     assert code == 1, out
     # the CLI's last line: run() returned (an untyped exception would have ended the process
     # before it, as a BrokenPipeError out of tick() once did)
@@ -159,8 +161,12 @@ def test_socketcand_client_reports_the_server_closing_the_connection() -> None:
 
 # -- in process: the driver's classification of a silent bus (python-can virtual bus) ---------
 def _axes_config() -> Epos2Config:
-    return Epos2Config(axes=tuple(AxisConfig(node_id=n, gear_ratio=100.0) for n in (1, 2, 3, 4)),
-                       consumer_heartbeat_ms=200, producer_heartbeat_ms=50, drive_heartbeat_timeout_s=0.3)
+    return Epos2Config(
+        axes=tuple(AxisConfig(node_id=n, gear_ratio=100.0) for n in (1, 2, 3, 4)),
+        consumer_heartbeat_ms=200,
+        producer_heartbeat_ms=50,
+        drive_heartbeat_timeout_s=0.3,
+    )
 
 
 async def _tick_until_error(axes: Epos2Axes, limit_s: float) -> tuple[DriveError | None, float]:

@@ -54,21 +54,30 @@ BAD = [
     ("drives.axes=[]", "path"),  # a 2-component... 4-component joint path needs 4 axes
     ("drives.axes=[{node_id=0}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.node_id"),
     ("drives.axes=[{node_id=200}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.node_id"),
-    ("drives.axes=[{node_id=1, gear_ratio=-100}, {node_id=2}, {node_id=3}, {node_id=4}]",
-     "drives.axes.0.gear_ratio"),
-    ("drives.axes=[{node_id=1, max_velocity_rpm=90000}, {node_id=2}, {node_id=3}, {node_id=4}]",
-     "drives.axes.0.max_velocity_rpm"),
+    ("drives.axes=[{node_id=1, gear_ratio=-100}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.gear_ratio"),
+    (
+        "drives.axes=[{node_id=1, max_velocity_rpm=90000}, {node_id=2}, {node_id=3}, {node_id=4}]",
+        "drives.axes.0.max_velocity_rpm",
+    ),
     # motor limits bounded by the model's 0x6410 ranges (drivers/epos2/models.toml)
-    ("drives.axes=[{node_id=1}, {node_id=2, continuous_current_ma=10001}, {node_id=3}, {node_id=4}]",
-     "drives.axes.1.continuous_current_ma"),
-    ('drives.axes=[{node_id=1, model="24/5", output_current_ma=10001}, {node_id=2}, {node_id=3}, {node_id=4}]',
-     "drives.axes.0.output_current_ma"),
-    ("drives.axes=[{node_id=1, thermal_time_constant_100ms=0}, {node_id=2}, {node_id=3}, {node_id=4}]",
-     "drives.axes.0.thermal_time_constant_100ms"),
+    (
+        "drives.axes=[{node_id=1}, {node_id=2, continuous_current_ma=10001}, {node_id=3}, {node_id=4}]",
+        "drives.axes.1.continuous_current_ma",
+    ),
+    (
+        'drives.axes=[{node_id=1, model="24/5", output_current_ma=10001}, {node_id=2}, {node_id=3}, {node_id=4}]',
+        "drives.axes.0.output_current_ma",
+    ),
+    (
+        "drives.axes=[{node_id=1, thermal_time_constant_100ms=0}, {node_id=2}, {node_id=3}, {node_id=4}]",
+        "drives.axes.0.thermal_time_constant_100ms",
+    ),
     ('drives.axes=[{node_id=1, model="70/5"}, {node_id=2}, {node_id=3}, {node_id=4}]', "drives.axes.0.model"),
     ("drives.axes=[{node_id=1, sensor_type=3}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.sensor_type"),
-    ("drives.axes=[{node_id=1, encoder_lines=8}, {node_id=2}, {node_id=3}, {node_id=4}]",
-     "drives.axes.0.encoder_lines"),
+    (
+        "drives.axes=[{node_id=1, encoder_lines=8}, {node_id=2}, {node_id=3}, {node_id=4}]",
+        "drives.axes.0.encoder_lines",
+    ),
     ('path.kind="zigzag"', "path.kind"),
     ("path.grid_n=1", "path.grid_n"),
     ("path.offset=[0.0, 1.0]", "path"),
@@ -124,9 +133,26 @@ def test_bad_files(tmp_path: Path) -> None:
 def test_a_bad_config_exits_2_naming_the_field_and_starts_nothing(tmp_path: Path) -> None:
     out_dir = tmp_path / "out"
     t = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(SHIPPED), "--out",
-                           str(out_dir), "--set", "drives.consumer_heartbeat_ms=0", "--set", "telemetry.listen=[]"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller.cli",
+            "run",
+            "--config",
+            str(SHIPPED),
+            "--out",
+            str(out_dir),
+            "--set",
+            "drives.consumer_heartbeat_ms=0",
+            "--set",
+            "telemetry.listen=[]",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "drives.consumer_heartbeat_ms" in proc.stderr
     assert not out_dir.exists()  # nothing ran, nothing written
@@ -135,12 +161,35 @@ def test_a_bad_config_exits_2_naming_the_field_and_starts_nothing(tmp_path: Path
 
 
 # ------------------------------------------------------------------------------ TOML fuzz
-_KEYS = st.sampled_from(["robot", "path", "lifted", "planner", "control", "budget", "drives", "sim", "loops",
-                         "telemetry", "mu", "v0", "dt_s", "axes", "node_id", "kind", "x"])
-_SCALARS = st.one_of(st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),
-                     st.text(max_size=8), st.booleans())
-_VALUES = st.recursive(_SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=4),
-                                                         st.dictionaries(_KEYS, inner, max_size=4)), max_leaves=12)
+_KEYS = st.sampled_from(
+    [
+        "robot",
+        "path",
+        "lifted",
+        "planner",
+        "control",
+        "budget",
+        "drives",
+        "sim",
+        "loops",
+        "telemetry",
+        "mu",
+        "v0",
+        "dt_s",
+        "axes",
+        "node_id",
+        "kind",
+        "x",
+    ]
+)
+_SCALARS = st.one_of(
+    st.integers(-(10**20), 10**20), st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8), st.booleans()
+)
+_VALUES = st.recursive(
+    _SCALARS,
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(_KEYS, inner, max_size=4)),
+    max_leaves=12,
+)
 
 
 def _toml_value(v: object) -> str:
@@ -159,11 +208,17 @@ def _toml_value(v: object) -> str:
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(tables=st.dictionaries(_KEYS, st.dictionaries(_KEYS, _VALUES, max_size=5), max_size=6),
-       junk=st.one_of(st.just(""), st.text(max_size=30)))
+@given(
+    tables=st.dictionaries(_KEYS, st.dictionaries(_KEYS, _VALUES, max_size=5), max_size=6),
+    junk=st.one_of(st.just(""), st.text(max_size=30)),
+)
 def test_random_toml_only_config_errors(tmp_path: Path, tables: dict[str, dict[str, object]], junk: str) -> None:
-    text = "".join(f"[{t}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in body.items())
-                   for t, body in tables.items()) + junk
+    text = (
+        "".join(
+            f"[{t}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in body.items()) for t, body in tables.items()
+        )
+        + junk
+    )
     path = tmp_path / "fuzz.toml"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")
     with contextlib.suppress(ConfigError):

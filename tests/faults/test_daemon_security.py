@@ -44,8 +44,13 @@ def test_only_the_authenticated_operator_can_command(tmp_path: Path) -> None:
         try:
             assert viewer.wait(10)
             assert viewer.state()["state"] == "idle"
-            commands: list[tuple[str, dict[str, Any]]] = [("lease", {"action": "acquire"}), ("enable", {}), ("run", {}),
-                                                          ("stop", {}), ("shutdown", {})]
+            commands: list[tuple[str, dict[str, Any]]] = [
+                ("lease", {"action": "acquire"}),
+                ("enable", {}),
+                ("run", {}),
+                ("stop", {}),
+                ("shutdown", {}),
+            ]
             for command, args in commands:  # args: the command's JSON arguments (Source.send's **args)
                 assert viewer.send(command, timeout=1.0, **args) is None, command
         finally:
@@ -84,13 +89,16 @@ def test_the_daemon_listens_on_loopback_only(tmp_path: Path) -> None:
     assert proc.returncode == 0, out
 
 
-@pytest.mark.parametrize(("overrides", "message"), [
-    ([], "commands.users_file: needed"),
-    (["commands.users_file=USERS", "commands.operators=[]"], "commands.operators: name the users"),
-    (["commands.users_file=USERS", 'commands.operators=["root"]'], "['root'] not in commands.users_file"),
-    (['commands.auth="none"'], 'only with the embedded simulation'),
-    (["commands.users_file=USERS", 'telemetry.zenoh={access_control={enabled=false}}'], "sets its own"),
-])
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ([], "commands.users_file: needed"),
+        (["commands.users_file=USERS", "commands.operators=[]"], "commands.operators: name the users"),
+        (["commands.users_file=USERS", 'commands.operators=["root"]'], "['root'] not in commands.users_file"),
+        (['commands.auth="none"'], "only with the embedded simulation"),
+        (["commands.users_file=USERS", "telemetry.zenoh={access_control={enabled=false}}"], "sets its own"),
+    ],
+)
 def test_an_unsecured_command_interface_is_refused(tmp_path: Path, overrides: list[str], message: str) -> None:
     users = write_users(tmp_path)
     sets = [o.replace("USERS", f'"{users}"') for o in overrides]
@@ -100,10 +108,25 @@ def test_an_unsecured_command_interface_is_refused(tmp_path: Path, overrides: li
 
 
 def test_serve_refuses_a_real_robot_without_a_login(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "controller.cli", "serve", "--config", str(DAEMON_CONFIG),
-                           "--set", 'commands.auth="none"',
-                           "--set", f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]'],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller.cli",
+            "serve",
+            "--config",
+            str(DAEMON_CONFIG),
+            "--set",
+            'commands.auth="none"',
+            "--set",
+            f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]',
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 2
     assert "configuration error" in proc.stderr
     assert "commands.auth" in proc.stderr

@@ -35,15 +35,24 @@ def _wait(pred: Callable[[], bool], timeout_s: float) -> bool:
     return pred()
 
 
-@pytest.mark.parametrize(("forced", "after"), [
-    (None, State.FAULT),  # as the driver configured it
-    (0, State.OPERATION_ENABLED),  # "no action": keeps running
-    (3, State.QUICK_STOP_ACTIVE),  # "quick stop": stops, no FAULT
-], ids=["driver-configured", "forced-no-action", "forced-quick-stop"])
+@pytest.mark.parametrize(
+    ("forced", "after"),
+    [
+        (None, State.FAULT),  # as the driver configured it
+        (0, State.OPERATION_ENABLED),  # "no action": keeps running
+        (3, State.QUICK_STOP_ACTIVE),  # "quick stop": stops, no FAULT
+    ],
+    ids=["driver-configured", "forced-no-action", "forced-quick-stop"],
+)
 def test_host_silence_does_what_0x6007_says(request: pytest.FixtureRequest, forced: int | None, after: State) -> None:
     spec = BusSpec("virtual", f"vcan-hb-reaction-{request.node.callspec.id}")
-    cfg = axes_config(axes=tuple(a for a in axes_config(axis_quick_stop_deceleration_rpm_s=QS_DEC,
-                                                         axis_deceleration_rpm_s=DEC).axes if a.node_id in NODES))
+    cfg = axes_config(
+        axes=tuple(
+            a
+            for a in axes_config(axis_quick_stop_deceleration_rpm_s=QS_DEC, axis_deceleration_rpm_s=DEC).axes
+            if a.node_id in NODES
+        )
+    )
 
     async def body() -> None:
         async with rig(spec, cfg) as r:
@@ -84,8 +93,13 @@ def test_the_fault_reaction_ramps_with_the_quick_stop_deceleration(request: pyte
     """0x605E = 2 (the driver's): from 1910 rpm at 8000 rpm/s the drive needs ~0.24 s to reach 0
     and FAULT; with the profile deceleration (30000 rpm/s, 0x605E = 1) it would take ~0.06 s."""
     spec = BusSpec("virtual", f"vcan-hb-ramp-{request.node.name}")
-    cfg = axes_config(axes=tuple(a for a in axes_config(axis_quick_stop_deceleration_rpm_s=QS_DEC,
-                                                         axis_deceleration_rpm_s=DEC).axes if a.node_id == 1))
+    cfg = axes_config(
+        axes=tuple(
+            a
+            for a in axes_config(axis_quick_stop_deceleration_rpm_s=QS_DEC, axis_deceleration_rpm_s=DEC).axes
+            if a.node_id == 1
+        )
+    )
 
     async def body() -> None:
         async with rig(spec, cfg) as r:

@@ -87,8 +87,13 @@ def assert_raw_trace_lost_no_tick(rig: Rig, flushed: np.ndarray, published_t: np
     """``ebplan trace-recover`` rebuilds trace.csv from the loop's file mapping (trace.f64): the
     flushed rows are its prefix, and every tick the service published (it records a tick before
     it publishes it) is in it — no tick lost to the kill."""
-    proc = subprocess.run([sys.executable, "-m", "controller.cli", "trace-recover", str(rig.out_dir)],
-                          capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "controller.cli", "trace-recover", str(rig.out_dir)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     header, rows = rig.trace()
     assert header == COLUMNS

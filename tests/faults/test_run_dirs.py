@@ -26,21 +26,41 @@ BOUND_S = 20.0
 
 
 def run_args(base: Path, *overrides: str) -> list[str]:
-    args = [sys.executable, "-m", "controller.cli", "run", "--out", str(base),
-            "--set", f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]']
+    args = [
+        sys.executable,
+        "-m",
+        "controller.cli",
+        "run",
+        "--out",
+        str(base),
+        "--set",
+        f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]',
+    ]
     for o in overrides:
         args += ["--set", o]
     return args
 
 
 def start(base: Path, *overrides: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(run_args(base, *overrides), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    return subprocess.Popen(
+        run_args(base, *overrides),
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def recover(run_dir: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "controller.cli", "trace-recover", str(run_dir)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "controller.cli", "trace-recover", str(run_dir)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
 
 
 def progress_ticks(run_dir: Path) -> int:
@@ -140,8 +160,9 @@ def test_trace_recover_without_a_raw_trace_is_a_usage_error(tmp_path: Path) -> N
 @contextlib.contextmanager
 def tmpfs(path: Path, size: str) -> Iterator[Path]:
     path.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True,
-                          text=True, check=False)
+    proc = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True, text=True, check=False
+    )
     if proc.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip() or proc.returncode}")
     try:
@@ -154,8 +175,9 @@ def test_out_on_a_filesystem_too_small_for_the_trace_fails_before_moving(tmp_pat
     # loops.max_duration_s = 120 at 50 Hz: 6010 rows x 41 columns x 8 B = 1.9 MiB of trace.f64
     with tmpfs(tmp_path / "small", "1m") as small:
         t0 = time.monotonic()
-        proc = subprocess.run(run_args(small / "runs"), cwd=ROOT, capture_output=True, text=True, timeout=60,
-                              check=False)
+        proc = subprocess.run(
+            run_args(small / "runs"), cwd=ROOT, capture_output=True, text=True, timeout=60, check=False
+        )
         elapsed = time.monotonic() - t0
         assert proc.returncode == 3, proc.stdout + proc.stderr
         last = proc.stderr.strip().splitlines()[-1]

@@ -48,10 +48,24 @@ def listening(pid: int) -> list[tuple[str, str]]:
 def test_the_shipped_service_listens_on_loopback_only(tmp_path: Path) -> None:
     # the embedded demo with the shipped config, shortened, on a free port
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--set", "loops.max_duration_s=8",
-                             "--set", f'telemetry.listen=["tcp/127.0.0.1:{port}"]', "--set",
-                             f'drives.channel="sec-{port}"'],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "controller.cli",
+            "run",
+            "--set",
+            "loops.max_duration_s=8",
+            "--set",
+            f'telemetry.listen=["tcp/127.0.0.1:{port}"]',
+            "--set",
+            f'drives.channel="sec-{port}"',
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         assert wait_for(lambda: proc.poll() is not None or bool(listening(proc.pid)), 30), "nothing listening"
         time.sleep(1.0)  # running: every socket is open by now
@@ -81,13 +95,24 @@ def test_the_default_listen_endpoint_is_loopback() -> None:
 
 def test_router_acl_denies_the_command_put_and_passes_telemetry(tmp_path: Path) -> None:
     port = free_port()
-    acl = {"enabled": True, "default_permission": "allow",
-           "rules": [{"id": "no-cmd", "permission": "deny", "flows": ["ingress"], "messages": ["put", "delete"],
-                      "key_exprs": ["ebplan/*/cmd/**"]}],
-           "subjects": [{"id": "loopback-clients", "interfaces": ["lo"]}],
-           "policies": [{"rules": ["no-cmd"], "subjects": ["loopback-clients"]}]}
-    router = open_session(ZenohSettings(mode="router", listen=(f"tcp/127.0.0.1:{port}",),
-                                        extra={"access_control": acl}))
+    acl = {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": [
+            {
+                "id": "no-cmd",
+                "permission": "deny",
+                "flows": ["ingress"],
+                "messages": ["put", "delete"],
+                "key_exprs": ["ebplan/*/cmd/**"],
+            }
+        ],
+        "subjects": [{"id": "loopback-clients", "interfaces": ["lo"]}],
+        "policies": [{"rules": ["no-cmd"], "subjects": ["loopback-clients"]}],
+    }
+    router = open_session(
+        ZenohSettings(mode="router", listen=(f"tcp/127.0.0.1:{port}",), extra={"access_control": acl})
+    )
     got: list[str] = []
     lock = threading.Lock()
 
@@ -118,4 +143,3 @@ def test_router_acl_denies_the_command_put_and_passes_telemetry(tmp_path: Path) 
         client.close()  # type: ignore[no-untyped-call]
         robot.close()  # type: ignore[no-untyped-call]
         router.close()  # type: ignore[no-untyped-call]
-

@@ -19,11 +19,25 @@ pytestmark = pytest.mark.integration
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 @pytest.mark.parametrize("after_s", [0.3, 1.0, 2.0, 3.5])
-def test_a_signal_during_start_up_exits_0_without_a_traceback(tmp_path: Path, sig: signal.Signals,
-                                                               after_s: float) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--out", str(tmp_path / "runs"),
-                             "--set", f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]'], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def test_a_signal_during_start_up_exits_0_without_a_traceback(
+    tmp_path: Path, sig: signal.Signals, after_s: float
+) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "controller.cli",
+            "run",
+            "--out",
+            str(tmp_path / "runs"),
+            "--set",
+            f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]',
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(after_s)
     t0 = time.monotonic()
     proc.send_signal(sig)
@@ -35,8 +49,14 @@ def test_a_signal_during_start_up_exits_0_without_a_traceback(tmp_path: Path, si
 
 
 def cli(*args: str, timeout: float = 30) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "controller.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "controller.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 @pytest.mark.parametrize("command", ["monitor", "record"])

@@ -40,19 +40,31 @@ class Case:
 
 CASES = [
     # --- configuration: exit 2, nothing started ----------------------------------------------
-    Case("duplicate-node-ids", ("drives.axes=[{node_id=1},{node_id=1},{node_id=3},{node_id=4}]",), 2,
-         "node ids must be unique"),
+    Case(
+        "duplicate-node-ids",
+        ("drives.axes=[{node_id=1},{node_id=1},{node_id=3},{node_id=4}]",),
+        2,
+        "node ids must be unique",
+    ),
     Case("host-id-is-an-axis", ("drives.host_node_id=1",), 2, "host_node_id"),
     Case("consumer-heartbeat-below-period", ("drives.consumer_heartbeat_ms=15",), 2, "drives.consumer_heartbeat_ms"),
-    Case("drive-timeout-below-producer", ("drives.drive_heartbeat_timeout_s=0.05",), 2,
-         "drives: drive_heartbeat_timeout_s"),
+    Case(
+        "drive-timeout-below-producer",
+        ("drives.drive_heartbeat_timeout_s=0.05",),
+        2,
+        "drives: drive_heartbeat_timeout_s",
+    ),
     Case("bus-overloaded", ("drives.bitrate=125000",), 2, "drives.max_bus_load"),
     Case("robot-id-wildcard", ('telemetry.robot_id="a/*/b"',), 2, "telemetry.robot_id"),
     Case("prefix-reserved-char", ('telemetry.prefix="ebplan/$x"',), 2, "telemetry.prefix"),
     Case("endpoint-bad-port", ('telemetry.listen=["tcp/127.0.0.1:notaport"]',), 2, "telemetry.listen"),
     Case("endpoint-bad-protocol", ('telemetry.connect=["carrier-pigeon/1.2.3.4:1"]',), 2, "telemetry.connect"),
-    Case("reservoir-key-space", ('budget.source="reservoir"', 'budget.reservoir_key="bat tery"'), 2,
-         "budget.reservoir_key"),
+    Case(
+        "reservoir-key-space",
+        ('budget.source="reservoir"', 'budget.reservoir_key="bat tery"'),
+        2,
+        "budget.reservoir_key",
+    ),
     Case("max-duration-unbounded", ("loops.max_duration_s=1e9",), 2, "loops.max_duration_s"),
     Case("trace-too-large", ("loops.max_duration_s=80000",), 2, "loops.max_trace_mib"),
     Case("period-too-short", ("lifted.dt_s=0.0001",), 2, "lifted.dt_s"),
@@ -64,20 +76,31 @@ CASES = [
     Case("unknown-key", ("drives.bogus=1",), 2, "drives.bogus"),
     Case("missing-config-file", ("--config=/nonexistent/ebplan.toml",), 2, "not found"),
     # --- start-up: exit 3, nothing moved ------------------------------------------------------
-    Case("socketcan-without-can0", ('drives.interface="socketcan"', 'drives.channel="can0"', "sim.enabled=false"),
-         3, "socketcan bus 'can0'"),
-    Case("socketcand-no-server", ('drives.interface="socketcand"', "sim.enabled=false", "drives.port={free}",
-                                  "drives.connect_timeout_s=1"), 3, "no socketcand server"),
+    Case(
+        "socketcan-without-can0",
+        ('drives.interface="socketcan"', 'drives.channel="can0"', "sim.enabled=false"),
+        3,
+        "socketcan bus 'can0'",
+    ),
+    Case(
+        "socketcand-no-server",
+        ('drives.interface="socketcand"', "sim.enabled=false", "drives.port={free}", "drives.connect_timeout_s=1"),
+        3,
+        "no socketcand server",
+    ),
     Case("no-drives-on-the-bus", ("sim.enabled=false",), 3, "no boot-up"),
-    Case("another-master", ('drives.interface="socketcand"', 'drives.channel="can0"', "sim.enabled=false",
-                            "drives.port={hub}"), 3,
-         "another CANopen master", needs="master"),
+    Case(
+        "another-master",
+        ('drives.interface="socketcand"', 'drives.channel="can0"', "sim.enabled=false", "drives.port={hub}"),
+        3,
+        "another CANopen master",
+        needs="master",
+    ),
     Case("telemetry-port-in-use", ('telemetry.listen=["tcp/127.0.0.1:{busy}"]',), 3, "telemetry", needs="busy-port"),
     Case("out-is-a-file", (), 3, "output directory", out="file"),
     Case("out-holds-a-run", (), 3, "holds a run's data", out="run"),
     Case("robot-off-the-path-start", ("control.start_tolerance_rad=1e-9",), 3, "from the path start"),
-    Case("reservoir-never-reads", ('budget.source="reservoir"', "budget.reservoir_timeout_s=0.5"), 3,
-         "no reading"),
+    Case("reservoir-never-reads", ('budget.source="reservoir"', "budget.reservoir_timeout_s=0.5"), 3, "no reading"),
 ]
 
 
@@ -161,14 +184,16 @@ def _run_case(case: Case, tmp: Path, master_port: int, busy_port: int) -> Outcom
         if o.startswith("--config="):
             config = o.split("=", 1)[1]
             continue
-        sets.append(o.replace("{free}", str(free_port())).replace("{hub}", str(master_port))
-                    .replace("{busy}", str(busy_port)))
+        sets.append(
+            o.replace("{free}", str(free_port())).replace("{hub}", str(master_port)).replace("{busy}", str(busy_port))
+        )
     args = [sys.executable, "-m", "controller.cli", "run", "--config", config, "--out", str(out)]
     for s in sets:
         args += ["--set", s]
     t0 = time.monotonic()
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         stdout, stderr = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:

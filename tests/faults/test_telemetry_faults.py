@@ -22,8 +22,18 @@ POLL_S = 0.01  # the service's latest-value subscription is drained every 10 ms
 
 
 def test_flood_stalled_subscriber_and_peer_gone_keep_the_period(rig: Rig) -> None:
-    rig.start("--set", 'budget.source="reservoir"', "--set", "budget.measured_per_model=1.0",
-              "--set", "budget.initial=4.0", "--set", "telemetry.decimation=1", "--set", "telemetry.capacity=64")
+    rig.start(
+        "--set",
+        'budget.source="reservoir"',
+        "--set",
+        "budget.measured_per_model=1.0",
+        "--set",
+        "budget.initial=4.0",
+        "--set",
+        "telemetry.decimation=1",
+        "--set",
+        "telemetry.capacity=64",
+    )
     assert rig.watcher is not None
     # a flood of valid battery readings (the service's callback runs for every one)
     flood_stop = threading.Event()
@@ -84,8 +94,16 @@ def test_unthrottled_battery_flood_keeps_the_period_and_the_latest_reading_is_us
     the way). The loop keeps its period, the budget follows the readings while they come, and
     the last reading sent is the budget the planner gets."""
     t_start = time.monotonic()
-    rig.start("--set", 'budget.source="reservoir"', "--set", "budget.measured_per_model=1.0",
-              "--set", "budget.initial=4.0", "--set", "budget.reservoir_timeout_s=2.0")
+    rig.start(
+        "--set",
+        'budget.source="reservoir"',
+        "--set",
+        "budget.measured_per_model=1.0",
+        "--set",
+        "budget.initial=4.0",
+        "--set",
+        "budget.reservoir_timeout_s=2.0",
+    )
     watcher = rig.watcher
     assert watcher is not None
     assert rig.proc is not None

@@ -25,9 +25,16 @@ HEADERS = ("fmi2TypesPlatform.h", "fmi2FunctionTypes.h", "fmi2Functions.h")
 
 #: fmi2TypesPlatform.h: typedef name -> the C type it must be
 BASE_TYPES = {
-    "fmi2Component": "void *", "fmi2ComponentEnvironment": "void *", "fmi2FMUstate": "void *",
-    "fmi2ValueReference": "unsigned int", "fmi2Real": "double", "fmi2Integer": "int", "fmi2Boolean": "int",
-    "fmi2Char": "char", "fmi2String": "const char *", "fmi2Byte": "char",
+    "fmi2Component": "void *",
+    "fmi2ComponentEnvironment": "void *",
+    "fmi2FMUstate": "void *",
+    "fmi2ValueReference": "unsigned int",
+    "fmi2Real": "double",
+    "fmi2Integer": "int",
+    "fmi2Boolean": "int",
+    "fmi2Char": "char",
+    "fmi2String": "const char *",
+    "fmi2Byte": "char",
 }
 ENUMS = {
     "fmi2Status": ["fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending"],
@@ -41,8 +48,13 @@ CALLBACKS = {  # member of fmi2CallbackFunctions, in order -> its type
     "stepFinished": "void (*)(void *, fmi2Status)",
     "componentEnvironment": "void *",
 }
-EVENT_INFO = ["newDiscreteStatesNeeded", "terminateSimulation", "nominalsOfContinuousStatesChanged",
-              "valuesOfContinuousStatesChanged", "nextEventTimeDefined"]  # int each, then double nextEventTime
+EVENT_INFO = [
+    "newDiscreteStatesNeeded",
+    "terminateSimulation",
+    "nominalsOfContinuousStatesChanged",
+    "valuesOfContinuousStatesChanged",
+    "nextEventTimeDefined",
+]  # int each, then double nextEventTime
 
 C, VR, ST = "void *", "const unsigned int *", "fmi2StatusKind"
 #: every FMI 2.0 function: name -> (return type, parameter types), FMI 2.0.x §2.1, §3.2, §4.2
@@ -50,8 +62,10 @@ FUNCTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "GetTypesPlatform": ("const char *", ("void",)),
     "GetVersion": ("const char *", ("void",)),
     "SetDebugLogging": ("fmi2Status", (C, "int", "size_t", "const char *const *")),
-    "Instantiate": ("void *", ("const char *", "fmi2Type", "const char *", "const char *",
-                               "const fmi2CallbackFunctions *", "int", "int")),
+    "Instantiate": (
+        "void *",
+        ("const char *", "fmi2Type", "const char *", "const char *", "const fmi2CallbackFunctions *", "int", "int"),
+    ),
     "FreeInstance": ("void", (C,)),
     "SetupExperiment": ("fmi2Status", (C, "int", "double", "double", "int", "double")),
     "EnterInitializationMode": ("fmi2Status", (C,)),
@@ -98,13 +112,17 @@ FUNCTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
 def probe_source() -> str:
     """C11 compile-time assertions of the whole interface (``__builtin_types_compatible_p``
     compares types exactly, pointee qualifiers included; an enum only matches itself)."""
+
     def same(a: str, b: str, what: str) -> str:
         return f'_Static_assert(__builtin_types_compatible_p({a}, {b}), "{what}");'
 
-    out = ["#include <stddef.h>", '#include "fmi2Functions.h"',
-           '_Static_assert(sizeof fmi2Version == sizeof "2.0", "fmi2Version");',  # the values: test_fmi2_export_...
-           '_Static_assert(sizeof fmi2TypesPlatform == sizeof "default", "fmi2TypesPlatform");',
-           '_Static_assert(fmi2True == 1 && fmi2False == 0, "fmi2True/fmi2False");']
+    out = [
+        "#include <stddef.h>",
+        '#include "fmi2Functions.h"',
+        '_Static_assert(sizeof fmi2Version == sizeof "2.0", "fmi2Version");',  # the values: test_fmi2_export_...
+        '_Static_assert(sizeof fmi2TypesPlatform == sizeof "default", "fmi2TypesPlatform");',
+        '_Static_assert(fmi2True == 1 && fmi2False == 0, "fmi2True/fmi2False");',
+    ]
     out += [same(name, ctype, name) for name, ctype in BASE_TYPES.items()]
     for enum, members in ENUMS.items():
         out.append(f'_Static_assert(sizeof({enum}) == sizeof(int), "{enum} size");')
@@ -129,9 +147,23 @@ def compile_probe(include: Path, tmp_path: Path, source: str, *flags: str) -> su
     src = tmp_path / "probe.c"
     src.write_text(source)
     assert CC is not None
-    return subprocess.run([CC, "-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic-errors",
-                           "-fsyntax-only", f"-I{include}", *flags, str(src)],
-                          capture_output=True, text=True, check=False)
+    return subprocess.run(
+        [
+            CC,
+            "-std=c11",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic-errors",
+            "-fsyntax-only",
+            f"-I{include}",
+            *flags,
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
 
 
 def test_the_headers_are_ours_and_say_so() -> None:
@@ -167,7 +199,7 @@ def test_the_probe_catches_a_wrong_declaration(tmp_path: Path) -> None:
     types = broken / "fmi2FunctionTypes.h"
     text = types.read_text()
     at = text.index("const fmi2Real value[]", text.index("fmi2SetRealTYPE("))
-    types.write_text(text[:at] + text[at + len("const "):])  # fmi2SetRealTYPE loses the const of its values
+    types.write_text(text[:at] + text[at + len("const ") :])  # fmi2SetRealTYPE loses the const of its values
     proc = compile_probe(broken, tmp_path, probe_source())
     assert proc.returncode != 0
     assert "fmi2SetRealTYPE" in proc.stderr
@@ -175,25 +207,33 @@ def test_the_probe_catches_a_wrong_declaration(tmp_path: Path) -> None:
 
 def test_function_prefix_renames_every_function(tmp_path: Path) -> None:
     """With FMI2_FUNCTION_PREFIX=ebp_ the name fmi2X is ebp_fmi2X (declared by the header)."""
-    source = '#include "fmi2Functions.h"\n' + "\n".join(
-        f"extern fmi2{n}TYPE ebp_fmi2{n};\nfmi2{n}TYPE *use_{n} = &fmi2{n};" for n in FUNCTIONS) + "\n"
+    source = (
+        '#include "fmi2Functions.h"\n'
+        + "\n".join(f"extern fmi2{n}TYPE ebp_fmi2{n};\nfmi2{n}TYPE *use_{n} = &fmi2{n};" for n in FUNCTIONS)
+        + "\n"
+    )
     proc = compile_probe(fmi_headers_dir(), tmp_path, source, "-DFMI2_FUNCTION_PREFIX=ebp_")
     assert proc.returncode == 0, proc.stderr
-    proc = compile_probe(fmi_headers_dir(), tmp_path,
-                         '#include "fmi2Functions.h"\nfmi2DoStepTYPE *p = &ebp_fmi2DoStep;\n')
+    proc = compile_probe(
+        fmi_headers_dir(), tmp_path, '#include "fmi2Functions.h"\nfmi2DoStepTYPE *p = &ebp_fmi2DoStep;\n'
+    )
     assert proc.returncode != 0  # without the prefix there is no such name
 
 
 def test_fmi2_export_exports_under_hidden_visibility(tmp_path: Path) -> None:
     src = tmp_path / "lib.c"
-    src.write_text('#include "fmi2Functions.h"\n'
-                   "const char *fmi2GetVersion(void) { return fmi2Version; }\n"
-                   'const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }\n'
-                   "int not_exported(void) { return 1; }\n")
+    src.write_text(
+        '#include "fmi2Functions.h"\n'
+        "const char *fmi2GetVersion(void) { return fmi2Version; }\n"
+        "const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }\n"
+        "int not_exported(void) { return 1; }\n"
+    )
     lib = tmp_path / "lib.so"
     assert CC is not None
-    subprocess.run([CC, "-std=c99", "-shared", "-fPIC", "-fvisibility=hidden", f"-I{fmi_headers_dir()}", str(src),
-                    "-o", str(lib)], check=True)
+    subprocess.run(
+        [CC, "-std=c99", "-shared", "-fPIC", "-fvisibility=hidden", f"-I{fmi_headers_dir()}", str(src), "-o", str(lib)],
+        check=True,
+    )
     dll = ctypes.CDLL(str(lib))
     dll.fmi2GetVersion.restype = ctypes.c_char_p
     dll.fmi2GetTypesPlatform.restype = ctypes.c_char_p

@@ -28,8 +28,14 @@ def _fmu_values(f: PlannerFmu) -> list[float]:
     return [out[i] for i in keep]
 
 
-def lockstep(planner: PathPlanner, fmu: PlannerFmu, budget0: float, drop_at_s: float | None = 0.3,
-             drop_fraction: float = 0.2, max_ticks: int = 100_000) -> tuple[int, float, float]:
+def lockstep(
+    planner: PathPlanner,
+    fmu: PlannerFmu,
+    budget0: float,
+    drop_at_s: float | None = 0.3,
+    drop_fraction: float = 0.2,
+    max_ticks: int = 100_000,
+) -> tuple[int, float, float]:
     """Steps both with their own model budget meters; returns (ticks, max rel error, max abs error).
 
     Relative error of a channel: |fmu - python| / max(|python|, 1e-9 * max |python| over the run).
@@ -68,12 +74,17 @@ def lockstep(planner: PathPlanner, fmu: PlannerFmu, budget0: float, drop_at_s: f
     [
         pytest.param(10.0, {}, {}, id="fixed-gain-v0-10"),
         pytest.param(200.0, {}, {}, id="fixed-gain-v0-200"),
-        pytest.param(200.0, {"update_rule": 1, "mu": 1.0, "armijo": True},
-                     {"update": "newton", "mu": 1.0, "armijo": True}, id="newton-armijo-v0-200"),
+        pytest.param(
+            200.0,
+            {"update_rule": 1, "mu": 1.0, "armijo": True},
+            {"update": "newton", "mu": 1.0, "armijo": True},
+            id="newton-armijo-v0-200",
+        ),
     ],
 )
-def test_rr_planar_agrees_with_python(rr_fmu: Path, v0: float, start: dict[str, float | int | bool],
-                                      overrides: dict[str, object]) -> None:
+def test_rr_planar_agrees_with_python(
+    rr_fmu: Path, v0: float, start: dict[str, float | int | bool], overrides: dict[str, object]
+) -> None:
     planner = planner_for("rr-planar", v0=v0, **overrides)  # type: ignore[arg-type]
     with PlannerFmu(rr_fmu, start_values={"v0": v0, **start}) as fmu:
         assert fmu.get("v") == planner.v
@@ -108,8 +119,9 @@ def test_tetis_kinematic_scenario_agrees(tmp_path: Path) -> None:
     fmu_path = build_fmu(planner, tmp_path / "tetis.fmu", budget0=meter.budget0)
     reference, _, _ = from_scenario_file("tetis-kinematic")
     with PlannerFmu(fmu_path) as fmu:
-        ticks, rel, _ = lockstep(reference, fmu, meter.budget0, drop_at_s=meter.drop_at_s,
-                                 drop_fraction=meter.drop_fraction)
+        ticks, rel, _ = lockstep(
+            reference, fmu, meter.budget0, drop_at_s=meter.drop_at_s, drop_fraction=meter.drop_fraction
+        )
     assert reference.finished
     assert ticks > 100
     assert rel <= RTOL
@@ -121,9 +133,18 @@ def _dynamic_tetis_planner() -> PathPlanner:
     from sim.scenarios.config import load_scenario
     from sim.scenarios.runner import _planner, build_path
 
-    cfg = load_scenario("tetis-friction", ['planner.energy_model="dynamic"', 'planner.energy_sum="integral"',
-                                           'planner.update="newton"', "planner.newton_step=1.0", "planner.v0=20.0",
-                                           "energy_tables_payload=true", "energy_tables_friction=true"])
+    cfg = load_scenario(
+        "tetis-friction",
+        [
+            'planner.energy_model="dynamic"',
+            'planner.energy_sum="integral"',
+            'planner.update="newton"',
+            "planner.newton_step=1.0",
+            "planner.v0=20.0",
+            "energy_tables_payload=true",
+            "energy_tables_friction=true",
+        ],
+    )
     return _planner(cfg, build_path(cfg))
 
 

@@ -28,9 +28,18 @@ def test_contents_and_model_description(rr_fmu: Path) -> None:
     with zipfile.ZipFile(rr_fmu) as zf:
         names = set(zf.namelist())
         md = ET.fromstring(zf.read("modelDescription.xml"))
-    assert {"sources/kernel.c", "sources/kernel.h", "sources/kernel_abi.h", "sources/ebp_params_keys.h",
-            "sources/ebplan_fmu.c", "binaries/linux64/RRPlanar.so",
-            "resources/params.txt", "resources/path.f64", "resources/phi.f64", "resources/gamma.f64"} <= names
+    assert {
+        "sources/kernel.c",
+        "sources/kernel.h",
+        "sources/kernel_abi.h",
+        "sources/ebp_params_keys.h",
+        "sources/ebplan_fmu.c",
+        "binaries/linux64/RRPlanar.so",
+        "resources/params.txt",
+        "resources/path.f64",
+        "resources/phi.f64",
+        "resources/gamma.f64",
+    } <= names
     assert not any(n.endswith("fmi2Functions.h") for n in names)
     cs = md.find("CoSimulation")
     assert cs is not None
@@ -41,8 +50,23 @@ def test_contents_and_model_description(rr_fmu: Path) -> None:
     by_name = {sv.get("name"): sv for sv in md.iter("ScalarVariable")}
     for name in ("budget", "v_override", "v_reset"):
         assert by_name[name].get("causality") == "input"
-    for name in ("s", "sd", "sdd", "v", "error", "predicted_energy", "energy_tick", "status", "flags",
-                 "q_d[1]", "q_d[2]", "qd_d[1]", "qd_d[2]", "qdd_d[1]", "qdd_d[2]"):
+    for name in (
+        "s",
+        "sd",
+        "sdd",
+        "v",
+        "error",
+        "predicted_energy",
+        "energy_tick",
+        "status",
+        "flags",
+        "q_d[1]",
+        "q_d[2]",
+        "qd_d[1]",
+        "qd_d[2]",
+        "qdd_d[1]",
+        "qdd_d[2]",
+    ):
         assert by_name[name].get("causality") == "output", name
         assert by_name[name].get("variability") == "discrete", name
     for name in ("mu", "update_rule", "energy_sum", "armijo", "v_min", "v_max", "predict_every", "v0"):

@@ -66,9 +66,10 @@ def test_the_optimal_fmu_agrees_with_python_bit_for_bit(tetis_optimal: tuple[Pat
         assert np.array_equal(r, g)  # the same code on the same inputs: identical
 
 
-def test_a_budget_below_the_least_energy_is_an_fmi_error_under_refuse(tetis_optimal: tuple[Path, float],
-                                                                      tmp_path: Path) -> None:
-    planner, _, _ = from_scenario_file("tetis-joint", "optimal", ("planner.short_budget=\"refuse\"",))
+def test_a_budget_below_the_least_energy_is_an_fmi_error_under_refuse(
+    tetis_optimal: tuple[Path, float], tmp_path: Path
+) -> None:
+    planner, _, _ = from_scenario_file("tetis-joint", "optimal", ('planner.short_budget="refuse"',))
     out = build_fmu(planner, tmp_path / "refuse.fmu", model_name="TetisRefuse", budget0=17.4)
     messages: list[str] = []
     with pytest.raises(Exception, match=r"fmi2ExitInitializationMode|Error"):

@@ -53,17 +53,26 @@ def test_an_unknown_key_is_rejected_naming_it(rr_fmu: Path, tmp_path: Path) -> N
         assert ok.dim == 2
 
 
-@pytest.mark.parametrize(("edit", "message"), [
-    (lambda lines: [ln for ln in lines if not ln.startswith("armijo_sigma ")], "missing key armijo_sigma"),
-    (lambda lines: [*lines, next(ln for ln in lines if ln.startswith("mu "))], "key mu given twice"),
-    (lambda lines: [ln.replace("0x", "0y") if ln.startswith("dt ") else ln for ln in lines],
-     "cannot parse value 0y"),
-    (lambda lines: [("grid_n 2.5" if ln.startswith("grid_n ") else ln) for ln in lines], "value 2.5 of grid_n"),
-    (lambda lines: [("kernel_version 1" if ln.startswith("kernel_version ") else ln) for ln in lines],
-     "kernel_version 1 does not match"),
-    (lambda lines: [("has_dyn 1" if ln.startswith("has_dyn ") else ln) for ln in lines], "dyn.f64"),
-], ids=["missing", "repeated", "bad-double", "bad-int", "version", "table-absent"])
-def test_a_bad_params_txt_is_rejected_naming_the_key(rr_fmu: Path, tmp_path: Path,
-                                                     edit: Callable[[list[str]], list[str]], message: str) -> None:
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda lines: [ln for ln in lines if not ln.startswith("armijo_sigma ")], "missing key armijo_sigma"),
+        (lambda lines: [*lines, next(ln for ln in lines if ln.startswith("mu "))], "key mu given twice"),
+        (
+            lambda lines: [ln.replace("0x", "0y") if ln.startswith("dt ") else ln for ln in lines],
+            "cannot parse value 0y",
+        ),
+        (lambda lines: [("grid_n 2.5" if ln.startswith("grid_n ") else ln) for ln in lines], "value 2.5 of grid_n"),
+        (
+            lambda lines: [("kernel_version 1" if ln.startswith("kernel_version ") else ln) for ln in lines],
+            "kernel_version 1 does not match",
+        ),
+        (lambda lines: [("has_dyn 1" if ln.startswith("has_dyn ") else ln) for ln in lines], "dyn.f64"),
+    ],
+    ids=["missing", "repeated", "bad-double", "bad-int", "version", "table-absent"],
+)
+def test_a_bad_params_txt_is_rejected_naming_the_key(
+    rr_fmu: Path, tmp_path: Path, edit: Callable[[list[str]], list[str]], message: str
+) -> None:
     logs = _instantiation_errors(_with_params(rr_fmu, tmp_path / "bad.fmu", edit))
     assert any(message in m for m in logs), logs

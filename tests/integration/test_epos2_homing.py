@@ -65,10 +65,10 @@ def test_sign_and_offset_map_motor_to_joint_both_ways(spec: BusSpec) -> None:
 def test_home_switch_then_back_to_profile_velocity(spec: BusSpec) -> None:
     """Method 23 on axis 1 (switch at raw 3000 qc, home offset 100): 0x6064 reads about -100 at the
     edge, the joint angle follows sign and offset; axis 2 stood still; PVM works afterwards."""
-    h = HomingConfig(method=23, speed_switch_rpm=600, speed_zero_rpm=60, acceleration_rpm_s=5000,
-                     home_offset_qc=100, timeout_s=10)
-    cfg = config(AxisConfig(1, gear_ratio=GEAR, sign=-1, zero_offset_rad=0.5, homing=h),
-                 AxisConfig(2, gear_ratio=GEAR))
+    h = HomingConfig(
+        method=23, speed_switch_rpm=600, speed_zero_rpm=60, acceleration_rpm_s=5000, home_offset_qc=100, timeout_s=10
+    )
+    cfg = config(AxisConfig(1, gear_ratio=GEAR, sign=-1, zero_offset_rad=0.5, homing=h), AxisConfig(2, gear_ratio=GEAR))
     drives = [SimAxisConfig(1, GEAR, home=HomeReference(switch_qc=3000.0)), SimAxisConfig(2, GEAR)]
 
     async def body() -> None:
@@ -101,8 +101,10 @@ def test_homing_error_and_timeout_halt_and_restore_profile_velocity(spec: BusSpe
     fail = HomingConfig(method=23, speed_switch_rpm=600, speed_zero_rpm=60, acceleration_rpm_s=5000, timeout_s=10)
     slow = HomingConfig(method=27, speed_switch_rpm=300, speed_zero_rpm=30, acceleration_rpm_s=5000, timeout_s=0.5)
     cfg = config(AxisConfig(1, gear_ratio=GEAR, homing=fail), AxisConfig(2, gear_ratio=GEAR, homing=slow))
-    drives = [SimAxisConfig(1, GEAR, home=HomeReference(switch_qc=-5000.0, travel_limit_qc=1000.0)),
-              SimAxisConfig(2, GEAR)]
+    drives = [
+        SimAxisConfig(1, GEAR, home=HomeReference(switch_qc=-5000.0, travel_limit_qc=1000.0)),
+        SimAxisConfig(2, GEAR),
+    ]
 
     async def body() -> None:
         async with rig(spec, cfg, drives) as r:

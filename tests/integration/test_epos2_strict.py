@@ -69,8 +69,16 @@ REFUSALS: list[tuple[str, str, list[Write], int, int, str | None, int, int]] = [
     ("RPDO1 entry while sub0 != 0", "70/10", RPDO1_INVALID[:1], 0x1600, 1, "I", 0x60400010, ABORT_PDO_WHILE_VALID),
     ("RPDO1 sub0 = 2 with entry 2 empty", "70/10", RPDO1_INVALID, 0x1600, 0, "B", 2, ABORT_PDO_WHILE_VALID),
     ("RPDO1 sub0 = 9 (8 entries)", "70/10", RPDO1_INVALID, 0x1600, 0, "B", 9, ABORT_RANGE),
-    ("TPDO1 3 x 32 bit = 96 bit", "70/10", [*TPDO1_INVALID, *((0x1A00, k, "I", 0x60640020) for k in (1, 2, 3))],
-     0x1A00, 0, "B", 3, ABORT_PDO_LENGTH),
+    (
+        "TPDO1 3 x 32 bit = 96 bit",
+        "70/10",
+        [*TPDO1_INVALID, *((0x1A00, k, "I", 0x60640020) for k in (1, 2, 3))],
+        0x1A00,
+        0,
+        "B",
+        3,
+        ABORT_PDO_LENGTH,
+    ),
     # --- PDO communication parameters --------------------------------------------------------------
     ("TPDO1 communication sub-index 5 (write)", "70/10", [], 0x1800, 5, "H", 10, ABORT_NO_SUBINDEX),
     ("TPDO1 communication sub-index 5 (read)", "70/10", [], 0x1800, 5, None, 0, ABORT_NO_SUBINDEX),
@@ -107,19 +115,36 @@ REFUSALS: list[tuple[str, str, list[Write], int, int, str | None, int, int]] = [
     ("0x2210:01 encoder 8 pulses", "70/10", [], 0x2210, 1, "I", 8, ABORT_RANGE),
     ("0x1003:00 := 1 (only 0 clears)", "70/10", [], 0x1003, 0, "B", 1, ABORT_RANGE),
     # --- heartbeat, store -------------------------------------------------------------------------
-    ("0x1016:02 watches the producer of :01", "70/10", [(0x1016, 1, "I", 0x007F00FA)],
-     0x1016, 2, "I", 0x007F0100, ABORT_PARAM_INCOMPATIBLE),
+    (
+        "0x1016:02 watches the producer of :01",
+        "70/10",
+        [(0x1016, 1, "I", 0x007F00FA)],
+        0x1016,
+        2,
+        "I",
+        0x007F0100,
+        ABORT_PARAM_INCOMPATIBLE,
+    ),
     ("0x1016:01 watches node 0", "70/10", [], 0x1016, 1, "I", 0x000000FA, ABORT_RANGE),
     ("0x1010:01 store, wrong signature", "70/10", [], 0x1010, 1, "I", 1, ABORT_STORE),
     ("0x1011:05 restore, wrong signature", "70/10", [], 0x1011, 5, "I", 1, ABORT_STORE),
 ]
 
 
-@pytest.mark.parametrize(("case", "model", "before", "index", "sub", "fmt", "value", "code"), REFUSALS,
-                         ids=[r[0] for r in REFUSALS])
+@pytest.mark.parametrize(
+    ("case", "model", "before", "index", "sub", "fmt", "value", "code"), REFUSALS, ids=[r[0] for r in REFUSALS]
+)
 def test_the_simulated_epos2_refuses_with_the_real_abort_code(
-        request: pytest.FixtureRequest, case: str, model: str, before: list[Write], index: int, sub: int,
-        fmt: str | None, value: int, code: int) -> None:
+    request: pytest.FixtureRequest,
+    case: str,
+    model: str,
+    before: list[Write],
+    index: int,
+    sub: int,
+    fmt: str | None,
+    value: int,
+    code: int,
+) -> None:
     with sdo_rig(_channel(request), SimAxisConfig(1, model=model)) as r:
         for w in before:
             r.write(*w)
@@ -181,8 +206,14 @@ def test_event_driven_tpdo_respects_the_inhibit_time(request: pytest.FixtureRequ
         notifier = can.Notifier(bus, [sniffer], timeout=0.02)
         try:
             with sdo_rig(channel) as r:
-                for w in [*TPDO1_INVALID, (0x1A00, 1, "I", 0x60410010), (0x1A00, 0, "B", 1), (0x1800, 2, "B", 255),
-                          (0x1800, 3, "H", 500), (0x1800, 1, "I", 0x4000_0181)]:
+                for w in [
+                    *TPDO1_INVALID,
+                    (0x1A00, 1, "I", 0x60410010),
+                    (0x1A00, 0, "B", 1),
+                    (0x1800, 2, "B", 255),
+                    (0x1800, 3, "H", 500),
+                    (0x1800, 1, "I", 0x4000_0181),
+                ]:
                     r.write(*w)
                 r.nmt(od.NMT_START)
                 time.sleep(0.1)
@@ -201,23 +232,46 @@ def test_event_driven_tpdo_respects_the_inhibit_time(request: pytest.FixtureRequ
 
 # --- the driver refuses a drive whose stored settings differ from the configuration ---------------
 MISMATCHES = [
-    ("another encoder", {"encoder_lines": 1024}, None,
-     r"axis 0 \(node 1\): 0x2210:01 \(encoder pulse number\) reads 1024, expected 500 \(encoder_lines of the "
-     r"configuration\)"),
+    (
+        "another encoder",
+        {"encoder_lines": 1024},
+        None,
+        r"axis 0 \(node 1\): 0x2210:01 \(encoder pulse number\) reads 1024, expected 500 \(encoder_lines of the "
+        r"configuration\)",
+    ),
     ("Hall sensors", {"sensor_type": 3}, None, r"0x2210:02 \(position sensor type\) reads 3, expected 1"),
-    ("inverted encoder", {"sensor_polarity": 1}, None, r"0x2210:04 \(position sensor polarity\) reads 0x0001, "
-     r"expected 0x0000"),
-    ("velocities in 0.1 rpm", {}, (od.VELOCITY_NOTATION, -1), r"0x608B:00 \(velocity notation index\) reads -1, "
-     r"expected 0 \(velocities in rpm × 10\^0\)"),
-    ("another EPOS2 model", {"model": "24/5"}, None, r"0x1018:02 \(product code\) reads 0x62200000, "
-     r"expected 0x64200000 \(EPOS2 70/10\)"),
+    (
+        "inverted encoder",
+        {"sensor_polarity": 1},
+        None,
+        r"0x2210:04 \(position sensor polarity\) reads 0x0001, "
+        r"expected 0x0000",
+    ),
+    (
+        "velocities in 0.1 rpm",
+        {},
+        (od.VELOCITY_NOTATION, -1),
+        r"0x608B:00 \(velocity notation index\) reads -1, "
+        r"expected 0 \(velocities in rpm × 10\^0\)",
+    ),
+    (
+        "another EPOS2 model",
+        {"model": "24/5"},
+        None,
+        r"0x1018:02 \(product code\) reads 0x62200000, "
+        r"expected 0x64200000 \(EPOS2 70/10\)",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("case", "drive", "stored", "message"), MISMATCHES, ids=[m[0] for m in MISMATCHES])
 def test_the_driver_refuses_a_drive_set_up_differently(
-        request: pytest.FixtureRequest, case: str, drive: dict[str, object], stored: tuple[od.Entry, int] | None,
-        message: str) -> None:
+    request: pytest.FixtureRequest,
+    case: str,
+    drive: dict[str, object],
+    stored: tuple[od.Entry, int] | None,
+    message: str,
+) -> None:
     spec = BusSpec("virtual", _channel(request))
     cfg = Epos2Config(axes=(AxisConfig(1, gear_ratio=100.0),), consumer_heartbeat_ms=100)
     drives = [dataclasses.replace(sim_axes(cfg)[0], **drive)]  # type: ignore[arg-type]
@@ -235,8 +289,11 @@ def test_the_driver_refuses_a_drive_set_up_differently(
 
 def test_motor_limits_are_bounded_per_model_before_anything_starts() -> None:
     AxisConfig(1, model="70/10", continuous_current_ma=10000, output_current_ma=25000, thermal_time_constant_100ms=5400)
-    with pytest.raises(DriveConfigError, match=r"node 1: continuous_current_ma = 5001 \(0x6410:01\) outside 0..5000 "
-                                               r"of the EPOS2 24/5"):
+    with pytest.raises(
+        DriveConfigError,
+        match=r"node 1: continuous_current_ma = 5001 \(0x6410:01\) outside 0..5000 "
+        r"of the EPOS2 24/5",
+    ):
         AxisConfig(1, model="24/5", continuous_current_ma=5001)
     with pytest.raises(DriveConfigError, match=r"thermal_time_constant_100ms = 0 \(0x6410:05\) outside 1..5400"):
         AxisConfig(1, thermal_time_constant_100ms=0)
@@ -250,16 +307,27 @@ def test_a_valid_start_with_every_setting_configured(request: pytest.FixtureRequ
     """Motor limits at the top of the 24/5 ranges, another encoder and an inverted one: accepted
     by the strict drive, written and read back as configured."""
     spec = BusSpec("virtual", _channel(request))
-    ax = AxisConfig(1, gear_ratio=50.0, model="24/5", encoder_lines=1024, sensor_type=2, sensor_polarity=1,
-                    continuous_current_ma=5000, output_current_ma=10000, thermal_time_constant_100ms=5400)
+    ax = AxisConfig(
+        1,
+        gear_ratio=50.0,
+        model="24/5",
+        encoder_lines=1024,
+        sensor_type=2,
+        sensor_polarity=1,
+        continuous_current_ma=5000,
+        output_current_ma=10000,
+        thermal_time_constant_100ms=5400,
+    )
     cfg = Epos2Config(axes=(ax,), consumer_heartbeat_ms=100)
 
     async def body() -> None:
         async with rig(spec, cfg) as r:
             await r.axes.start()
             d = r.sim.drive(1)
-            assert [d.setting(e) for e in (od.MOTOR_CONTINUOUS_CURRENT, od.MOTOR_OUTPUT_CURRENT,
-                                           od.MOTOR_THERMAL_TIME_CONSTANT)] == [5000, 10000, 5400]
+            assert [
+                d.setting(e)
+                for e in (od.MOTOR_CONTINUOUS_CURRENT, od.MOTOR_OUTPUT_CURRENT, od.MOTOR_THERMAL_TIME_CONSTANT)
+            ] == [5000, 10000, 5400]
             assert d.setting(od.ABORT_CONNECTION_OPTION) == od.ABORT_CONNECTION_FAULT
             assert d.setting(od.FAULT_REACTION_OPTION) == od.FAULT_REACTION_QUICK_STOP_RAMP
             await asyncio.sleep(0)

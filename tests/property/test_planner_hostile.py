@@ -37,8 +37,11 @@ corrupt = st.one_of(st.floats(width=64), st.sampled_from([math.nan, math.inf, -m
 
 
 def _planner(v0: float, update: str = "newton") -> Planner:
-    params = PlannerParams(mu=1.0 if update == "newton" else 1e-4, update=update,  # type: ignore[arg-type]
-                           v_max=1e6)
+    params = PlannerParams(
+        mu=1.0 if update == "newton" else 1e-4,
+        update=update,  # type: ignore[arg-type]
+        v_max=1e6,
+    )
     return Planner(PATH, LIFTED, params, v0=v0, grid_n=513)
 
 
@@ -53,10 +56,16 @@ def _check(planner: Planner, status: int) -> None:
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(v0=st.floats(1.01, 1e3), update=st.sampled_from(["newton", "fixed-gain"]),
-       seq=st.lists(hostile, min_size=1, max_size=60), base=st.floats(1e-3, 1e3), plan=jumps)
-def test_hostile_budget_sequences_and_jumps(v0: float, update: str, seq: list[float], base: float,
-                                            plan: list[tuple[int, float]]) -> None:
+@given(
+    v0=st.floats(1.01, 1e3),
+    update=st.sampled_from(["newton", "fixed-gain"]),
+    seq=st.lists(hostile, min_size=1, max_size=60),
+    base=st.floats(1e-3, 1e3),
+    plan=jumps,
+)
+def test_hostile_budget_sequences_and_jumps(
+    v0: float, update: str, seq: list[float], base: float, plan: list[tuple[int, float]]
+) -> None:
     planner = _planner(v0, update)
     budgets = [base * f for n, f in plan for _ in range(n)] + seq
     for b in budgets:
@@ -70,8 +79,12 @@ def test_hostile_budget_sequences_and_jumps(v0: float, update: str, seq: list[fl
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(v0=st.floats(1.01, 1e3), z=st.lists(corrupt, min_size=3, max_size=3), ticks=st.integers(1, 40),
-       budget=st.floats(0, 1e3))
+@given(
+    v0=st.floats(1.01, 1e3),
+    z=st.lists(corrupt, min_size=3, max_size=3),
+    ticks=st.integers(1, 40),
+    budget=st.floats(0, 1e3),
+)
 def test_corrupted_and_disturbed_states(v0: float, z: list[float], ticks: int, budget: float) -> None:
     """A state disturbance (reset to an arbitrary z, e.g. the robot pushed along the path) or a
     corrupted one (NaN/inf): an error code or a valid setpoint, never an exception or a NaN."""
@@ -91,11 +104,17 @@ def test_corrupted_and_disturbed_states(v0: float, z: list[float], ticks: int, b
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(ticks=st.integers(0, 400), v=st.floats(2.0, 300.0), shrink=st.floats(0.05, 0.99), slack=st.floats(0.3, 3.0),
-       driver=st.lists(st.floats(0.1, 10.0), min_size=1, max_size=5))
+@given(
+    ticks=st.integers(0, 400),
+    v=st.floats(2.0, 300.0),
+    shrink=st.floats(0.05, 0.99),
+    slack=st.floats(0.3, 3.0),
+    driver=st.lists(st.floats(0.1, 10.0), min_size=1, max_size=5),
+)
 @example(ticks=25, v=2.0, shrink=0.875, slack=2.0, driver=[1.77101383825203])  # the flat-J case above
-def test_shrinking_budget_never_faster_at_any_reachable_state(ticks: int, v: float, shrink: float, slack: float,
-                                                              driver: list[float]) -> None:
+def test_shrinking_budget_never_faster_at_any_reachable_state(
+    ticks: int, v: float, shrink: float, slack: float, driver: list[float]
+) -> None:
     planner = _planner(50.0)
     # reach a state along the path under a varying budget
     for k in range(ticks):

@@ -50,11 +50,17 @@ budgets = st.one_of(
     stride=st.sampled_from([0, 64]),
     budget_seq=st.lists(budgets, min_size=1, max_size=40),
 )
-def test_setpoints_stay_finite_and_v_bounded(terms: list[SinusoidTerm], a: float, v0: float, update: str,
-                                             energy_sum: str, stride: int, budget_seq: list[float]) -> None:
+def test_setpoints_stay_finite_and_v_bounded(
+    terms: list[SinusoidTerm], a: float, v0: float, update: str, energy_sum: str, stride: int, budget_seq: list[float]
+) -> None:
     path = SinusoidPath([0.1, -0.2, 0.3], terms)
-    params = PlannerParams(mu=1.0 if update == "newton" else 1e-4, update=update,  # type: ignore[arg-type]
-                           energy_sum=energy_sum, stride_nodes=stride, v_max=1e6)  # type: ignore[arg-type]
+    params = PlannerParams(
+        mu=1.0 if update == "newton" else 1e-4,
+        update=update,  # type: ignore[arg-type]
+        energy_sum=energy_sum,  # type: ignore[arg-type]
+        stride_nodes=stride,
+        v_max=1e6,
+    )
     planner = Planner(path, LIFTED[a], params, v0=v0, grid_n=513)
     for k in range(200):
         budget = budget_seq[k % len(budget_seq)]
@@ -93,15 +99,17 @@ def test_a_smaller_budget_never_makes_the_robot_faster(shrink: float, v0: float)
     follower=st.sampled_from(["smooth", "exact", "switch-step"]),
     budget_seq=st.lists(budgets, min_size=1, max_size=40),
 )
-def test_the_optimal_timing_never_emits_nan(terms: list[SinusoidTerm], budget0: float, policy: str, follower: str,
-                                            budget_seq: list[float]) -> None:
+def test_the_optimal_timing_never_emits_nan(
+    terms: list[SinusoidTerm], budget0: float, policy: str, follower: str, budget_seq: list[float]
+) -> None:
     """Random paths, cold budgets and hostile budget sequences (NaN, inf, negative, 1e308):
     every status is a known one, every setpoint and energy finite, a bad budget a safe setpoint."""
     path = SinusoidPath([0.1, -0.2, 0.3], terms)
     timing = TimingParams(nodes=64, short_budget=policy, follower=follower, iter_budget=4)  # type: ignore[arg-type]
     try:
-        planner = OptimalPlanner(path, LIFTED[3e-2], PlannerParams(mu=1.0, predict_every=2), timing, budget=budget0,
-                                 grid_n=257)
+        planner = OptimalPlanner(
+            path, LIFTED[3e-2], PlannerParams(mu=1.0, predict_every=2), timing, budget=budget0, grid_n=257
+        )
     except PlannerError:
         return  # construction may refuse (e.g. a path that does not move); step() never raises
 

@@ -22,15 +22,18 @@ from tests.support.alloc import traced_bytes
 
 @pytest.fixture(scope="module", params=["model-source", "currents-online-correction", "thesis-timing"])
 def service(request: pytest.FixtureRequest) -> ControllerService:
-    extra = {"model-source": ['budget.source="model"'],
-             "currents-online-correction": ['budget.source="currents"', 'planner.model_correction="online"'],
-             "thesis-timing": ['planner.timing="thesis"', 'budget.source="model"']}[request.param]
+    extra = {
+        "model-source": ['budget.source="model"'],
+        "currents-online-correction": ['budget.source="currents"', 'planner.model_correction="online"'],
+        "thesis-timing": ['planner.timing="thesis"', 'budget.source="model"'],
+    }[request.param]
     return _service(*extra)
 
 
 def _service(*overrides: str) -> ControllerService:
-    return ControllerService(load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false", *overrides]),
-                             Epos2Drives())
+    return ControllerService(
+        load_service_config(None, ["telemetry.enabled=false", "sim.enabled=false", *overrides]), Epos2Drives()
+    )
 
 
 @pytest.mark.alloc
@@ -59,8 +62,10 @@ def test_plan_and_command_allocates_less_than_one_temporary(service: ControllerS
 
 
 def test_bad_budget_reading_zeroes_the_command() -> None:
-    service = ControllerService(load_service_config(None, [
-        "sim.enabled=false", 'budget.source="reservoir"', "budget.initial=10"]), Epos2Drives())
+    service = ControllerService(
+        load_service_config(None, ["sim.enabled=false", 'budget.source="reservoir"', "budget.initial=10"]),
+        Epos2Drives(),
+    )
     np.copyto(service.tick.q, service.motion.q_start)
     assert isinstance(service.budget, ReservoirBudget)
     service.tick.cmd.fill(1.0)
@@ -72,7 +77,7 @@ def test_bad_budget_reading_zeroes_the_command() -> None:
 @settings(max_examples=60, deadline=None)
 @given(reading=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=5), st.none()))
 def test_reservoir_readings_never_raise_and_bad_ones_read_nan(reading: object) -> None:
-    cfg = load_service_config(None, ["budget.source=\"reservoir\"", "budget.initial=10"])
+    cfg = load_service_config(None, ['budget.source="reservoir"', "budget.initial=10"])
     source = ReservoirBudget(cfg.budget)
     source.on_reservoir({"joules": reading})
     value = source.remaining(time.monotonic())
@@ -85,8 +90,15 @@ def test_reservoir_readings_never_raise_and_bad_ones_read_nan(reading: object) -
 
 
 def test_a_stale_reservoir_reads_nan() -> None:
-    cfg = load_service_config(None, ["budget.source=\"reservoir\"", "budget.initial=10",
-                                     "budget.reservoir_timeout_s=0.1", "budget.measured_per_model=1.0"])
+    cfg = load_service_config(
+        None,
+        [
+            'budget.source="reservoir"',
+            "budget.initial=10",
+            "budget.reservoir_timeout_s=0.1",
+            "budget.measured_per_model=1.0",
+        ],
+    )
     source = ReservoirBudget(cfg.budget)
     source.on_reservoir({"joules": 5.0})
     assert source.planner_budget(time.monotonic()) == 5.0
@@ -151,6 +163,9 @@ def test_the_optimal_timing_replans_in_the_tick_without_allocating() -> None:
 
 
 def test_a_budget_below_the_least_energy_refuses_to_start_naming_it() -> None:
-    with pytest.raises(ServiceError, match=r"budget.initial = 0.2 A·rad is below the least energy the path needs "
-                                           r"within the limits, [0-9.]+ A·rad \(planner.short_budget = \"refuse\"\)"):
+    with pytest.raises(
+        ServiceError,
+        match=r"budget.initial = 0.2 A·rad is below the least energy the path needs "
+        r"within the limits, [0-9.]+ A·rad \(planner.short_budget = \"refuse\"\)",
+    ):
         _service("budget.initial=0.2")

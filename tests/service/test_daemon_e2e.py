@@ -34,9 +34,26 @@ def rig(tmp_path: Path) -> Iterator[DaemonRig]:
 def ctl(rig: DaemonRig, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     cred = rig.tmp / "operator.cred"
     cred.write_text("operator:op-secret\n")
-    return subprocess.run([sys.executable, "-m", "controller.cli", "ctl", "--connect", f"tcp/127.0.0.1:{rig.zport}",
-                           "--prefix", "ebplan/e2e", "--credentials", str(cred), *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout, check=False)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller.cli",
+            "ctl",
+            "--connect",
+            f"tcp/127.0.0.1:{rig.zport}",
+            "--prefix",
+            "ebplan/e2e",
+            "--credentials",
+            str(cred),
+            *args,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
@@ -106,10 +123,31 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), transitions
     assert all(prev is None or can_go(State(prev), State(state)) for _, prev, state in transitions), transitions
     states = [state for _, _, state in transitions]
-    expected = ["enabling", "ready", "moving", "ready", "running", "stopping", "ready", "moving", "ready",
-                "running", "ready", "fault", "resetting", "idle", "enabling", "ready", "moving", "ready", "running",
-                "ready", "disabling", "idle"]
-    assert states[-len(expected):] == expected, states
+    expected = [
+        "enabling",
+        "ready",
+        "moving",
+        "ready",
+        "running",
+        "stopping",
+        "ready",
+        "moving",
+        "ready",
+        "running",
+        "ready",
+        "fault",
+        "resetting",
+        "idle",
+        "enabling",
+        "ready",
+        "moving",
+        "ready",
+        "running",
+        "ready",
+        "disabling",
+        "idle",
+    ]
+    assert states[-len(expected) :] == expected, states
     # each run's record: trace, summary, effective config, versions
     runs = sorted(p for p in rig.out_base.iterdir() if p.name != "latest")
     assert len(runs) == 3, runs

@@ -25,27 +25,31 @@ N = 2
 
 def guard(**over: float) -> SetpointGuard:
     limits = JointLimits.none(N).replaced(position=[(-1.0, 1.0)] * N, velocity=[2.0] * N, acceleration=[10.0] * N)
-    return SetpointGuard(GuardLimits.of(limits, path_speed_step=over.get("step", 0.05),
-                                        tracking_error=over.get("track", 0.3), dt_s=0.02))
+    return SetpointGuard(
+        GuardLimits.of(limits, path_speed_step=over.get("step", 0.05), tracking_error=over.get("track", 0.3), dt_s=0.02)
+    )
 
 
 def z(*x: float) -> np.ndarray:
     return np.array(x, dtype=float)
 
 
-@pytest.mark.parametrize(("call", "code", "words"), [
-    (lambda g: g.check_setpoint(z(1.5, 0), z(0, 0), z(0, 0), 0.0, 0.0), GuardCode.SETPOINT_POSITION, "joint 1"),
-    (lambda g: g.check_setpoint(z(0, 0), z(0, -2.5), z(0, 0), 0.0, 0.0), GuardCode.SETPOINT_VELOCITY, "joint 2"),
-    (lambda g: g.check_setpoint(z(0, 0), z(0, 0), z(11, 0), 0.0, 0.0), GuardCode.SETPOINT_ACCELERATION, "rad/s²"),
-    (lambda g: g.check_setpoint(z(0, 0), z(0, 0), z(0, 0), 0.001, 0.2), GuardCode.PATH_SPEED_STEP, "Δṡ"),
-    (lambda g: g.check_setpoint(z(0, 0), z(0, 0), z(0, 0), 1.0, 0.0, True), GuardCode.PATH_JUMP, "Δs"),
-    (lambda g: g.check_command(z(0, 3.0)), GuardCode.COMMAND_VELOCITY, "commanded velocity"),
-    (lambda g: g.check_command(z(0.5, 0)), GuardCode.COMMAND_ACCELERATION, "commanded acceleration"),
-    (lambda g: g.check_tracking(z(0.5, 0), z(0.1, 0)), GuardCode.TRACKING_ERROR, "tracking error"),
-    (lambda g: g.check_tracking(z(0, 0), z(0, -1.2)), GuardCode.MEASURED_POSITION, "measured position"),
-    (lambda g: g.check_setpoint(z(0, math.nan), z(0, 0), z(0, 0), 0.0, 0.0), GuardCode.SETPOINT_POSITION, "NaN"),
-    (lambda g: g.check_command(z(math.nan, 0)), GuardCode.COMMAND_VELOCITY, "NaN"),
-])
+@pytest.mark.parametrize(
+    ("call", "code", "words"),
+    [
+        (lambda g: g.check_setpoint(z(1.5, 0), z(0, 0), z(0, 0), 0.0, 0.0), GuardCode.SETPOINT_POSITION, "joint 1"),
+        (lambda g: g.check_setpoint(z(0, 0), z(0, -2.5), z(0, 0), 0.0, 0.0), GuardCode.SETPOINT_VELOCITY, "joint 2"),
+        (lambda g: g.check_setpoint(z(0, 0), z(0, 0), z(11, 0), 0.0, 0.0), GuardCode.SETPOINT_ACCELERATION, "rad/s²"),
+        (lambda g: g.check_setpoint(z(0, 0), z(0, 0), z(0, 0), 0.001, 0.2), GuardCode.PATH_SPEED_STEP, "Δṡ"),
+        (lambda g: g.check_setpoint(z(0, 0), z(0, 0), z(0, 0), 1.0, 0.0, True), GuardCode.PATH_JUMP, "Δs"),
+        (lambda g: g.check_command(z(0, 3.0)), GuardCode.COMMAND_VELOCITY, "commanded velocity"),
+        (lambda g: g.check_command(z(0.5, 0)), GuardCode.COMMAND_ACCELERATION, "commanded acceleration"),
+        (lambda g: g.check_tracking(z(0.5, 0), z(0.1, 0)), GuardCode.TRACKING_ERROR, "tracking error"),
+        (lambda g: g.check_tracking(z(0, 0), z(0, -1.2)), GuardCode.MEASURED_POSITION, "measured position"),
+        (lambda g: g.check_setpoint(z(0, math.nan), z(0, 0), z(0, 0), 0.0, 0.0), GuardCode.SETPOINT_POSITION, "NaN"),
+        (lambda g: g.check_command(z(math.nan, 0)), GuardCode.COMMAND_VELOCITY, "NaN"),
+    ],
+)
 def test_each_bound_trips_naming_itself(call: object, code: GuardCode, words: str) -> None:
     g = guard()
     assert callable(call)
@@ -91,9 +95,22 @@ def test_a_budget_in_joules_is_refused_at_start_and_with_the_check_off_stopped_b
 
 @pytest.mark.integration
 def test_with_the_start_check_off_no_command_beyond_the_limits_reaches_the_drives(tmp_path: Path) -> None:
-    args = [sys.executable, "-m", "controller.cli", "run", "--out", str(tmp_path / "runs"),
-            "--set", "telemetry.enabled=false", "--set", "budget.initial=1e6", "--set", "guard.start_check=false",
-            "--set", 'planner.timing="thesis"']
+    args = [
+        sys.executable,
+        "-m",
+        "controller.cli",
+        "run",
+        "--out",
+        str(tmp_path / "runs"),
+        "--set",
+        "telemetry.enabled=false",
+        "--set",
+        "budget.initial=1e6",
+        "--set",
+        "guard.start_check=false",
+        "--set",
+        'planner.timing="thesis"',
+    ]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=90, check=False)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     run_dir = (tmp_path / "runs" / "latest").resolve()
@@ -109,8 +126,18 @@ def test_with_the_start_check_off_no_command_beyond_the_limits_reaches_the_drive
 def test_the_optimal_timing_at_an_absurd_budget_runs_within_the_limits(tmp_path: Path) -> None:
     """The optimal timing's plan keeps the joint limits whatever the budget: a budget in joules
     (1e6 A·rad) starts, runs as fast as the limits allow and ends at rest with the budget slack."""
-    args = [sys.executable, "-m", "controller.cli", "run", "--out", str(tmp_path / "runs"),
-            "--set", "telemetry.enabled=false", "--set", "budget.initial=1e6"]
+    args = [
+        sys.executable,
+        "-m",
+        "controller.cli",
+        "run",
+        "--out",
+        str(tmp_path / "runs"),
+        "--set",
+        "telemetry.enabled=false",
+        "--set",
+        "budget.initial=1e6",
+    ]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = strict_json((tmp_path / "runs" / "latest").resolve() / "summary.json")
@@ -129,11 +156,22 @@ def test_a_stuck_joint_trips_the_tracking_error_bound(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("scenario", ["tetis-joint", "rr-planar", "tetis-kinematic"])
 def test_sim_refuses_an_absurd_budget_and_with_the_check_off_does_not_call_it_finished(
-        tmp_path: Path, scenario: str, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, scenario: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert sim_main([scenario, "--quiet", "--set", "budget.initial=1e308", "--out", str(tmp_path / "a")]) == 2
     assert "guard: budget.initial = 1e+308" in capsys.readouterr().err
-    rc = sim_main([scenario, "--quiet", "--set", "budget.initial=1e308", "--set", "guard.start_check=false",
-                   "--out", str(tmp_path / "b")])
+    rc = sim_main(
+        [
+            scenario,
+            "--quiet",
+            "--set",
+            "budget.initial=1e308",
+            "--set",
+            "guard.start_check=false",
+            "--out",
+            str(tmp_path / "b"),
+        ]
+    )
     assert rc == 1
     assert "stopped by the setpoint guard" in capsys.readouterr().err
     summary = strict_json(tmp_path / "b" / "summary.json")

@@ -30,9 +30,28 @@ def drives() -> Iterator[int]:
     hub = spawn("sim.devices.socketcand_hub", "--port", "0")
     assert hub.stdout is not None
     port = int(hub.stdout.readline().split()[2])
-    sim = spawn("sim.devices.epos2", "--interface", "socketcand", "--port", str(port), "--channel", "can0",
-                "--gear", "100", "--nodes", "1", "2", "3", "4", "--robot", "tetis", "--payload-kg", "0.2",
-                "--q0", *Q0)
+    sim = spawn(
+        "sim.devices.epos2",
+        "--interface",
+        "socketcand",
+        "--port",
+        str(port),
+        "--channel",
+        "can0",
+        "--gear",
+        "100",
+        "--nodes",
+        "1",
+        "2",
+        "3",
+        "4",
+        "--robot",
+        "tetis",
+        "--payload-kg",
+        "0.2",
+        "--q0",
+        *Q0,
+    )
     try:
         assert sim.stdout is not None
         assert sim.stdout.readline().strip() == "ready"
@@ -67,9 +86,20 @@ def start_service(
     notify = NotifySocket(tmp_path / "notify.sock")
     env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify.sock"), WATCHDOG_USEC="1000000")
     env.pop("WATCHDOG_PID", None)
-    proc = spawn("controller.cli", "run", "--config", str(CONFIG), "--out", str(tmp_path / "out"),
-                 "--set", f"drives.port={hub_port}", "--set", f'telemetry.listen=["tcp/127.0.0.1:{zenoh_port}"]',
-                 *extra, env=env)
+    proc = spawn(
+        "controller.cli",
+        "run",
+        "--config",
+        str(CONFIG),
+        "--out",
+        str(tmp_path / "out"),
+        "--set",
+        f"drives.port={hub_port}",
+        "--set",
+        f'telemetry.listen=["tcp/127.0.0.1:{zenoh_port}"]',
+        *extra,
+        env=env,
+    )
     return proc, notify
 
 
@@ -138,8 +168,7 @@ def test_sigterm_mid_path_stops_the_axes_and_exits_zero(tmp_path: Path, drives: 
 
 
 def test_bad_configuration_exits_2_before_starting(tmp_path: Path) -> None:
-    proc = spawn("controller.cli", "run", "--config", str(CONFIG), "--set", "planner.mu=-1",
-                 "--set", "drives.axes=[]")
+    proc = spawn("controller.cli", "run", "--config", str(CONFIG), "--set", "planner.mu=-1", "--set", "drives.axes=[]")
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert "planner.mu" in out

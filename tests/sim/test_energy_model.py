@@ -14,8 +14,7 @@ from tools.energy_table import BASE, prediction_cost
 
 
 def _dynamic(scenario: str, *extra: str) -> dict[str, Any]:
-    cfg = load_scenario(scenario, [*BASE, 'planner.energy_model="dynamic"', "energy_tables_payload=true",
-                                   *extra])
+    cfg = load_scenario(scenario, [*BASE, 'planner.energy_model="dynamic"', "energy_tables_payload=true", *extra])
     assert cfg.budget.measured_per_model == 1.0
     assert not cfg.budget.calibrate
     return run_scenario(cfg).summary
@@ -32,8 +31,7 @@ def test_energy_model_robot_payload_option() -> None:
     nominal = energy_model_robot(cfg)
     assert np.allclose(_gravity(nominal, q), _gravity(builtin("tetis"), q))
     assert not np.any(nominal.coulomb)
-    both = energy_model_robot(cfg.model_copy(update={"energy_tables_payload": True,
-                                                     "energy_tables_friction": True}))
+    both = energy_model_robot(cfg.model_copy(update={"energy_tables_payload": True, "energy_tables_friction": True}))
     assert np.allclose(_gravity(both, q), _gravity(tetis_payload(0.2), q))
     assert not np.allclose(_gravity(both, q), _gravity(builtin("tetis"), q))
     assert np.allclose(both.coulomb, build_plant_model(cfg).coulomb)
@@ -70,8 +68,13 @@ def test_tetis_fast_budget_closes_when_the_control_law_follows_the_planned_jerk(
     budget = 1.5 * 16.165
     left = {}
     for extrapolation in ("cubic", "quadratic"):
-        sm = _dynamic("tetis-joint", "planner.v0=50.0", f"budget.initial={budget}", "run.max_time_s=10.0",
-                      f'controller.setpoint_extrapolation="{extrapolation}"')
+        sm = _dynamic(
+            "tetis-joint",
+            "planner.v0=50.0",
+            f"budget.initial={budget}",
+            "run.max_time_s=10.0",
+            f'controller.setpoint_extrapolation="{extrapolation}"',
+        )
         assert sm["finished"]
         left[extrapolation] = float(sm["budget_left"]) / budget
     assert abs(left["cubic"]) <= 0.005, left

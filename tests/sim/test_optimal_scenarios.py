@@ -25,8 +25,13 @@ def test_tetis_joint_optimal_ends_at_rest_with_the_budget_spent_and_the_torque_b
 def test_the_unmodelled_payload_is_closed_by_the_shipped_defaults(scenario: str, w_ref: float) -> None:
     """Plant-work meter, budget 1.5 × the default run's work (tools/energy_table.py's reference,
     the thesis timing at v0 held: W_ref), the online correction: within ±0.5 % at rest."""
-    ov = ["budget.disturbances=[]", 'budget.meter="plant-work"', "budget.measured_per_model=1.0",
-          f"budget.initial={1.5 * w_ref!r}", "run.max_time_s=60"]
+    ov = [
+        "budget.disturbances=[]",
+        'budget.meter="plant-work"',
+        "budget.measured_per_model=1.0",
+        f"budget.initial={1.5 * w_ref!r}",
+        "run.max_time_s=60",
+    ]
     sm = run_scenario(load_scenario(scenario, ov, variant="optimal")).summary
     assert sm["finished"]
     assert abs(sm["budget_left_fraction"]) <= 5e-3

@@ -14,8 +14,15 @@ from sim.scenarios.runner import main, run_scenario
 
 def test_builtin_scenarios_load_with_variants() -> None:
     names = builtin_scenarios()
-    for n in ("one-joint", "rr-planar", "tetis-joint", "tetis-friction", "tetis-kinematic",
-              "tetis-circle", "tetis-star"):
+    for n in (
+        "one-joint",
+        "rr-planar",
+        "tetis-joint",
+        "tetis-friction",
+        "tetis-kinematic",
+        "tetis-circle",
+        "tetis-star",
+    ):
         assert n in names
         load_scenario(n)
     assert load_scenario("rr-planar", variant="v0-10").planner.v0 == 10.0
@@ -23,8 +30,15 @@ def test_builtin_scenarios_load_with_variants() -> None:
 
 
 def test_set_overrides_typed_and_validated() -> None:
-    cfg = load_scenario("rr-planar", ["planner.v0=10", "planner.update=newton", "planner.newton_step=1",
-                                      "budget.disturbances=[{at_s = 0.5, drop_fraction = 0.1}]"])
+    cfg = load_scenario(
+        "rr-planar",
+        [
+            "planner.v0=10",
+            "planner.update=newton",
+            "planner.newton_step=1",
+            "budget.disturbances=[{at_s = 0.5, drop_fraction = 0.1}]",
+        ],
+    )
     assert cfg.planner.v0 == 10.0
     assert cfg.planner.update == "newton"
     assert cfg.budget.disturbances[0].at_s == 0.5
@@ -53,10 +67,13 @@ def test_rr_planar_reproduces_thesis_v(v0: float) -> None:
     assert abs(sm["budget_left"]) <= 0.01 * sm["budget_initial"]
 
 
-@pytest.mark.parametrize(("scenario", "sets"), [
-    ("tetis-joint", ["planner.update=newton", "planner.newton_step=1", "planner.armijo=true"]),
-    ("tetis-circle", ["budget.meter=model", "budget.calibrate=false"]),
-])
+@pytest.mark.parametrize(
+    ("scenario", "sets"),
+    [
+        ("tetis-joint", ["planner.update=newton", "planner.newton_step=1", "planner.armijo=true"]),
+        ("tetis-circle", ["budget.meter=model", "budget.calibrate=false"]),
+    ],
+)
 def test_budget_used_within_one_percent(scenario: str, sets: list[str]) -> None:
     sm = run_scenario(load_scenario(scenario, sets)).summary
     assert sm["finished"]
@@ -72,8 +89,16 @@ def test_cli_writes_trace_summary_and_plots(tmp_path: Path) -> None:
     assert header == TraceSchema(joints=2, task=2).columns
     assert header[: len(TraceSchema(joints=2).columns)] == TraceSchema(joints=2).columns
     sm = json.loads((out / "summary.json").read_text())
-    for key in ("duration_s", "budget_initial", "budget_left", "energy_used", "v_final",
-                "predictions", "max_tracking_error", "mechanical_work_j"):
+    for key in (
+        "duration_s",
+        "budget_initial",
+        "budget_left",
+        "energy_used",
+        "v_final",
+        "predictions",
+        "max_tracking_error",
+        "mechanical_work_j",
+    ):
         assert key in sm
     assert sm["mechanical_work_j"] > 0
     for png in ("budget_v.png", "joints.png", "task_path.png"):
@@ -95,6 +120,7 @@ def test_kinematic_plant_short_run() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["tetis-star", "tetis-friction"])
 def test_slow_scenarios_use_the_budget(scenario: str) -> None:
-    sm = run_scenario(load_scenario(scenario, ["planner.update=newton", "planner.newton_step=1",
-                                               "planner.armijo=true"])).summary
+    sm = run_scenario(
+        load_scenario(scenario, ["planner.update=newton", "planner.newton_step=1", "planner.armijo=true"])
+    ).summary
     assert abs(sm["budget_left"]) <= 0.01 * sm["budget_initial"]

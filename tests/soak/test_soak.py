@@ -38,21 +38,28 @@ SWINGS = 15  # times the demo path's two base swings and one shoulder nod
 def _overrides(soak_s: float) -> list[str]:
     dt = 1.0 / RATE_HZ
     return [
-        f"lifted.dt_s={dt}", f"lifted.horizon_max={int(1.3 * soak_s / dt) + 1000}",
-        f"planner.predict_every={round(RATE_HZ / 5)}", f"planner.freeze_ticks={int(0.5 / dt)}",
+        f"lifted.dt_s={dt}",
+        f"lifted.horizon_max={int(1.3 * soak_s / dt) + 1000}",
+        f"planner.predict_every={round(RATE_HZ / 5)}",
+        f"planner.freeze_ticks={int(0.5 / dt)}",
         "planner.stride_nodes=1024",
         f"path.terms=[{{component = 0, amplitude = 0.8, omega_pi = {4.0 * SWINGS}}}, "
-        f"{{component = 1, amplitude = 0.15, omega_pi = {2.0 * SWINGS}}}]", "path.grid_n=32769",
-        f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]', 'budget.source="model"', "budget.measured_per_model=1.0",
-        f"loops.max_duration_s={1.5 * soak_s + 30.0}", f'drives.channel="soak-{os.getpid()}"',
+        f"{{component = 1, amplitude = 0.15, omega_pi = {2.0 * SWINGS}}}]",
+        "path.grid_n=32769",
+        f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]',
+        'budget.source="model"',
+        "budget.measured_per_model=1.0",
+        f"loops.max_duration_s={1.5 * soak_s + 30.0}",
+        f'drives.channel="soak-{os.getpid()}"',
         'planner.timing="thesis"',  # paced by v0 to last soak_s (the shipped config's timing is "optimal")
     ]
 
 
 def _pace(soak_s: float) -> tuple[float, float]:
     """(v0, budget): the v whose lifted run from rest takes ``soak_s``, and its predicted energy."""
-    probe = ControllerService(load_service_config(None, [*_overrides(soak_s), "telemetry.enabled=false"]),
-                              EmbeddedDrives())
+    probe = ControllerService(
+        load_service_config(None, [*_overrides(soak_s), "telemetry.enabled=false"]), EmbeddedDrives()
+    )
     planner = probe.planner
     assert isinstance(planner, Planner)  # planner.timing = "thesis" (above)
     lo, hi = planner.v_min, 1e4
@@ -76,8 +83,13 @@ def test_soak_200hz_four_drives_telemetry_on(tmp_path: Path) -> None:
     late = np.asarray(service.loop.stats.late_s)
     bare = asyncio.run(bare_loop(dt, min(soak_s, 60.0)))
     figures = {
-        "soak_s": soak_s, "rate_hz": RATE_HZ, "v0": v0, "budget": budget, "ticks": result.ticks,
-        "overruns": result.overruns, "duration_s": result.summary["duration_s"],
+        "soak_s": soak_s,
+        "rate_hz": RATE_HZ,
+        "v0": v0,
+        "budget": budget,
+        "ticks": result.ticks,
+        "overruns": result.overruns,
+        "duration_s": result.summary["duration_s"],
         "budget_left_fraction": result.summary["budget_left_fraction"],
         "service_late_p50_ms": float(np.percentile(late, 50) * 1e3),
         "service_late_p99_ms": float(np.percentile(late, 99) * 1e3),
@@ -85,8 +97,10 @@ def test_soak_200hz_four_drives_telemetry_on(tmp_path: Path) -> None:
         "planner_step_p99_us": result.summary["planner_step_p99_us"],
         "bare_late_p50_ms": float(np.percentile(bare, 50) * 1e3),
         "bare_late_p99_ms": float(np.percentile(bare, 99) * 1e3),
-        "bare_overruns": int(np.sum(bare > dt)), "bare_ticks": len(bare),
-        "reason": result.reason, "axes_disabled": result.summary["axes_disabled"],
+        "bare_overruns": int(np.sum(bare > dt)),
+        "bare_ticks": len(bare),
+        "reason": result.reason,
+        "axes_disabled": result.summary["axes_disabled"],
     }
     sys.stdout.write("soak: " + json.dumps(figures) + "\n")
     assert result.completed, result.reason  # the path, to its end: no fault, no planner error

@@ -53,13 +53,23 @@ class Rig:
 
 def sim_axes(config: Epos2Config) -> list[SimAxisConfig]:
     """Simulated drives set up as ``config`` expects them (model, gear, encoder)."""
-    return [SimAxisConfig(a.node_id, a.gear_ratio, a.encoder_lines, model=a.model, sensor_type=a.sensor_type,
-                          sensor_polarity=a.sensor_polarity) for a in config.axes]
+    return [
+        SimAxisConfig(
+            a.node_id,
+            a.gear_ratio,
+            a.encoder_lines,
+            model=a.model,
+            sensor_type=a.sensor_type,
+            sensor_polarity=a.sensor_polarity,
+        )
+        for a in config.axes
+    ]
 
 
 @contextlib.asynccontextmanager
-async def rig(spec: BusSpec, config: Epos2Config | None = None,
-              drives: list[SimAxisConfig] | None = None) -> AsyncIterator[Rig]:
+async def rig(
+    spec: BusSpec, config: Epos2Config | None = None, drives: list[SimAxisConfig] | None = None
+) -> AsyncIterator[Rig]:
     """Simulated EPOS2 set (``drives``, default :func:`sim_axes` of ``config``) plus driver; both
     released on exit."""
     config = config or axes_config()

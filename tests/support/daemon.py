@@ -36,8 +36,9 @@ def login(user: str | None, password: str | None = None) -> dict[str, Any]:
 class Source:
     """A command source in the test: a Zenoh session logged in as ``user``, with its lease."""
 
-    def __init__(self, port: int, user: str | None = "operator", password: str | None = None,
-                 name: str = "test") -> None:
+    def __init__(
+        self, port: int, user: str | None = "operator", password: str | None = None, name: str = "test"
+    ) -> None:
         settings = ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",), extra=login(user, password))
         self.client = CommandClient(settings, PREFIX)
         self.name = name
@@ -122,9 +123,19 @@ class StatusLog:
 
 
 def serve_args(config: Path, zport: int, users: Path, out: Path, *extra: str) -> list[str]:
-    return ["controller.cli", "serve", "--config", str(config), "--out", str(out),
-            "--set", f'telemetry.listen=["tcp/127.0.0.1:{zport}"]', "--set", f'commands.users_file="{users}"',
-            *extra]
+    return [
+        "controller.cli",
+        "serve",
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+        "--set",
+        f'telemetry.listen=["tcp/127.0.0.1:{zport}"]',
+        "--set",
+        f'commands.users_file="{users}"',
+        *extra,
+    ]
 
 
 class DaemonRig(Rig):
@@ -140,8 +151,12 @@ class DaemonRig(Rig):
             self.notify = NotifySocket(self.tmp / "notify.sock")
         env = dict(os.environ, NOTIFY_SOCKET=str(self.tmp / "notify.sock"), WATCHDOG_USEC="2000000")
         env.pop("WATCHDOG_PID", None)
-        self.daemon = self.proc = spawn(*serve_args(DAEMON_CONFIG, self.zport, self.users, self.out_base,
-                                                    "--set", f"drives.port={self.hub_port}", *extra), env=env)
+        self.daemon = self.proc = spawn(
+            *serve_args(
+                DAEMON_CONFIG, self.zport, self.users, self.out_base, "--set", f"drives.port={self.hub_port}", *extra
+            ),
+            env=env,
+        )
         return self.daemon
 
     def kill_daemon(self) -> None:
@@ -165,8 +180,21 @@ def embedded_daemon(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str],
     """The daemon with the embedded simulated drives (one process, a virtual bus of its own)."""
     zport = free_port()
     users = write_users(tmp_path)
-    proc = spawn(*serve_args(DAEMON_CONFIG, zport, users, tmp_path / "out", "--set", "sim.enabled=true",
-                             "--set", 'drives.interface="virtual"', "--set", f'drives.channel="emb-{zport}"', *extra))
+    proc = spawn(
+        *serve_args(
+            DAEMON_CONFIG,
+            zport,
+            users,
+            tmp_path / "out",
+            "--set",
+            "sim.enabled=true",
+            "--set",
+            'drives.interface="virtual"',
+            "--set",
+            f'drives.channel="emb-{zport}"',
+            *extra,
+        )
+    )
     return proc, zport
 
 

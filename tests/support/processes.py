@@ -37,8 +37,15 @@ def free_port() -> int:
 
 
 def spawn(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", *args], cwd=ROOT, stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, "-m", *args],
+        cwd=ROOT,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
 
 
 def stop(proc: subprocess.Popen[str]) -> None:
@@ -129,9 +136,27 @@ class Rig:
         self.hub = spawn("sim.devices.socketcand_hub", "--port", "0")
         assert self.hub.stdout is not None
         self.hub_port = int(self.hub.stdout.readline().split()[2])
-        self.sim = spawn("sim.devices.epos2", "--interface", "socketcand", "--port", str(self.hub_port),
-                         "--channel", "can0", "--gear", "100", "--nodes", *map(str, NODES), "--robot", "tetis",
-                         "--payload-kg", "0.2", "--q0", *Q0, "--report", str(self.report_path))
+        self.sim = spawn(
+            "sim.devices.epos2",
+            "--interface",
+            "socketcand",
+            "--port",
+            str(self.hub_port),
+            "--channel",
+            "can0",
+            "--gear",
+            "100",
+            "--nodes",
+            *map(str, NODES),
+            "--robot",
+            "tetis",
+            "--payload-kg",
+            "0.2",
+            "--q0",
+            *Q0,
+            "--report",
+            str(self.report_path),
+        )
         assert self.sim.stdout is not None
         assert self.sim.stdout.readline().strip() == "ready"
         assert wait_for(self.report_path.exists, 5)
@@ -198,9 +223,20 @@ class Rig:
         self.notify = NotifySocket(self.tmp / "notify.sock")
         env = dict(os.environ, NOTIFY_SOCKET=str(self.tmp / "notify.sock"), WATCHDOG_USEC="1000000")
         env.pop("WATCHDOG_PID", None)
-        self.proc = spawn("controller.cli", "run", "--config", str(CONFIG), "--out", str(self.out_base),
-                          "--set", f"drives.port={self.hub_port}",
-                          "--set", f'telemetry.listen=["tcp/127.0.0.1:{self.zport}"]', *extra, env=env)
+        self.proc = spawn(
+            "controller.cli",
+            "run",
+            "--config",
+            str(CONFIG),
+            "--out",
+            str(self.out_base),
+            "--set",
+            f"drives.port={self.hub_port}",
+            "--set",
+            f'telemetry.listen=["tcp/127.0.0.1:{self.zport}"]',
+            *extra,
+            env=env,
+        )
         if watch:
             self.watcher = Watcher(self.zport)
         return self.proc
@@ -209,8 +245,14 @@ class Rig:
         """Until the planner's path parameter passes ``s_min`` (the robot is moving mid-path)."""
         assert self.watcher is not None
         assert self.proc is not None
-        ok = wait_for(lambda: (self.watcher is not None and self.watcher.s() > s_min) or self.proc is None
-                      or self.proc.poll() is not None, timeout)
+        ok = wait_for(
+            lambda: (
+                (self.watcher is not None and self.watcher.s() > s_min)
+                or self.proc is None
+                or self.proc.poll() is not None
+            ),
+            timeout,
+        )
         assert ok, f"s did not reach {s_min}"
         if self.proc.poll() is not None:
             raise AssertionError(f"the service ended before s reached {s_min}: {self.finish(5)[1]}")

@@ -26,19 +26,14 @@ def siciliano_rr(
     c1, c2 = np.cos(q[0]), np.cos(q[1])
     s2 = np.sin(q[1])
     c12 = np.cos(q[0] + q[1])
-    b11 = (
-        i_l1 + m_l1 * l1**2 + k_r1**2 * i_m1 + i_l2
-        + m_l2 * (a1**2 + l2**2 + 2 * a1 * l2 * c2) + i_m2 + m_m2 * a1**2
-    )
+    b11 = i_l1 + m_l1 * l1**2 + k_r1**2 * i_m1 + i_l2 + m_l2 * (a1**2 + l2**2 + 2 * a1 * l2 * c2) + i_m2 + m_m2 * a1**2
     b12 = i_l2 + m_l2 * (l2**2 + a1 * l2 * c2) + k_r2 * i_m2
     b22 = i_l2 + m_l2 * l2**2 + k_r2**2 * i_m2
     h = -m_l2 * a1 * l2 * s2
     g1 = (m_l1 * l1 + m_m2 * a1 + m_l2 * a1) * g * c1 + m_l2 * l2 * g * c12
     g2 = m_l2 * l2 * g * c12
     bmat = np.array([[b11, b12], [b12, b22]])
-    tau = bmat @ qdd + np.array(
-        [2 * h * qd[0] * qd[1] + h * qd[1] ** 2 + g1, -h * qd[0] ** 2 + g2]
-    )
+    tau = bmat @ qdd + np.array([2 * h * qd[0] * qd[1] + h * qd[1] ** 2 + g1, -h * qd[0] ** 2 + g2])
     return tau, bmat
 
 
@@ -80,8 +75,11 @@ def newton_euler(robot: DHRobot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray)
         m = robot.links[i].mass
         f = f_next + m * a_c
         nn = (
-            n_next + np.cross(o_i - o_prev, f_next) + np.cross(p_c - o_prev, m * a_c)
-            + inertia @ dwi + np.cross(wi, inertia @ wi)
+            n_next
+            + np.cross(o_i - o_prev, f_next)
+            + np.cross(p_c - o_prev, m * a_c)
+            + inertia @ dwi
+            + np.cross(wi, inertia @ wi)
         )
         tau[i] = nn @ z + robot.links[i].armature * qdd[i]
         f_next, n_next = f, nn

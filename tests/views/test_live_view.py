@@ -20,8 +20,12 @@ pytest.importorskip("foxglove")
 
 
 def _enough(s: Session) -> bool:
-    return (len(s.messages.get("/planner", [])) >= 100 and "/task_path" in s.messages and "/ee_pose" in s.messages
-            and "/log" in s.messages)
+    return (
+        len(s.messages.get("/planner", [])) >= 100
+        and "/task_path" in s.messages
+        and "/ee_pose" in s.messages
+        and "/log" in s.messages
+    )
 
 
 def test_a_foxglove_client_sees_the_channels_and_receives_the_demo() -> None:
@@ -33,8 +37,9 @@ def test_a_foxglove_client_sees_the_channels_and_receives_the_demo() -> None:
     result: dict[str, Any] = {}
 
     def run_view() -> None:
-        result["stats"] = serve("ebplan/tetis", [f"tcp/127.0.0.1:{zport}"], port=0, on_ready=ready.append,
-                                stop=stop_view)
+        result["stats"] = serve(
+            "ebplan/tetis", [f"tcp/127.0.0.1:{zport}"], port=0, on_ready=ready.append, stop=stop_view
+        )
 
     view = threading.Thread(target=run_view, daemon=True)
     view.start()

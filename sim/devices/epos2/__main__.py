@@ -38,17 +38,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--gear", type=float, default=1.0)
     p.add_argument("--encoder-lines", type=int, default=500)
     p.add_argument("--model", default="70/10", help="EPOS2 model of every drive (drivers/epos2/models.toml)")
-    p.add_argument("--robot", choices=["one-joint", "rr-planar", "tetis"],
-                   help="move a simulated robot (sim.plants.velocity_robot) instead of the first-order plant")
+    p.add_argument(
+        "--robot",
+        choices=["one-joint", "rr-planar", "tetis"],
+        help="move a simulated robot (sim.plants.velocity_robot) instead of the first-order plant",
+    )
     p.add_argument("--q0", type=float, nargs="+", help="robot start configuration [rad] (default zeros)")
     p.add_argument("--payload-kg", type=float, default=0.0, help="unmodelled end-effector payload")
     p.add_argument("--kt", type=float, nargs="+", help="motor torque constants [N m/A] (robot plant)")
-    p.add_argument("--sign", type=float, nargs="+", help=(
-        "mounting: the joint turns sign × the motor, one +1/-1 per node (default +1; sim.devices.plant.MountedPlant)"))
-    p.add_argument("--zero-offset", type=float, nargs="+", help=(
-        "mounting: the joint angle where the motor angle the drive reports is 0, one per node [rad] (default 0)"))
-    p.add_argument("--home-switch", action="append", default=[], metavar="NODE:QC[:WIDTH]", help=(
-        "a home switch on that node's motor from raw position QC over WIDTH qc (default 2000); repeatable"))
+    p.add_argument(
+        "--sign",
+        type=float,
+        nargs="+",
+        help=(
+            "mounting: the joint turns sign × the motor, one +1/-1 per node "
+            "(default +1; sim.devices.plant.MountedPlant)"
+        ),
+    )
+    p.add_argument(
+        "--zero-offset",
+        type=float,
+        nargs="+",
+        help=("mounting: the joint angle where the motor angle the drive reports is 0, one per node [rad] (default 0)"),
+    )
+    p.add_argument(
+        "--home-switch",
+        action="append",
+        default=[],
+        metavar="NODE:QC[:WIDTH]",
+        help=("a home switch on that node's motor from raw position QC over WIDTH qc (default 2000); repeatable"),
+    )
     p.add_argument("--index-qc", type=float, default=0.0, help="index pulses at this + k × 4 × lines [raw qc]")
     p.add_argument("--report", help="write SimEpos2Set.report() as JSON to this file every --report-period-s")
     p.add_argument("--report-period-s", type=float, default=0.02)
@@ -58,11 +77,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     for text in a.home_switch:
         parts = text.split(":")
         switches[int(parts[0])] = (float(parts[1]), float(parts[2]) if len(parts) > 2 else 2000.0)
-    axes = [SimAxisConfig(n, a.gear, a.encoder_lines, model=a.model,
-                          home=HomeReference(switch_qc=switches.get(n, (None, 0.0))[0],
-                                             switch_width_qc=switches.get(n, (0.0, 2000.0))[1] or 2000.0,
-                                             index_qc=a.index_qc))
-            for n in a.nodes]
+    axes = [
+        SimAxisConfig(
+            n,
+            a.gear,
+            a.encoder_lines,
+            model=a.model,
+            home=HomeReference(
+                switch_qc=switches.get(n, (None, 0.0))[0],
+                switch_width_qc=switches.get(n, (0.0, 2000.0))[1] or 2000.0,
+                index_qc=a.index_qc,
+            ),
+        )
+        for n in a.nodes
+    ]
     plant: PlantCallback | None = None
     if a.robot:
         from controller.robot import builtin
@@ -81,8 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         done = threading.Event()
         reporter = None
         if a.report:
-            reporter = threading.Thread(target=_report_loop, args=(drives, a.report, a.report_period_s, done),
-                                        daemon=True)
+            reporter = threading.Thread(
+                target=_report_loop, args=(drives, a.report, a.report_period_s, done), daemon=True
+            )
             reporter.start()
         sys.stdout.write("ready\n")
         sys.stdout.flush()

@@ -108,14 +108,18 @@ class SimEpos2:
         self.cfg = cfg
         self.node_id = cfg.node_id
         self._set = drives
-        self.node = StrictEpos2Node(cfg.node_id, build_object_dictionary(cfg.node_id, cfg.model),
-                                    lambda: self.nmt_state)
+        self.node = StrictEpos2Node(
+            cfg.node_id, build_object_dictionary(cfg.node_id, cfg.model), lambda: self.nmt_state
+        )
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
         self._saved: dict[int, dict[int, bytes]] = {}
         self.error_history: list[int] = []  #: 0x1003: EMCY codes of the faults, newest first
-        for entry, value in ((od.ENCODER_PULSES, cfg.encoder_lines), (od.SENSOR_TYPE, cfg.sensor_type),
-                             (od.SENSOR_POLARITY, cfg.sensor_polarity)):
+        for entry, value in (
+            (od.ENCODER_PULSES, cfg.encoder_lines),
+            (od.SENSOR_TYPE, cfg.sensor_type),
+            (od.SENSOR_POLARITY, cfg.sensor_polarity),
+        ):
             self.store_setting(entry, value)
         self.state = State.NOT_READY_TO_SWITCH_ON  #: CiA 402 state
         self.controlword = 0
@@ -288,8 +292,13 @@ class SimEpos2:
             if cw & 0x100 or (previous & start and not cw & start):
                 self.homing.interrupt()  # halt, or bit 4 falling
             elif cw & start and not previous & start and cmd is Command.ENABLE_OPERATION:
-                self.homing.start(self._get(od.HOMING_METHOD), self._get(od.HOMING_SPEED_SWITCH),
-                                  self._get(od.HOMING_SPEED_ZERO), self._get(od.HOME_OFFSET), self.raw_qc)
+                self.homing.start(
+                    self._get(od.HOMING_METHOD),
+                    self._get(od.HOMING_SPEED_SWITCH),
+                    self._get(od.HOMING_SPEED_ZERO),
+                    self._get(od.HOME_OFFSET),
+                    self.raw_qc,
+                )
         if cmd is Command.FAULT_RESET and self.state is State.FAULT:
             if self._fault_cause_present():
                 return
@@ -453,8 +462,12 @@ class SimEpos2:
             self.fault(code, register)
             return
         self._record_error(code, register)
-        if option == 2 and self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE,
-                                          State.SWITCHED_ON, State.READY_TO_SWITCH_ON):
+        if option == 2 and self.state in (
+            State.OPERATION_ENABLED,
+            State.QUICK_STOP_ACTIVE,
+            State.SWITCHED_ON,
+            State.READY_TO_SWITCH_ON,
+        ):
             self.state = State.SWITCH_ON_DISABLED  # "disable voltage": the power stage goes off
         elif option == 3 and self.state is State.OPERATION_ENABLED:
             self.state = State.QUICK_STOP_ACTIVE

@@ -128,15 +128,29 @@ class SimEpos2Set:
         """A snapshot of every drive (for tests in another process: ``--report FILE``)."""
         with self.lock:
             q = getattr(self._plant, "q", None)  # a robot plant: where its joints really are [rad]
-            return {"t": time.monotonic(), "errors": len(self.errors), "bus_error": self.bus_error,
-                    "joint_q": None if q is None else [float(x) for x in q],
-                    "send_failures": self.send_failures, "drives": [{
-                "node_id": d.node_id, "state": d.state.name, "nmt": d.nmt_state, "error_code": d.error_code,
-                "demand_rpm": d.demand_rpm, "velocity_rpm": d.velocity_rpm, "emcy": [c for _, c in d.emcy_log],
-                "heartbeat_fault_latency_s": d.heartbeat_fault_latency_s, "malformed_frames": d.malformed_frames,
-                "abort_connection_option": d.setting(od.ABORT_CONNECTION_OPTION),
-                "fault_reaction_option": d.setting(od.FAULT_REACTION_OPTION),
-            } for d in self.drives]}
+            return {
+                "t": time.monotonic(),
+                "errors": len(self.errors),
+                "bus_error": self.bus_error,
+                "joint_q": None if q is None else [float(x) for x in q],
+                "send_failures": self.send_failures,
+                "drives": [
+                    {
+                        "node_id": d.node_id,
+                        "state": d.state.name,
+                        "nmt": d.nmt_state,
+                        "error_code": d.error_code,
+                        "demand_rpm": d.demand_rpm,
+                        "velocity_rpm": d.velocity_rpm,
+                        "emcy": [c for _, c in d.emcy_log],
+                        "heartbeat_fault_latency_s": d.heartbeat_fault_latency_s,
+                        "malformed_frames": d.malformed_frames,
+                        "abort_connection_option": d.setting(od.ABORT_CONNECTION_OPTION),
+                        "fault_reaction_option": d.setting(od.FAULT_REACTION_OPTION),
+                    }
+                    for d in self.drives
+                ],
+            }
 
     def freeze_feedback(self, node_id: int, *, heartbeat_too: bool = False) -> None:
         """Drive ``node_id`` stops sending TPDOs (and, with ``heartbeat_too``, its heartbeat);

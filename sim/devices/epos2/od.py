@@ -57,6 +57,7 @@ _INVALID: Final = 0x8000_0000  # COB-ID bit 31
 _EXTENDED: Final = 0x2000_0000  # COB-ID bit 29
 _PDO_BITS: Final = 64
 
+
 def build_object_dictionary(node_id: int, model: str = "70/10") -> cod.ObjectDictionary:
     """The dictionary of one simulated EPOS2 ``model`` at ``node_id`` (from ``epos2.eds``).
 

@@ -8,8 +8,11 @@ from sim.scenarios.config import ScenarioError, load_scenario
 
 
 def test_newton_takes_newton_step_not_a_fixed_gain_mu() -> None:
-    with pytest.raises(ScenarioError, match=r"mu: is the gain of update = \"fixed-gain\"; update = \"newton\" "
-                                            r"takes planner.newton_step"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"mu: is the gain of update = \"fixed-gain\"; update = \"newton\" "
+        r"takes planner.newton_step",
+    ):
         load_scenario("rr-planar", ["planner.update=newton"])
     cfg = load_scenario("rr-planar", ["planner.update=newton", "planner.newton_step=1.0"])
     assert cfg.planner.to_params().mu == 1.0

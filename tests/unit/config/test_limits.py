@@ -30,11 +30,14 @@ def test_a_robot_without_documented_limits_has_none() -> None:
     assert np.all(np.isinf(limits.velocity))
 
 
-@pytest.mark.parametrize(("override", "field"), [
-    ("limits.joint_torque_nm=[1.0, 2.0]", "limits.joint_torque_nm"),  # 2 of 4 axes
-    ("limits.joint_velocity_rad_s=[1.0, -1.0, 1.0, 1.0]", "joint_velocity_rad_s"),
-    ("limits.joint_position_rad=[[1.0, -1.0], [0, 1], [0, 1], [0, 1]]", "joint_position_rad"),
-])
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("limits.joint_torque_nm=[1.0, 2.0]", "limits.joint_torque_nm"),  # 2 of 4 axes
+        ("limits.joint_velocity_rad_s=[1.0, -1.0, 1.0, 1.0]", "joint_velocity_rad_s"),
+        ("limits.joint_position_rad=[[1.0, -1.0], [0, 1], [0, 1], [0, 1]]", "joint_position_rad"),
+    ],
+)
 def test_bad_limits_are_refused_naming_the_field(override: str, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         load_service_config(None, [override])

@@ -19,10 +19,17 @@ def test_the_committed_reference_is_current() -> None:
     assert stale() == []
 
 
-@pytest.mark.parametrize(("name", "description", "unit"), [
-    ("dt_s", "", "s"), ("consumer_heartbeat_ms", "", "ms"), ("max_joint_velocity_rad_s", "", "rad/s"),
-    ("k_per_s", "position gain [1/s]", "1/s"), ("kt_nm_per_a", "", "N·m/A"), ("initial", "in the source's units", ""),
-])
+@pytest.mark.parametrize(
+    ("name", "description", "unit"),
+    [
+        ("dt_s", "", "s"),
+        ("consumer_heartbeat_ms", "", "ms"),
+        ("max_joint_velocity_rad_s", "", "rad/s"),
+        ("k_per_s", "position gain [1/s]", "1/s"),
+        ("kt_nm_per_a", "", "N·m/A"),
+        ("initial", "in the source's units", ""),
+    ],
+)
 def test_units_from_names_and_descriptions(name: str, description: str, unit: str) -> None:
     assert unit_of(name, description) == unit
 

@@ -17,8 +17,9 @@ from controller.progress import Progress
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def _commands(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> dict[tuple[str, ...],
-                                                                                     argparse.ArgumentParser]:
+def _commands(
+    parser: argparse.ArgumentParser, path: tuple[str, ...] = ()
+) -> dict[tuple[str, ...], argparse.ArgumentParser]:
     out = {path: parser}
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -145,8 +146,13 @@ def test_progress_on_a_terminal_redraws_and_in_a_pipe_writes_plain_lines() -> No
 
 
 def test_sim_progress_into_a_pipe_is_a_few_plain_lines(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "controller.cli", "sim", "one-joint", "--set", "run.max_s=0.5",
-                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "controller.cli", "sim", "one-joint", "--set", "run.max_s=0.5", "--out", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "\r" not in proc.stderr
     assert len(proc.stderr.splitlines()) <= 5

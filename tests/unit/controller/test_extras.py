@@ -51,26 +51,30 @@ def test_every_extra_module_is_one_of_pyproject() -> None:
         assert any(req.startswith(module) for req in extras[extra]), (module, extra)
 
 
-def test_plot_without_matplotlib(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
-                                 tmp_path: Path) -> None:
+def test_plot_without_matplotlib(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     trace = tmp_path / "trace.csv"
     trace.write_text("t,budget,v,s\n0,1,1,0\n")
     block(monkeypatch, "matplotlib")
     assert main(["plot", str(trace)]) == 2
     assert one_line(capsys.readouterr().err) == (
-        "ebplan plot needs matplotlib, which is not installed: pip install 'ebplan[plot]'")
+        "ebplan plot needs matplotlib, which is not installed: pip install 'ebplan[plot]'"
+    )
 
 
-def test_sim_plot_without_matplotlib_fails_before_running(monkeypatch: pytest.MonkeyPatch,
-                                                          capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_sim_plot_without_matplotlib_fails_before_running(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     block(monkeypatch, "matplotlib")
     assert main(["sim", "rr-planar", "--out", str(tmp_path / "o"), "--plot", "--quiet"]) == 2
     assert "pip install 'ebplan[plot]'" in one_line(capsys.readouterr().err)
     assert not (tmp_path / "o").exists()
 
 
-def test_fmu_build_without_fmpy(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
-                                tmp_path: Path) -> None:
+def test_fmu_build_without_fmpy(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     """Building needs no FMPy (the project's own FMI headers); validating does, when asked for."""
     block(monkeypatch, "fmpy")
     out = tmp_path / "X.fmu"
@@ -80,12 +84,14 @@ def test_fmu_build_without_fmpy(monkeypatch: pytest.MonkeyPatch, capsys: pytest.
     explicit = tmp_path / "Y.fmu"
     assert main(["fmu", "build", "rr-planar", "--validate", "-o", str(explicit)]) == 2
     assert one_line(capsys.readouterr().err) == (
-        "ebplan fmu build --validate needs fmpy, which is not installed: pip install 'ebplan[fmu]'")
+        "ebplan fmu build --validate needs fmpy, which is not installed: pip install 'ebplan[fmu]'"
+    )
     assert not explicit.exists()  # refused before building
 
 
-def test_cosim_without_fmpy(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
-                            tmp_path: Path) -> None:
+def test_cosim_without_fmpy(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     block(monkeypatch, "fmpy")
     assert main(["fmu", "cosim", "rr-planar", "--fmu", str(tmp_path / "none.fmu"), "--out", str(tmp_path)]) == 2
     assert "pip install 'ebplan[fmu]'" in one_line(capsys.readouterr().err)
@@ -134,8 +140,12 @@ def _optional_imports(tree: ast.AST) -> list[tuple[ast.Import | ast.ImportFrom, 
 
 def _requires(node: ast.AST) -> str | None:
     """The package of a ``require("pkg.module", ...)`` call, else None."""
-    if (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "require" and node.args
-            and isinstance(node.args[0], ast.Constant)):
+    if (
+        isinstance(node, ast.Call)
+        and getattr(node.func, "id", None) == "require"
+        and node.args
+        and isinstance(node.args[0], ast.Constant)
+    ):
         return str(node.args[0].value).partition(".")[0]
     return None
 
@@ -150,8 +160,10 @@ def test_extras_are_imported_only_after_require() -> None:
             funcs = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
             for node, name in _optional_imports(tree):
                 owner = [f for f in funcs if f.lineno <= node.lineno <= (f.end_lineno or f.lineno)]
-                required = owner and any(isinstance(c, ast.Call) and _requires(c) == name.partition(".")[0]
-                                         and c.lineno < node.lineno for c in ast.walk(owner[-1]))
+                required = owner and any(
+                    isinstance(c, ast.Call) and _requires(c) == name.partition(".")[0] and c.lineno < node.lineno
+                    for c in ast.walk(owner[-1])
+                )
                 if not required:
                     bad.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name}")
     assert bad == []

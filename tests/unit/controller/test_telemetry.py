@@ -66,8 +66,19 @@ def test_samples_arrive_and_the_config_is_served() -> None:
         assert wait_for(lambda: sum(s == "planner" for s, _ in got) == 20)
         planner = [p for s, p in got if s == "planner"]
         assert planner[0]["v"] == 42.0
-        assert set(planner[0]) == {"t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us",
-                                   "horizon", "status"}
+        assert set(planner[0]) == {
+            "t",
+            "s",
+            "sd",
+            "sdd",
+            "v",
+            "error",
+            "budget",
+            "predicted_energy",
+            "step_us",
+            "horizon",
+            "status",
+        }
         assert wait_for(lambda: any(s == "status" for s, _ in got))
     finally:
         sub.undeclare()
@@ -151,8 +162,23 @@ def make_ca_and_cert(d: Path, name: str) -> tuple[Path, Path, Path]:
     run("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(key))
     run("req", "-new", "-key", str(key), "-subj", "/CN=localhost", "-out", str(csr))
     ext.write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    run("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial", "-days", "2",
-        "-extfile", str(ext), "-out", str(crt))
+    run(
+        "x509",
+        "-req",
+        "-in",
+        str(csr),
+        "-CA",
+        str(ca),
+        "-CAkey",
+        str(ca_key),
+        "-CAcreateserial",
+        "-days",
+        "2",
+        "-extfile",
+        str(ext),
+        "-out",
+        str(crt),
+    )
     return ca, crt, key
 
 
@@ -166,8 +192,11 @@ def test_tls_settings_pass_through_and_a_foreign_ca_is_refused(tmp_path: Path) -
     tele.start()
 
     def client(root: Path) -> ZenohSettings:
-        return ZenohSettings(listen=(), connect=(f"tls/localhost:{port}",),
-                             extra={"transport": {"link": {"tls": {"root_ca_certificate": str(root)}}}})
+        return ZenohSettings(
+            listen=(),
+            connect=(f"tls/localhost:{port}",),
+            extra={"transport": {"link": {"tls": {"root_ca_certificate": str(root)}}}},
+        )
 
     good, good_sub, got = collect(client(ca), "ebplan/tls")
     bad, bad_sub, got_bad = collect(client(other_ca), "ebplan/tls")
@@ -196,8 +225,11 @@ def test_user_password_settings_pass_through(tmp_path: Path) -> None:
     tele.start()
 
     def client(password: str) -> ZenohSettings:
-        return ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",),
-                             extra={"transport": {"auth": {"usrpwd": {"user": "ebplan", "password": password}}}})
+        return ZenohSettings(
+            listen=(),
+            connect=(f"tcp/127.0.0.1:{port}",),
+            extra={"transport": {"auth": {"usrpwd": {"user": "ebplan", "password": password}}}},
+        )
 
     good, good_sub, got = collect(client("s3cret"), "ebplan/pw")
     bad, bad_sub, got_bad = collect(client("wrong"), "ebplan/pw")
@@ -217,7 +249,10 @@ def test_user_password_settings_pass_through(tmp_path: Path) -> None:
 
 def test_zenoh_is_imported_only_by_the_telemetry_module() -> None:
     root = Path(__file__).resolve().parents[3]
-    offenders = [str(p.relative_to(root)) for pkg in ("controller", "drivers", "sim", "fmu")
-                 for p in (root / pkg).rglob("*.py")
-                 if p.name != "telemetry.py" and ("import zenoh" in p.read_text() or "from zenoh" in p.read_text())]
+    offenders = [
+        str(p.relative_to(root))
+        for pkg in ("controller", "drivers", "sim", "fmu")
+        for p in (root / pkg).rglob("*.py")
+        if p.name != "telemetry.py" and ("import zenoh" in p.read_text() or "from zenoh" in p.read_text())
+    ]
     assert offenders == []

@@ -46,13 +46,15 @@ def test_requests_parse_and_bad_ones_name_the_field() -> None:
     req = parse_request("run", '{"client": "c", "args": {"path": "short", "budget": 0.3}}')
     assert req.args.budget == 0.3
     assert parse_request("enable", "").command == "enable"
-    for command, payload, text in (("jog", '{"args": {"axis": 0, "velocity_rad_s": 0.1}}', "jog.args.axis"),
-                                   ("run", '{"args": {"budget": -1}}', "budget"),
-                                   ("run", '{"args": {"budget": NaN}}', "budget"),
-                                   ("enable", '{"command": "run"}', "the key says"),
-                                   ("enable", "[1]", "JSON object"),
-                                   ("enable", '{"args": {"x": 1}}', "x"),
-                                   ("launch", "{}", "command")):
+    for command, payload, text in (
+        ("jog", '{"args": {"axis": 0, "velocity_rad_s": 0.1}}', "jog.args.axis"),
+        ("run", '{"args": {"budget": -1}}', "budget"),
+        ("run", '{"args": {"budget": NaN}}', "budget"),
+        ("enable", '{"command": "run"}', "the key says"),
+        ("enable", "[1]", "JSON object"),
+        ("enable", '{"args": {"x": 1}}', "x"),
+        ("launch", "{}", "command"),
+    ):
         with pytest.raises(RequestError, match=text):
             parse_request(command, payload)
 

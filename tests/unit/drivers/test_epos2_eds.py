@@ -20,8 +20,14 @@ from drivers.epos2.models import MODEL_SUBINDEX_FIELDS, MODELS, TEMPLATE_MODEL, 
 from drivers.epos2.setup import Check, Log, Write, startup_plan
 
 ROOT = Path(__file__).resolve().parents[3]
-_TYPE_OF_FMT = {"b": cod.INTEGER8, "B": cod.UNSIGNED8, "h": cod.INTEGER16, "H": cod.UNSIGNED16,
-                "i": cod.INTEGER32, "I": cod.UNSIGNED32}
+_TYPE_OF_FMT = {
+    "b": cod.INTEGER8,
+    "B": cod.UNSIGNED8,
+    "h": cod.INTEGER16,
+    "H": cod.UNSIGNED16,
+    "i": cod.INTEGER32,
+    "I": cod.UNSIGNED32,
+}
 DRIVER_ENTRIES = [v for v in vars(od).values() if isinstance(v, od.Entry)]
 
 
@@ -119,5 +125,6 @@ def test_identity_check_of_a_model_without_a_known_product_code() -> None:
 def test_the_committed_objects_doc_is_current() -> None:
     doc = ROOT / eds_table.DOC
     assert doc.read_text(encoding="utf-8") == eds_table.render(), (
-        "docs/epos2-objects.md is stale: python -m drivers.epos2.eds_table --write")
+        "docs/epos2-objects.md is stale: python -m drivers.epos2.eds_table --write"
+    )
     assert eds_table.main(["--check", "--path", str(doc)]) == 0

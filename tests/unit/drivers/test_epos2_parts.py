@@ -21,16 +21,24 @@ def test_startup_plan_order_and_values() -> None:
     assert plan[0] == Write(od.MODES_OF_OPERATION, 3)
     assert plan[1] == Check(od.MODES_OF_OPERATION_DISPLAY, 3, "Profile Velocity Mode")
     writes = [(s.entry.index, s.entry.subindex, s.value) for s in plan if isinstance(s, Write)]
-    assert writes[1:6] == [(0x607F, 0, 8000), (0x6083, 0, 10000), (0x6084, 0, 10000), (0x6085, 0, 10000),
-                           (0x6086, 0, 0)]
+    assert writes[1:6] == [
+        (0x607F, 0, 8000),
+        (0x6083, 0, 10000),
+        (0x6084, 0, 10000),
+        (0x6085, 0, 10000),
+        (0x6086, 0, 0),
+    ]
     assert (0x1600, 1, 0x60400010) in writes
     assert (0x1600, 2, 0x60FF0020) in writes
     assert writes[-2:] == [(0x1016, 1, 0x007F0064), (0x1017, 0, 100)]
     # the motor data only when configured, after the ramps
     with_motor = AxisConfig(1, continuous_current_ma=2000, output_current_ma=4000, thermal_time_constant_100ms=70)
     extra = [s for s in startup_plan(with_motor, cfg) if s not in plan]
-    assert extra == [Write(od.MOTOR_CONTINUOUS_CURRENT, 2000), Write(od.MOTOR_OUTPUT_CURRENT, 4000),
-                     Write(od.MOTOR_THERMAL_TIME_CONSTANT, 70)]
+    assert extra == [
+        Write(od.MOTOR_CONTINUOUS_CURRENT, 2000),
+        Write(od.MOTOR_OUTPUT_CURRENT, 4000),
+        Write(od.MOTOR_THERMAL_TIME_CONSTANT, 70),
+    ]
 
 
 def _snap(n: int, t: float, sw: int = SW_ENABLED) -> Snapshot:
@@ -89,11 +97,14 @@ def test_supervisor_tells_a_frozen_drive_from_a_silent_bus() -> None:
     assert sup.faulted == [True, True]
 
 
-@pytest.mark.parametrize(("hb", "sw", "text"), [
-    (od.NMT_STATE_BOOTUP, SW_ENABLED, "NMT state 0x00"),
-    (od.NMT_STATE_PRE_OPERATIONAL, SW_ENABLED, "NMT state 0x7F"),
-    (od.NMT_STATE_OPERATIONAL, 0x0140, "left OPERATION ENABLED (statusword 0x0140, SWITCH_ON_DISABLED)"),
-])
+@pytest.mark.parametrize(
+    ("hb", "sw", "text"),
+    [
+        (od.NMT_STATE_BOOTUP, SW_ENABLED, "NMT state 0x00"),
+        (od.NMT_STATE_PRE_OPERATIONAL, SW_ENABLED, "NMT state 0x7F"),
+        (od.NMT_STATE_OPERATIONAL, 0x0140, "left OPERATION ENABLED (statusword 0x0140, SWITCH_ON_DISABLED)"),
+    ],
+)
 def test_supervisor_state_checks_only_while_not_stopping(hb: int, sw: int, text: str) -> None:
     sup = Supervisor((5,), 0.3)
     snap = _snap(1, 1.0, sw)

@@ -13,10 +13,12 @@ from drivers.epos2.joints import JointMap
 from drivers.errors import DriveConfigError
 from sim.devices.plant import FirstOrderVelocityPlant, MountedPlant
 
-AXES = (AxisConfig(1, gear_ratio=100.0, encoder_lines=500),
-        AxisConfig(2, gear_ratio=50.0, encoder_lines=1024, sign=-1, zero_offset_rad=0.7),
-        AxisConfig(3, gear_ratio=1.0, sign=-1, zero_offset_rad=-2.5),
-        AxisConfig(4, gear_ratio=160.0, encoder_lines=2048, sign=1, zero_offset_rad=1.25))
+AXES = (
+    AxisConfig(1, gear_ratio=100.0, encoder_lines=500),
+    AxisConfig(2, gear_ratio=50.0, encoder_lines=1024, sign=-1, zero_offset_rad=0.7),
+    AxisConfig(3, gear_ratio=1.0, sign=-1, zero_offset_rad=-2.5),
+    AxisConfig(4, gear_ratio=160.0, encoder_lines=2048, sign=1, zero_offset_rad=1.25),
+)
 
 
 def test_the_definition_on_one_axis() -> None:
@@ -59,8 +61,9 @@ def test_the_simulated_mounting_is_what_the_driver_inverts() -> None:
     driver's JointMap, is the plant itself: the drives stay in motor coordinates."""
     gear = [a.gear_ratio for a in AXES]
     joint_plant = FirstOrderVelocityPlant([1.0] * 4, tau_s=0.01)  # in joint rad/s (gear 1)
-    mounted = MountedPlant(lambda dt, rpm: joint_plant(dt, rpm / np.array(gear)),
-                           [a.sign for a in AXES], [a.zero_offset_rad for a in AXES])
+    mounted = MountedPlant(
+        lambda dt, rpm: joint_plant(dt, rpm / np.array(gear)), [a.sign for a in AXES], [a.zero_offset_rad for a in AXES]
+    )
     m = JointMap.of(AXES)
     u = np.array([0.5, -0.25, 1.0, 0.1])  # joint velocity commands [rad/s]
     rpm = np.array([m.command_rpm(k, u[k]) for k in range(4)], dtype=float)

@@ -65,8 +65,13 @@ def test_error_path_allocates_nothing(planner: Planner) -> None:
 @pytest.fixture
 def optimal(rr_path: SinusoidPath, rr_lifted: LiftedSystem) -> OptimalPlanner:
     """The optimal timing on the rr path (linearized model), a re-plan every tick."""
-    return OptimalPlanner(rr_path, rr_lifted, PlannerParams(mu=1.0, predict_every=1),
-                          TimingParams(nodes=400, short_budget="finish"), budget=2e3)
+    return OptimalPlanner(
+        rr_path,
+        rr_lifted,
+        PlannerParams(mu=1.0, predict_every=1),
+        TimingParams(nodes=400, short_budget="finish"),
+        budget=2e3,
+    )
 
 
 @pytest.mark.alloc

@@ -37,14 +37,17 @@ def test_kappa_is_clamped_and_bad_ticks_are_ignored() -> None:
     assert c.planner_budget(-1.0) < 0.0  # an overspend stays an overspend for the planner
 
 
-@pytest.mark.parametrize(("kwargs", "field"), [
-    ({"initial_budget": 0.0}, "budget.initial"),
-    ({"initial_budget": math.nan}, "budget.initial"),
-    ({"prior_fraction": 0.0}, "planner.correction_prior"),
-    ({"limits": (1.1, 2.0)}, "planner.correction_limits"),
-    ({"limits": (0.5, 0.9)}, "planner.correction_limits"),
-    ({"limits": (0.5, math.inf)}, "planner.correction_limits"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"initial_budget": 0.0}, "budget.initial"),
+        ({"initial_budget": math.nan}, "budget.initial"),
+        ({"prior_fraction": 0.0}, "planner.correction_prior"),
+        ({"limits": (1.1, 2.0)}, "planner.correction_limits"),
+        ({"limits": (0.5, 0.9)}, "planner.correction_limits"),
+        ({"limits": (0.5, math.inf)}, "planner.correction_limits"),
+    ],
+)
 def test_bad_parameters_name_the_field(kwargs: dict[str, object], field: str) -> None:
     args: dict[str, object] = {"initial_budget": 1.0, **kwargs}
     with pytest.raises(PlannerParameterError, match=field.replace(".", r"\.")):
@@ -53,8 +56,9 @@ def test_bad_parameters_name_the_field(kwargs: dict[str, object], field: str) ->
 
 def test_config_builds_it_only_when_selected() -> None:
     assert PlannerConfig(v0=1.0, mu=1.0).correction(10.0) is None  # the thesis: no correction
-    c = PlannerConfig(v0=1.0, mu=1.0, model_correction="online", correction_prior=0.1,
-                      correction_limits=(0.9, 1.1)).correction(10.0)
+    c = PlannerConfig(
+        v0=1.0, mu=1.0, model_correction="online", correction_prior=0.1, correction_limits=(0.9, 1.1)
+    ).correction(10.0)
     assert c is not None
     assert c.prior == pytest.approx(1.0)
     assert (c.kappa_min, c.kappa_max) == (0.9, 1.1)
@@ -62,11 +66,16 @@ def test_config_builds_it_only_when_selected() -> None:
         PlannerConfig(v0=1.0, mu=1.0, correction_limits=(1.2, 2.0))
 
 
-@given(st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True),
-                          st.floats(allow_nan=True, allow_infinity=True)), max_size=200),
-       st.floats(min_value=0.0, max_value=1e12))
+@given(
+    st.lists(
+        st.tuples(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True, allow_infinity=True)),
+        max_size=200,
+    ),
+    st.floats(min_value=0.0, max_value=1e12),
+)
 def test_kappa_stays_finite_within_limits_and_a_smaller_budget_is_never_more(
-        ticks: list[tuple[float, float]], remaining: float) -> None:
+    ticks: list[tuple[float, float]], remaining: float
+) -> None:
     c = ModelCorrection(10.0)
     for model, measured in ticks:
         c.observe(model, measured)

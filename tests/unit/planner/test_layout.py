@@ -48,8 +48,9 @@ def _with_field(lay: Layout, struct: str, field: str, **changes: Unpack[_FieldCh
     structs = []
     for s in lay.structs:
         if s.name == struct:
-            s = dataclasses.replace(s, fields=tuple(dataclasses.replace(f, **changes) if f.name == field else f
-                                                    for f in s.fields))
+            s = dataclasses.replace(
+                s, fields=tuple(dataclasses.replace(f, **changes) if f.name == field else f for f in s.fields)
+            )
         structs.append(s)
     return dataclasses.replace(lay, structs=tuple(structs))
 
@@ -67,13 +68,19 @@ def _swapped(lay: Layout, struct: str, a: str, b: str) -> Layout:
 
 
 def _with_member(lay: Layout, group: str, name: str, value: int) -> Layout:
-    groups = tuple(dataclasses.replace(g, members=tuple(dataclasses.replace(m, value=value) if m.name == name else m
-                                                        for m in g.members)) if g.name == group else g
-                   for g in lay.groups)
+    groups = tuple(
+        dataclasses.replace(
+            g, members=tuple(dataclasses.replace(m, value=value) if m.name == name else m for m in g.members)
+        )
+        if g.name == group
+        else g
+        for g in lay.groups
+    )
     return dataclasses.replace(lay, groups=groups)
 
 
 # ---- the committed files ---------------------------------------------------------------------
+
 
 def test_committed_generated_files_equal_what_the_layout_generates() -> None:
     drifts = abigen.check()
@@ -83,8 +90,9 @@ def test_committed_generated_files_equal_what_the_layout_generates() -> None:
 def test_generation_is_deterministic() -> None:
     first = {p: t.render() for p, t in abigen.generated().items()}
     assert first == {p: t.render() for p, t in abigen.generated().items()}
-    assert all("do not edit" in body.splitlines()[0] or "do not edit" in body.splitlines()[2]
-               for body in first.values())
+    assert all(
+        "do not edit" in body.splitlines()[0] or "do not edit" in body.splitlines()[2] for body in first.values()
+    )
 
 
 def test_drift_a_field_renamed_in_the_layout_only_is_named() -> None:
@@ -121,6 +129,7 @@ def test_drift_a_hand_edit_of_a_generated_file_is_named(tmp_path: Path) -> None:
 
 # ---- the compiled library and ctypes ------------------------------------------------------
 
+
 def test_ctypes_structs_library_and_layout_agree_on_every_offset() -> None:
     lib = binding.library()
     binding.check_abi(lib)  # what library() ran at load, repeated explicitly
@@ -133,25 +142,34 @@ def test_ctypes_structs_library_and_layout_agree_on_every_offset() -> None:
     assert lib.ebp_version() == layout.KERNEL_VERSION
 
 
-@pytest.mark.parametrize(("lay", "named"), [
-    (_with_field(LAYOUT, "ebp_params", "freeze_ticks", ctype="double"), "ebp_params.freeze_ticks"),
-    (_with_field(LAYOUT, "ebp_state", "q_safe", length=8), "ebp_state.q_safe"),
-    (_swapped(LAYOUT, "ebp_params", "v_min", "v_max"), r"ebp_params\.v_max: field 16 of ebp_params is 'v_min'"),
-    (_with_field(LAYOUT, "ebp_prediction", "m", name="horizon"), "ebp_prediction.horizon"),
-    (_with_member(LAYOUT, "status", "ERR_NUMERIC", -7), "EBP_ERR_NUMERIC"),
-    (dataclasses.replace(LAYOUT, version=layout.KERNEL_VERSION + 1), "kernel version"),
-], ids=["retyped", "resized", "reordered", "renamed", "status", "version"])
+@pytest.mark.parametrize(
+    ("lay", "named"),
+    [
+        (_with_field(LAYOUT, "ebp_params", "freeze_ticks", ctype="double"), "ebp_params.freeze_ticks"),
+        (_with_field(LAYOUT, "ebp_state", "q_safe", length=8), "ebp_state.q_safe"),
+        (_swapped(LAYOUT, "ebp_params", "v_min", "v_max"), r"ebp_params\.v_max: field 16 of ebp_params is 'v_min'"),
+        (_with_field(LAYOUT, "ebp_prediction", "m", name="horizon"), "ebp_prediction.horizon"),
+        (_with_member(LAYOUT, "status", "ERR_NUMERIC", -7), "EBP_ERR_NUMERIC"),
+        (dataclasses.replace(LAYOUT, version=layout.KERNEL_VERSION + 1), "kernel version"),
+    ],
+    ids=["retyped", "resized", "reordered", "renamed", "status", "version"],
+)
 def test_drift_the_layout_changed_alone_fails_the_library_check_naming_it(lay: Layout, named: str) -> None:
     with pytest.raises(KernelBuildError, match=named):
         binding.check_abi(binding.library(), lay)
 
 
-@pytest.mark.parametrize(("old", "new", "named"), [
-    ("    int32_t freeze_ticks; ", "    int64_t freeze_ticks; ", "ebp_params.freeze_ticks"),
-    ("#define EBP_FLAG_FROZEN 0x20 ", "#define EBP_FLAG_FROZEN 0x80 ", "EBP_FLAG_FROZEN"),
-], ids=["field", "define"])
-def test_drift_the_c_header_changed_alone_fails_loading_naming_it(tmp_path: Path, old: str, new: str,
-                                                                   named: str) -> None:
+@pytest.mark.parametrize(
+    ("old", "new", "named"),
+    [
+        ("    int32_t freeze_ticks; ", "    int64_t freeze_ticks; ", "ebp_params.freeze_ticks"),
+        ("#define EBP_FLAG_FROZEN 0x20 ", "#define EBP_FLAG_FROZEN 0x80 ", "EBP_FLAG_FROZEN"),
+    ],
+    ids=["field", "define"],
+)
+def test_drift_the_c_header_changed_alone_fails_loading_naming_it(
+    tmp_path: Path, old: str, new: str, named: str
+) -> None:
     for src in binding.SOURCES:
         shutil.copy(src, tmp_path / src.name)
     abi = tmp_path / binding.ABI_HEADER.name
@@ -169,14 +187,17 @@ def test_drift_python_enums_are_held_to_the_layout() -> None:
     layout.check_members("StepStatus", status, LAYOUT.group("status"))
     layout.check_members("StepFlags", flags, LAYOUT.group("flags"), extra=("NONE",))
     with pytest.raises(LayoutError, match=r"StepFlags\.FROZEN = 32 but layout.py EBP_FLAG_FROZEN = 128"):
-        layout.check_members("StepFlags", flags, _with_member(LAYOUT, "flags", "FROZEN", 0x80).group("flags"),
-                             extra=("NONE",))
+        layout.check_members(
+            "StepFlags", flags, _with_member(LAYOUT, "flags", "FROZEN", 0x80).group("flags"), extra=("NONE",)
+        )
     with pytest.raises(LayoutError, match=r"StepStatus\.ERR_INVALID_PARAMS is missing"):
-        layout.check_members("StepStatus", {k: v for k, v in status.items() if k != "ERR_INVALID_PARAMS"},
-                             LAYOUT.group("status"))
+        layout.check_members(
+            "StepStatus", {k: v for k, v in status.items() if k != "ERR_INVALID_PARAMS"}, LAYOUT.group("status")
+        )
 
 
 # ---- the table itself ---------------------------------------------------------------------
+
 
 def test_the_layout_refuses_inconsistent_declarations() -> None:
     with pytest.raises(LayoutError, match=r"ebp_params\.mu: a parameter field needs a role"):
@@ -187,8 +208,7 @@ def test_the_layout_refuses_inconsistent_declarations() -> None:
         _with_member(LAYOUT, "flags", "SECANT", 0x41)
     with pytest.raises(LayoutError, match=r"duplicate params\.txt keys"):
         _with_field(LAYOUT, "ebp_params", "coulomb_velocity", name="v0")
-    late = Struct("ebp_late", "refers to a struct declared after it",
-                  (Field("x", "ebp_later", "not yet declared"),))
+    late = Struct("ebp_late", "refers to a struct declared after it", (Field("x", "ebp_later", "not yet declared"),))
     with pytest.raises(LayoutError, match=r"ebp_late\.x: type 'ebp_later'"):
         dataclasses.replace(LAYOUT, structs=(*LAYOUT.structs, late))
 
@@ -196,12 +216,16 @@ def test_the_layout_refuses_inconsistent_declarations() -> None:
 def test_a_new_struct_is_one_edit_of_the_layout() -> None:
     """What the next wave does (e.g. a time-optimal timing mode's workspace): one Struct, and the
     header, the ctypes structure and the self-description follow."""
-    ws = Struct("ebp_topt_work", "time-optimal timing workspace", (
-        Field("n", "int32_t", "grid nodes"),
-        Field("_pad", "int32_t", "alignment"),
-        Field("b", "double", "s-dot squared per node", length="EBP_MAX_DIM"),
-        Field("pred", "ebp_prediction", "a nested struct"),
-    ))
+    ws = Struct(
+        "ebp_topt_work",
+        "time-optimal timing workspace",
+        (
+            Field("n", "int32_t", "grid nodes"),
+            Field("_pad", "int32_t", "alignment"),
+            Field("b", "double", "s-dot squared per node", length="EBP_MAX_DIM"),
+            Field("pred", "ebp_prediction", "a nested struct"),
+        ),
+    )
     lay = dataclasses.replace(LAYOUT, structs=(*LAYOUT.structs, ws))
     header = abigen.kernel_abi_h(lay).render()
     assert "} ebp_topt_work;" in header
@@ -209,8 +233,13 @@ def test_a_new_struct_is_one_edit_of_the_layout() -> None:
     cs = binding.ctypes_structs(lay)["ebp_topt_work"]
     assert ctypes.sizeof(cs) == lay.struct_size(ws) == 8 + 8 * 16 + 48
     assert [cs.b.offset, cs.pred.offset] == lay.offsets(ws)[2:]
-    timing = layout.Group("timing", "EBP_TIMING_", "enum", "timing mode", (
-        Member("RHPC", 0, "thesis", "rhpc"), Member("TIME_OPTIMAL", 1, "minimum time", "time-optimal")))
+    timing = layout.Group(
+        "timing",
+        "EBP_TIMING_",
+        "enum",
+        "timing mode",
+        (Member("RHPC", 0, "thesis", "rhpc"), Member("TIME_OPTIMAL", 1, "minimum time", "time-optimal")),
+    )
     lay2 = dataclasses.replace(lay, groups=(*lay.groups, timing))
     assert "#define EBP_TIMING_TIME_OPTIMAL 1" in abigen.kernel_abi_h(lay2).render()
 
@@ -218,15 +247,20 @@ def test_a_new_struct_is_one_edit_of_the_layout() -> None:
 def test_a_struct_of_keys_in_the_parameter_block_becomes_fmu_keys(tmp_path: Path) -> None:
     """The next wave's per-joint limits as a struct of keys held by ebp_params: one Struct and
     one Field; params.txt gets ``topt.qd_max0`` …, the FMU's X-macro assigns ``p->topt.qd_max[k]``."""
-    topt = Struct("ebp_topt_params", "time-optimal timing settings", (
-        Field("mode", "int32_t", "0 off", role="key"),
-        Field("_pad", "int32_t", "alignment", role="padding"),
-        Field("qd_max", "double", "joint speed limits [rad/s]", length="EBP_MAX_DIM", role="key"),
-    ))
+    topt = Struct(
+        "ebp_topt_params",
+        "time-optimal timing settings",
+        (
+            Field("mode", "int32_t", "0 off", role="key"),
+            Field("_pad", "int32_t", "alignment", role="padding"),
+            Field("qd_max", "double", "joint speed limits [rad/s]", length="EBP_MAX_DIM", role="key"),
+        ),
+    )
     at = LAYOUT.structs.index(LAYOUT.params)
-    before, structs = LAYOUT.structs[:at], LAYOUT.structs[at + 1:]  # ebp_params holds structs declared before it
-    params = dataclasses.replace(LAYOUT.params, fields=(*LAYOUT.params.fields,
-                                                        Field("topt", "ebp_topt_params", "limits", role="key")))
+    before, structs = LAYOUT.structs[:at], LAYOUT.structs[at + 1 :]  # ebp_params holds structs declared before it
+    params = dataclasses.replace(
+        LAYOUT.params, fields=(*LAYOUT.params.fields, Field("topt", "ebp_topt_params", "limits", role="key"))
+    )
     lay = dataclasses.replace(LAYOUT, structs=(*before, topt, params, *structs))
     keys = [k.key for k in lay.param_keys()]
     assert keys[-17:] == ["topt.mode", *(f"topt.qd_max{k}" for k in range(16))]
@@ -238,7 +272,8 @@ def test_a_struct_of_keys_in_the_parameter_block_becomes_fmu_keys(tmp_path: Path
         "int main(void) {\n    ebp_params p;\n    int k = 0;\n"
         "#define SET(key, member, ctype) p.member = (ctype)(k++);\n"
         "    EBP_PARAMS_KEYS(SET)\n"
-        '    printf("%d %g %d", EBP_PARAMS_KEY_COUNT, p.topt.qd_max[3], (int)p.topt.mode);\n    return 0;\n}\n')
+        '    printf("%d %g %d", EBP_PARAMS_KEY_COUNT, p.topt.qd_max[3], (int)p.topt.mode);\n    return 0;\n}\n'
+    )
     cc = shutil.which("cc") or shutil.which("gcc")
     assert cc is not None
     subprocess.run([cc, "-std=c99", "-O0", str(tmp_path / "t.c"), "-o", str(tmp_path / "t")], check=True)
@@ -248,12 +283,19 @@ def test_a_struct_of_keys_in_the_parameter_block_becomes_fmu_keys(tmp_path: Path
     cs = binding.ctypes_structs(lay)["ebp_params"]
     assert cs.topt.offset == lay.offsets(params)[-1]
     with pytest.raises(LayoutError, match=r"ebp_topt_params\.qd_max: a parameter field needs a role"):
-        dataclasses.replace(lay, structs=(*before, dataclasses.replace(topt, fields=(
-            *topt.fields[:2], dataclasses.replace(topt.fields[2], role="plain"))), params, *structs))
-
+        dataclasses.replace(
+            lay,
+            structs=(
+                *before,
+                dataclasses.replace(topt, fields=(*topt.fields[:2], dataclasses.replace(topt.fields[2], role="plain"))),
+                params,
+                *structs,
+            ),
+        )
 
 
 # ---- the planner's public export ------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def small() -> Planner:

@@ -34,8 +34,15 @@ def line_tables(grid_n: int = 257) -> DynamicTables:
 
 def line_planner(budget: float, **timing: object) -> OptimalPlanner:
     t = {"nodes": 400, "short_budget": "finish", "tau_max": (TAU_MAX,), **timing}
-    return OptimalPlanner(LinePath([0.0], [LENGTH]), LIFTED, PlannerParams(mu=1.0, predict_every=5),
-                          TimingParams(**t), budget=budget, dynamic=line_tables(), grid_n=257)  # type: ignore[arg-type]
+    return OptimalPlanner(
+        LinePath([0.0], [LENGTH]),
+        LIFTED,
+        PlannerParams(mu=1.0, predict_every=5),
+        TimingParams(**t),  # type: ignore[arg-type]
+        budget=budget,
+        dynamic=line_tables(),
+        grid_n=257,
+    )
 
 
 def closed_form(energy: float) -> float:
@@ -107,9 +114,15 @@ def test_velocity_and_acceleration_limits_hold_in_the_plan() -> None:
 
 def test_refuse_says_the_least_energy_before_moving() -> None:
     with pytest.raises(ShortBudgetError) as err:
-        OptimalPlanner(LinePath([0.0], [LENGTH]), LIFTED, PlannerParams(mu=1.0),
-                       TimingParams(nodes=200, short_budget="refuse", tau_max=(TAU_MAX,), acc_max=(0.5,)),
-                       budget=0.0, dynamic=line_tables(), grid_n=257)
+        OptimalPlanner(
+            LinePath([0.0], [LENGTH]),
+            LIFTED,
+            PlannerParams(mu=1.0),
+            TimingParams(nodes=200, short_budget="refuse", tau_max=(TAU_MAX,), acc_max=(0.5,)),
+            budget=0.0,
+            dynamic=line_tables(),
+            grid_n=257,
+        )
     assert err.value.least_energy > 0.0
     assert "least energy" in str(err.value)
 
@@ -121,9 +134,15 @@ def test_finish_reports_the_overspend_and_stop_rests_within_the_budget() -> None
     dyn = DynamicTables(tab)
     least = LENGTH * 0.3
     for policy in ("finish", "stop"):
-        planner = OptimalPlanner(LinePath([0.0], [LENGTH]), LIFTED, PlannerParams(mu=1.0, predict_every=5),
-                                 TimingParams(nodes=200, short_budget=policy, tau_max=(TAU_MAX,)),
-                                 budget=0.5 * least, dynamic=dyn, grid_n=257)
+        planner = OptimalPlanner(
+            LinePath([0.0], [LENGTH]),
+            LIFTED,
+            PlannerParams(mu=1.0, predict_every=5),
+            TimingParams(nodes=200, short_budget=policy, tau_max=(TAU_MAX,)),
+            budget=0.5 * least,
+            dynamic=dyn,
+            grid_n=257,
+        )
         cold = planner.cold_plan
         assert cold.energy_least >= least * 0.99
         status, left = run_to_rest(planner, 0.5 * least)

@@ -27,8 +27,12 @@ TETIS_FOURIER = FourierPath(
 )
 STAR_LIKE = SinusoidPath(
     [500.0, 57.0, -67.0, 0.0],
-    [SinusoidTerm(0, 75, 2 * math.pi), SinusoidTerm(0, 75, 4 * math.pi),
-     SinusoidTerm(2, 75, 2 * math.pi, kind="cos"), SinusoidTerm(2, 75, 4 * math.pi, kind="cos")],
+    [
+        SinusoidTerm(0, 75, 2 * math.pi),
+        SinusoidTerm(0, 75, 4 * math.pi),
+        SinusoidTerm(2, 75, 2 * math.pi, kind="cos"),
+        SinusoidTerm(2, 75, 4 * math.pi, kind="cos"),
+    ],
     space="task",
 )
 PATHS: dict[str, GeometricPath] = {

@@ -101,6 +101,7 @@ def test_energy_map_is_monotone_in_v(rr_path: SinusoidPath, rr_lifted: LiftedSys
 
 # ---- chapter 3: offline planning, examples 1-3 ------------------------------------------
 
+
 def test_example_1_converges_in_three_iterations() -> None:
     plan = thesis.one_joint_examples()["example-1"]
     assert plan.energies[0] == pytest.approx(2.6e5, rel=0.01)  # Fig. 3.1 starts at 2.6e5
@@ -126,6 +127,7 @@ def test_example_3_armijo_removes_the_oscillation() -> None:
 
 
 # ---- chapter 4: receding horizon ----------------------------------------------------------
+
 
 @pytest.mark.parametrize("v0", [10.0, 200.0])
 def test_rr_planar_reproduces_the_thesis_plateaus(v0: float) -> None:
@@ -168,6 +170,7 @@ def test_predict_every_sets_the_prediction_rate(rr_path: SinusoidPath, rr_lifted
 
 
 # ---- bad input ----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("budget", [math.nan, -1.0, math.inf, -math.inf])
 def test_bad_budget_gives_an_error_and_a_safe_setpoint(

@@ -20,8 +20,7 @@ RNG_SEED = 20200101
 def _states(n: int, count: int = 20) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(RNG_SEED + n)
     return [
-        (rng.uniform(-np.pi, np.pi, n), rng.uniform(-2 * np.pi, 2 * np.pi, n),
-         rng.uniform(-5 * np.pi, 5 * np.pi, n))
+        (rng.uniform(-np.pi, np.pi, n), rng.uniform(-2 * np.pi, 2 * np.pi, n), rng.uniform(-5 * np.pi, 5 * np.pi, n))
         for _ in range(count)
     ]
 
@@ -35,9 +34,7 @@ def test_rr_planar_matches_siciliano_closed_form() -> None:
         np.testing.assert_allclose(robot.mass_matrix(q), bmat, rtol=0, atol=1e-10)
         tau_g, _ = siciliano_rr(q, np.zeros(2), np.zeros(2))
         np.testing.assert_allclose(robot.gravity(q), tau_g, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(
-            robot.nonlinear_effects(q, qd), tau - bmat @ qdd, rtol=0, atol=1e-10
-        )
+        np.testing.assert_allclose(robot.nonlinear_effects(q, qd), tau - bmat @ qdd, rtol=0, atol=1e-10)
 
 
 def test_rr_planar_payload_matches_siciliano_with_heavier_link2() -> None:
@@ -52,9 +49,7 @@ def test_rnea_matches_numpy_newton_euler(name: str) -> None:
     robot = builtin(name)
     spec = builtin_spec(name)
     for q, qd, qdd in _states(robot.nq, 10):
-        np.testing.assert_allclose(
-            robot.rnea(q, qd, qdd), newton_euler(spec, q, qd, qdd), rtol=0, atol=1e-10
-        )
+        np.testing.assert_allclose(robot.rnea(q, qd, qdd), newton_euler(spec, q, qd, qdd), rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("name", ["one-joint", "rr-planar", "tetis"])
@@ -64,9 +59,7 @@ def test_fk_matches_dh_product(name: str) -> None:
     for q, _, _ in _states(robot.nq, 10):
         frames = dh_fk(spec, q)
         for i in range(robot.nq):
-            np.testing.assert_allclose(
-                robot.frame_placement(q, f"frame{i + 1}"), frames[i + 1], rtol=0, atol=1e-14
-            )
+            np.testing.assert_allclose(robot.frame_placement(q, f"frame{i + 1}"), frames[i + 1], rtol=0, atol=1e-14)
         np.testing.assert_allclose(robot.frame_placement(q), frames[-1], rtol=0, atol=1e-14)
 
 
@@ -76,9 +69,7 @@ def test_coriolis_matrix_properties(name: str) -> None:
     h = 1e-6
     for q, qd, _ in _states(robot.nq, 5):
         c = robot.coriolis_matrix(q, qd)
-        np.testing.assert_allclose(
-            c @ qd + robot.gravity(q), robot.nonlinear_effects(q, qd), rtol=0, atol=1e-10
-        )
+        np.testing.assert_allclose(c @ qd + robot.gravity(q), robot.nonlinear_effects(q, qd), rtol=0, atol=1e-10)
         mdot = (robot.mass_matrix(q + h * qd) - robot.mass_matrix(q - h * qd)) / (2 * h)
         skew = mdot - 2 * c
         np.testing.assert_allclose(skew, -skew.T, rtol=0, atol=1e-6)
@@ -114,9 +105,7 @@ def test_friction_torque_sign_and_tanh() -> None:
     np.testing.assert_allclose(smooth.friction_torque(qd), expected, rtol=1e-14)
     q = np.zeros(4)
     qdd = np.array([1.0, 2.0, -1.0, 0.5])
-    np.testing.assert_allclose(
-        smooth.inverse_dynamics(q, qd, qdd), smooth.rnea(q, qd, qdd) + expected, rtol=1e-14
-    )
+    np.testing.assert_allclose(smooth.inverse_dynamics(q, qd, qdd), smooth.rnea(q, qd, qdd) + expected, rtol=1e-14)
 
 
 @pytest.mark.parametrize("coulomb_velocity", [0.0, 1e-3])
@@ -131,9 +120,7 @@ def test_forward_dynamics_inverts_inverse_dynamics(coulomb_velocity: float) -> N
     for robot in robots:
         for q, qd, qdd in _states(robot.nq, 10):
             tau = robot.inverse_dynamics(q, qd, qdd)
-            np.testing.assert_allclose(
-                robot.forward_dynamics(q, qd, tau), qdd, rtol=1e-10, atol=1e-9
-            )
+            np.testing.assert_allclose(robot.forward_dynamics(q, qd, tau), qdd, rtol=1e-10, atol=1e-9)
 
 
 def test_out_arguments_are_filled() -> None:

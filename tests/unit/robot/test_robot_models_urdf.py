@@ -36,9 +36,7 @@ def test_urdf_and_dh_builds_agree(name: str) -> None:
         np.testing.assert_allclose(urdf.rnea(q, qd, qdd), tau, rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(urdf.mass_matrix(q), dh.mass_matrix(q), rtol=0, atol=1e-12)
         for f in frames:
-            np.testing.assert_allclose(
-                urdf.frame_placement(q, f), dh.frame_placement(q, f), rtol=0, atol=1e-12
-            )
+            np.testing.assert_allclose(urdf.frame_placement(q, f), dh.frame_placement(q, f), rtol=0, atol=1e-12)
         np.testing.assert_allclose(urdf.task(q), dh.task(q), rtol=0, atol=1e-12)
 
 
@@ -46,10 +44,7 @@ def test_load_urdf_reads_friction_and_actuators(tmp_path: Path) -> None:
     spec = builtin_spec("tetis")
     from dataclasses import replace
 
-    links = tuple(
-        replace(link, viscous=0.01 * (i + 1), coulomb=0.1 * (i + 1))
-        for i, link in enumerate(spec.links)
-    )
+    links = tuple(replace(link, viscous=0.01 * (i + 1), coulomb=0.1 * (i + 1)) for i, link in enumerate(spec.links))
     path = tmp_path / "t.urdf"
     path.write_text(dh_to_urdf(replace(spec, links=links)), encoding="utf-8")
     robot = load_urdf(path)

@@ -63,8 +63,13 @@ def test_dynamic_prediction_is_the_work_of_the_predicted_motion() -> None:
     robot = builtin("rr-planar")
     lifted = LiftedSystem(*thesis_system(3e-4), 0.01, 60_000)
     tab_path = RR_PATH.tabulate(8193)
-    planner = Planner(tab_path, lifted, PlannerParams(mu=1.0, energy_sum="integral"), v0=40.0,
-                      dynamic=dynamic_tables(robot, tab_path, source=RR_PATH))
+    planner = Planner(
+        tab_path,
+        lifted,
+        PlannerParams(mu=1.0, energy_sum="integral"),
+        v0=40.0,
+        dynamic=dynamic_tables(robot, tab_path, source=RR_PATH),
+    )
     pred = planner.predict(40.0)
     z = lifted.simulate([0, 0, 0], 40.0, pred.m - 1)
     work = 0.0
@@ -78,8 +83,13 @@ def test_dynamic_derivative_matches_finite_differences() -> None:
     robot = builtin("rr-planar")
     lifted = LiftedSystem(*thesis_system(3e-4), 0.01, 60_000)
     tab_path = RR_PATH.tabulate(4097)
-    planner = Planner(tab_path, lifted, PlannerParams(mu=1.0, energy_sum="integral", derivative="fixed-horizon"),
-                      v0=40.0, dynamic=dynamic_tables(robot, tab_path, source=RR_PATH))
+    planner = Planner(
+        tab_path,
+        lifted,
+        PlannerParams(mu=1.0, energy_sum="integral", derivative="fixed-horizon"),
+        v0=40.0,
+        dynamic=dynamic_tables(robot, tab_path, source=RR_PATH),
+    )
     z = (0.2, 0.004, 1e-5)
     h = 1e-7
     plus, minus, mid = planner.predict(40.0 + h, z), planner.predict(40.0 - h, z), planner.predict(40.0, z)
@@ -89,9 +99,11 @@ def test_dynamic_derivative_matches_finite_differences() -> None:
 
 def test_task_path_maps_to_joints_and_reports_leaving_the_workspace() -> None:
     robot = builtin("tetis")
-    circle = SinusoidPath([500.0, 57.0, -67.0, 0.0],
-                          [SinusoidTerm(0, 50.0, 4 * math.pi), SinusoidTerm(2, 50.0, 4 * math.pi, kind="cos")],
-                          space="task")
+    circle = SinusoidPath(
+        [500.0, 57.0, -67.0, 0.0],
+        [SinusoidTerm(0, 50.0, 4 * math.pi), SinusoidTerm(2, 50.0, 4 * math.pi, kind="cos")],
+        space="task",
+    )
     q0 = robot.inverse_kinematics(circle.values([0.0], order=0)[0, 0], [0.0, -0.44, 1.8, -1.37])[0]
     joint_path, residual = joint_path_from_task(robot, circle, q0, grid_n=513)
     assert residual < 1e-6
@@ -142,5 +154,4 @@ def test_a_bad_coulomb_table_names_the_field() -> None:
     with pytest.raises(PlannerParameterError, match=r"energy\.coulomb_velocity"):
         Planner(planner.path, planner.lifted, planner.params, v0=5.0, dynamic=replace(dyn, coulomb_velocity=0.0))
     with pytest.raises(PlannerParameterError, match=r"energy\.coulomb:"):
-        Planner(planner.path, planner.lifted, planner.params, v0=5.0,
-                dynamic=replace(dyn, coulomb=-np.ones(4)))
+        Planner(planner.path, planner.lifted, planner.params, v0=5.0, dynamic=replace(dyn, coulomb=-np.ones(4)))

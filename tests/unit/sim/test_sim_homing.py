@@ -31,17 +31,20 @@ def homing(ref: HomeReference, method: int, raw: float, offset: int = 0) -> tupl
 SWITCH = HomeReference(switch_qc=5000.0, switch_width_qc=1000.0, index_qc=300.0)
 
 
-@pytest.mark.parametrize(("method", "start", "home"), [
-    (23, 0.0, 5000.0),        # positive search, home at the negative edge
-    (23, 5500.0, 5000.0),     # starting on the switch: straight to the edge
-    (27, 9000.0, 6000.0),     # negative search, home at the positive edge
-    (27, 5500.0, 6000.0),
-    (7, 0.0, 4300.0),         # then on to the index pulse below the negative edge (300 + 2 × 2000)
-    (11, 9000.0, 6300.0),     # the index pulse above the positive edge
-    (34, 1000.0, 2300.0),     # the next index pulse up
-    (33, 1000.0, 300.0),      # the next index pulse down
-    (35, 1234.0, 1234.0),     # where it is
-])
+@pytest.mark.parametrize(
+    ("method", "start", "home"),
+    [
+        (23, 0.0, 5000.0),  # positive search, home at the negative edge
+        (23, 5500.0, 5000.0),  # starting on the switch: straight to the edge
+        (27, 9000.0, 6000.0),  # negative search, home at the positive edge
+        (27, 5500.0, 6000.0),
+        (7, 0.0, 4300.0),  # then on to the index pulse below the negative edge (300 + 2 × 2000)
+        (11, 9000.0, 6300.0),  # the index pulse above the positive edge
+        (34, 1000.0, 2300.0),  # the next index pulse up
+        (33, 1000.0, 300.0),  # the next index pulse down
+        (35, 1234.0, 1234.0),  # where it is
+    ],
+)
 def test_each_method_finds_its_home(method: int, start: float, home: float) -> None:
     h, _ = homing(SWITCH, method, start, offset=100)
     assert (h.phase, h.attained, h.error, h.homed) == (Phase.DONE, True, False, True)

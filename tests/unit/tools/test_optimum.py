@@ -35,13 +35,22 @@ def test_the_planner_matches_the_yardstick_with_friction_regeneration_and_copper
     grid_n, length, inertia = 257, 2.0, 0.5
     tab = np.zeros((8, grid_n, 1))
     tab[0, :, 0] = inertia * length  # m
-    tab[6, :, 0] = 0.3 * length      # viscous b = B f'
+    tab[6, :, 0] = 0.3 * length  # viscous b = B f'
     lifted = LiftedSystem(*thesis_system(3e-2), 0.01, 10)
-    for dyn in (DynamicTables(tab), DynamicTables(tab, regeneration=True, regen_efficiency=0.5),
-                DynamicTables(tab, copper=np.array([0.05]))):
-        planner = OptimalPlanner(LinePath([0.0], [length]), lifted, PlannerParams(mu=1.0),
-                                 TimingParams(nodes=400, short_budget="finish", tau_max=(1.0,)), budget=1.0,
-                                 dynamic=dyn, grid_n=grid_n)
+    for dyn in (
+        DynamicTables(tab),
+        DynamicTables(tab, regeneration=True, regen_efficiency=0.5),
+        DynamicTables(tab, copper=np.array([0.05])),
+    ):
+        planner = OptimalPlanner(
+            LinePath([0.0], [length]),
+            lifted,
+            PlannerParams(mu=1.0),
+            TimingParams(nodes=400, short_budget="finish", tau_max=(1.0,)),
+            budget=1.0,
+            dynamic=dyn,
+            grid_n=grid_n,
+        )
         ys = solve(Problem.of(planner), 1.0, nodes=400)
         assert ys.b is not None
         assert planner.cold_plan.time == pytest.approx(ys.time, rel=1e-2)

@@ -78,8 +78,16 @@ def test_rows_are_appended_while_recording_and_the_final_file_is_savetxt_identic
     assert (out / "trace.csv").read_bytes() == savetxt_bytes(tmp_path, trace[: producer.n_rows])
     progress = json.loads((out / "progress.json").read_text())
     last = trace[producer.n_rows - 1]
-    assert progress == {"state": "ended", "ticks": producer.n_rows, "t": last[0], "s": last[1],
-                        "budget": last[3], "completed": True, "reason": "path completed", "trace_complete": True}
+    assert progress == {
+        "state": "ended",
+        "ticks": producer.n_rows,
+        "t": last[0],
+        "s": last[1],
+        "budget": last[3],
+        "completed": True,
+        "reason": "path completed",
+        "trace_complete": True,
+    }
 
 
 def test_an_empty_run_writes_the_header_only(tmp_path: Path) -> None:
@@ -106,8 +114,9 @@ def test_a_non_finite_budget_is_null_in_progress(tmp_path: Path) -> None:
     tf.close(False, "x")
 
 
-def test_a_write_error_mid_run_is_recovered_by_a_full_rewrite_at_the_end(tmp_path: Path,
-                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_write_error_mid_run_is_recovered_by_a_full_rewrite_at_the_end(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     trace = np.full((5000, len(COLUMNS)), np.nan)
     producer = Producer(trace, 2000)
     tf = TraceFile(tmp_path, COLUMNS, trace, lambda: producer.row, period_s=0.005)
@@ -165,8 +174,9 @@ def test_a_killed_writer_loses_no_row_of_the_raw_trace(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[3], timeout=60,
-                          check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[3], timeout=60, check=False
+    )
     assert proc.returncode == -9  # killed, nothing flushed or closed
     assert tracefile.recover(out) == 321
     expected = np.array([[k * 0.001, k / 1000, 0.5, 4.0 - k * 1e-3, 1.0, -k] for k in range(321)])

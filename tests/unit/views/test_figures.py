@@ -68,8 +68,9 @@ def test_a_daemon_run_read_through_latest_is_named_timed_and_unit_labelled(tmp_p
     run_dir.mkdir()
     (run_dir / "trace.csv").write_bytes(header_line(columns) + format_rows(rows))
     (run_dir / "summary.json").write_text(json.dumps({"run_id": "95a4f5"}))
-    (run_dir / "run.json").write_text(json.dumps({"config": {"planner": {"timing": "optimal",
-                                                                          "energy_model": "dynamic"}}}))
+    (run_dir / "run.json").write_text(
+        json.dumps({"config": {"planner": {"timing": "optimal", "energy_model": "dynamic"}}})
+    )
     (tmp_path / "latest").symlink_to(run_dir.name)
     run = load(tmp_path / "latest" / "trace.csv")
     assert (run.title, run.timing, run.energy_unit) == ("20261216T065200Z-95a4f5", "optimal", "J")
@@ -98,8 +99,9 @@ def test_a_run_file_and_a_recording_are_drawn_like_the_trace(tmp_path: Path) -> 
 
 def test_an_old_json_lines_recording(tmp_path: Path) -> None:
     path = tmp_path / "rec.jsonl"
-    lines = [{"stream": "planner", "payload": {"t": k * 0.1, "s": k / 9, "v": 1.0, "budget": 9.0 - k}}
-             for k in range(10)]
+    lines = [
+        {"stream": "planner", "payload": {"t": k * 0.1, "s": k / 9, "v": 1.0, "budget": 9.0 - k}} for k in range(10)
+    ]
     lines += [{"stream": "joints", "payload": {"t": k * 0.1, "q": [0.1 * k], "qd": [0.1]}} for k in range(10)]
     path.write_text("\n".join(json.dumps(x) for x in lines) + "\n")
     run = load(path)
@@ -108,13 +110,16 @@ def test_an_old_json_lines_recording(tmp_path: Path) -> None:
     assert len(plot(run, tmp_path)) == 2
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    (None, "no such file"),
-    ("", "empty file"),
-    ("t,s,v,budget\n", "a header and no rows"),
-    ("t,s\n1,2,3\n", "rows of 3 values under a header of 2"),
-    ("t,s\nx,y\n", "not a trace"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "no such file"),
+        ("", "empty file"),
+        ("t,s,v,budget\n", "a header and no rows"),
+        ("t,s\n1,2,3\n", "rows of 3 values under a header of 2"),
+        ("t,s\nx,y\n", "not a trace"),
+    ],
+)
 def test_nothing_to_draw_is_a_figure_error_naming_the_file(tmp_path: Path, content: str | None, message: str) -> None:
     path = tmp_path / "trace.csv"
     if content is not None:

@@ -22,15 +22,33 @@ def test_every_schema_is_in_the_subset_foxglove_reads() -> None:
 
 
 def test_the_subset_check_catches_what_foxglove_refuses() -> None:
-    bad = {"type": "object", "properties": {"a": {"type": ["number", "null"]}, "b": {"$ref": "#/x"},
-                                            "c": {"type": "array", "items": {"type": "array"}}}}
+    bad = {
+        "type": "object",
+        "properties": {
+            "a": {"type": ["number", "null"]},
+            "b": {"$ref": "#/x"},
+            "c": {"type": "array", "items": {"type": "array"}},
+        },
+    }
     assert len(schemas.foxglove_problems(bad)) == 3
 
 
 def test_a_field_that_is_not_finite_is_left_out() -> None:
     t = channels.Translator("ebplan/x")
-    out = dict(t.sample("joints", {"t": 0.1, "q": [0.0, 1.0], "current": [math.nan, 1.0], "command": [None, 1.0],
-                                   "tau": [0.0, math.inf], "unknown": 3}, 5))
+    out = dict(
+        t.sample(
+            "joints",
+            {
+                "t": 0.1,
+                "q": [0.0, 1.0],
+                "current": [math.nan, 1.0],
+                "command": [None, 1.0],
+                "tau": [0.0, math.inf],
+                "unknown": 3,
+            },
+            5,
+        )
+    )
     assert out["/joints"] == {"t": 0.1, "q": [0.0, 1.0]}
     assert out["/joint_states"]["joints"] == [{"name": "q1", "position": 0.0}, {"name": "q2", "position": 1.0}]
     assert t.sample("planner", {"s": 0.5}, 5) == []  # no time: nothing to plot it against
@@ -38,8 +56,10 @@ def test_a_field_that_is_not_finite_is_left_out() -> None:
 
 def test_status_changes_become_log_lines() -> None:
     t = channels.Translator("ebplan/x")
-    topics = [[topic for topic, _ in t.sample("status", {"t": k, "state": state, "message": msg}, k)]
-              for k, (state, msg) in enumerate([("running", ""), ("running", ""), ("stopping", "drive fault")])]
+    topics = [
+        [topic for topic, _ in t.sample("status", {"t": k, "state": state, "message": msg}, k)]
+        for k, (state, msg) in enumerate([("running", ""), ("running", ""), ("stopping", "drive fault")])
+    ]
     assert topics == [["/status", "/log"], ["/status"], ["/status", "/log"]]
     log = t.sample("status", {"t": 3.0, "state": "stopping", "message": "other"}, 3)[1][1]
     assert log["level"] == channels.WARNING
@@ -48,8 +68,13 @@ def test_status_changes_become_log_lines() -> None:
 
 def test_quaternion_of_a_rotation() -> None:
     c, s = math.cos(0.3), math.sin(0.3)
-    for rot in (np.eye(3), np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), np.diag([1.0, -1.0, -1.0]),
-                np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
+    for rot in (
+        np.eye(3),
+        np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]),
+        np.diag([1.0, -1.0, -1.0]),
+        np.diag([-1.0, 1.0, -1.0]),
+        np.diag([-1.0, -1.0, 1.0]),
+    ):
         q = channels._quaternion(rot)
         assert math.isclose(sum(v * v for v in q.values()), 1.0)
     q = channels._quaternion(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]))
@@ -145,11 +170,26 @@ def test_run_file_of_a_trace(tmp_path: Path) -> None:
     columns, rows = _trace()
     robot = builtin("rr-planar")
     task = channels.TaskView.of(robot, LinePath([0.0, 0.0], [1.0, 0.5]).tabulate(65))
-    info = RunInfo(run_id="r9", kind="sim", robot_id="rr", config_json=json.dumps({"robot": {"model": "rr-planar"}}),
-                   started_at_ns=10**18, config_file="x.toml", config_text="[robot]\n", overrides=["a=1"])
+    info = RunInfo(
+        run_id="r9",
+        kind="sim",
+        robot_id="rr",
+        config_json=json.dumps({"robot": {"model": "rr-planar"}}),
+        started_at_ns=10**18,
+        config_file="x.toml",
+        config_text="[robot]\n",
+        overrides=["a=1"],
+    )
     path = tmp_path / "run.mcap"
-    n = write_run_mcap(path, columns, rows, info, task, summary={"completed": True, "left": math.nan},
-                       log=[(0.0, channels.INFO, "start"), (9.0, channels.INFO, "end")])
+    n = write_run_mcap(
+        path,
+        columns,
+        rows,
+        info,
+        task,
+        summary={"completed": True, "left": math.nan},
+        log=[(0.0, channels.INFO, "start"), (9.0, channels.INFO, "end")],
+    )
     report = check(path)
     assert report.ok, report.lines()
     assert report.messages == n
