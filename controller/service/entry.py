@@ -18,7 +18,7 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from controller.config import ConfigError, ServiceConfig, commissioning_problem, load_service_config
 from controller.logs import setup_logging
@@ -138,9 +138,11 @@ def progress_line(service: ControllerService) -> str:
         return f"ebplan run: {service.phase}"
     row = tick.trace[k - 1]
     col = service.columns.index
-    t, s, budget, v = (float(row[col(c)]) for c in ("t", "s", "budget", "v"))
+    t, s, sd, budget, v = (float(row[col(c)]) for c in ("t", "s", "sd", "budget", "v"))
     unit = "J" if service.planner.kernel_block().energy_unit == "J" else "EU"
-    return f"{bar(s, 20)} s = {s:5.3f}  t = {t:6.2f} s  budget {budget:.4g} {unit}  v = {v:.4g}"
+    # the optimal timing's v is the plan's energy price: its path speed says more
+    pace = f"ṡ = {sd:.4g} 1/s" if service.cfg.planner.timing == "optimal" else f"v = {v:.4g}"
+    return f"{bar(s, 20)} s = {s:5.3f}  t = {t:6.2f} s  budget {budget:.4g} {unit}  {pace}"
 
 
 async def _with_progress(service: ControllerService, progress: Progress) -> RunResult:
@@ -157,6 +159,16 @@ async def _with_progress(service: ControllerService, progress: Progress) -> RunR
     return task.result()
 
 
+def _timing_text(summary: dict[str, Any]) -> str:
+    """The thesis timing's final v, or the optimal timing's rest time and binding limit."""
+    opt = summary.get("optimal")
+    if isinstance(opt, dict):
+        rest = opt.get("time_at_rest_s")
+        at = f"at rest at {rest:.2f} s" if isinstance(rest, float) and rest >= 0 else "not at rest"
+        return f"{at}, binding {opt.get('binding') or 'none'}"
+    return f"v = {summary['v_final']:.4g}"
+
+
 def _report(result: RunResult, service: ControllerService, err: TextIO, std: TextIO) -> None:
     s = result.summary
     code = result.exit_code
@@ -170,7 +182,7 @@ def _report(result: RunResult, service: ControllerService, err: TextIO, std: Tex
         std.write(
             f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
             f"{s['duration_s']:.2f} s, budget left {left_text} at the path end, "
-            f"v = {s['v_final']:.4g}, max tracking error {s['max_tracking_error']:.4f} rad, "
+            f"{_timing_text(s)}, max tracking error {s['max_tracking_error']:.4f} rad, "
             f"{s['overruns']} overruns, lateness p50/p99 {s['lateness_p50_ms']:.2f}/"
             f"{s['lateness_p99_ms']:.1f} ms\n"
         )
