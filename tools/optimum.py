@@ -510,8 +510,8 @@ def ratio_table(
                     ref = td + y2.time
                     if not math.isfinite(y2.time):
                         note = (
-                            f"infeasible after the drop: {bd:.5g} left, least "
-                            f"{pl.least_energy:.5g} (finish policy: overspend reported)"
+                            f"infeasible after the drop: {bd:.5g} left at s = {sd_s:.3f} is below the least "
+                            f"energy from there (the yardstick finds no profile; finish policy: overspend reported)"
                         )
                 rows.append(
                     TableRow(

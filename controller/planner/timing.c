@@ -1470,6 +1470,35 @@ static double seg_energy(const ebt_planner *pl, int32_t k, double ds, double bL,
 }
 
 /* Takes the planner's current plan (or iterate); the current sddot is kept (mode smooth). */
+/* A plan from an earlier state, spliced at the follower's state (s[0], b[0]): the plan's b at
+ * the next nodes assumed the state the re-plan started from, which the follower has since left
+ * (after a budget jump the old and the new plan part quickly: measured, a join in one grid step
+ * asked 5x the torque limit). So the follower joins the plan where it can reach it within the
+ * limits: each node's b is the plan's once a segment at 99 % of the limits reaches it, before that
+ * the nearest reachable value (a forward pass from the follower's state, the plan's segment
+ * bounds scaled to the segment's length). A plan it cannot join before its last node, or only
+ * through a stop, is refused (-1): the current plan, feasible from this state, is kept. */
+static int splice_join(const ebt_planner *pl, ebt_follower *f, int32_t j0, int32_t m) {
+    double bprev = f->b[0];
+    int32_t j;
+    for (j = 1; j < m - 1; ++j) {
+        const int32_t k = pl->ks + j0 + j - 2; /* the plan segment that ends at node j */
+        const double ds = f->s[j] - f->s[j - 1], h = pl->s[k + 1] - pl->s[k];
+        double lo, hi;
+        if (!(ds > 0.0) || !(h > 0.0)) return -1;
+        seg_bounds_next(pl, k, bprev, 0.99, &lo, &hi);
+        if (!(lo <= hi)) return -1; /* no b within the limits from here: not this plan */
+        /* bounds on b_j - b_{j-1} = 2 a ds: the segment's acceleration range at this length */
+        lo = bprev + (lo - bprev) * ds / h;
+        hi = bprev + (hi - bprev) * ds / h;
+        if (f->b[j] >= lo && f->b[j] <= hi) return 0; /* joined: the plan from here on */
+        f->b[j] = f->b[j] > hi ? hi : lo;
+        if (!(f->b[j] > 0.0)) return -1; /* it would stop on the way */
+        bprev = f->b[j];
+    }
+    return -1;
+}
+
 static int32_t follower_load(const ebt_planner *pl, ebt_follower *f) {
     const double *ps, *pb;
     const int32_t mp = ebt_plan_nodes(pl, &ps, &pb);
@@ -1488,6 +1517,7 @@ static int32_t follower_load(const ebt_planner *pl, ebt_follower *f) {
         f->s[0] = f->s_cur;
         f->b[0] = f->sd_cur * f->sd_cur;
         for (j = j0; j < mp; ++j) { f->s[j - j0 + 1] = ps[j]; f->b[j - j0 + 1] = pb[j]; }
+        if (splice_join(pl, f, j0, m) != 0) return EBT_ERR_ARG;
     } else {
         j0 = 1;
         m = mp;

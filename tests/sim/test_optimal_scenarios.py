@@ -35,3 +35,19 @@ def test_the_unmodelled_payload_is_closed_by_the_shipped_defaults(scenario: str,
     sm = run_scenario(load_scenario(scenario, ov, variant="optimal")).summary
     assert sm["finished"]
     assert abs(sm["budget_left_fraction"]) <= 5e-3
+
+
+@pytest.mark.parametrize("multiple", [1.5, 2.5])
+def test_a_budget_drop_mid_path_keeps_the_executed_torque_at_the_limit(multiple: float) -> None:
+    """tetis-joint, the Tetis torque limits bind, 30 % of the budget removed at s = 0.5 (at 1.5x
+    the budget is then short: policy finish). A re-plan takes tens of ticks here; its result,
+    from a state the follower has since left, is joined where it is reachable within the limits
+    or refused. Before: one tick asked 5.1x (1.5x) and 2.2x (2.5x) the torque limit."""
+    from tools.optimum import Problem, run_closed_loop, scenario_optimal_planner
+
+    planner, _ = scenario_optimal_planner("tetis-joint", ['planner.short_budget="finish"'], budget=1e12)
+    cl = run_closed_loop(planner, multiple * Problem.of(planner).floor(), drop_at_s=0.5)
+    assert cl.finished
+    assert cl.final_speed == 0.0
+    assert cl.peak_tau_plan <= 1.0 + 1e-6
+    assert cl.peak_tau_exec <= 1.1  # measured 1.005 / 1.068 (the follower's C1 smoothing on top)
