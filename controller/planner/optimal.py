@@ -25,7 +25,8 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _binding
-from .errors import KernelBuildError, PlannerError, PlannerParameterError
+from . import params_block as pb
+from .errors import KernelBuildError, PlannerError
 from .layout import LAYOUT, LayoutError, check_members
 from .lifted import LiftedSystem
 from .paths import GeometricPath, TabulatedPath
@@ -37,14 +38,10 @@ ShortBudget = Literal["refuse", "stop", "finish"]
 FollowerMode = Literal["smooth", "exact", "switch-step"]
 
 _MAX = LAYOUT.constant("EBP_MAX_DIM")
-_MODELS = LAYOUT.group("energy_model").labels()
-_SUMS = LAYOUT.group("energy_sum").labels()
-_RULES = LAYOUT.group("update_rule").labels()
-_DERIVS = LAYOUT.group("derivative").labels()
+_MODELS = pb.MODELS
 _POLICIES = LAYOUT.group("short_budget").labels()
 _FOLLOWERS = LAYOUT.group("follower").labels()
 _TIMING = LAYOUT.group("timing").labels()
-_DYN_ROWS = LAYOUT.constant("EBP_DYN_ROWS")
 
 
 class TimingStatus(IntEnum):
@@ -231,9 +228,7 @@ class Profile:
     sdd: F64
 
 
-def _require(cond: bool, parameter: str, message: str) -> None:
-    if not cond:
-        raise PlannerParameterError(parameter, message)
+_require = pb.require
 
 
 def _limit_vector(values: Sequence[float], dim: int, name: str) -> list[float]:
@@ -339,26 +334,12 @@ class OptimalPlanner:
         self._tables: dict[str, F64 | None] = {f.name: None for f, _ in LAYOUT.tables()}
 
         raw = _binding.Params()
-        raw.dim = dim
-        raw.grid_n = self.path.grid_n
+        pb.fill_settings(raw, params, lifted, dim, self.path.grid_n)
+        raw.energy_model = _MODELS[model]
         raw.horizon_max = 1  # the thesis's horizon tables are not used by this timing
         raw.stride_nodes = 0
-        raw.energy_sum = _SUMS[params.energy_sum]
-        raw.update_rule = _RULES[params.update]
-        raw.derivative = _DERIVS[params.derivative]
-        raw.armijo = int(params.armijo)
-        raw.armijo_max_backtracks = params.armijo_max_backtracks
-        raw.predict_every = params.predict_every
-        raw.freeze_ticks = params.freeze_ticks
-        raw.energy_model = _MODELS[model]
-        raw.dt = lifted.dt_s
-        raw.mu = params.mu
-        raw.armijo_delta = params.armijo_delta
-        raw.armijo_sigma = params.armijo_sigma
         raw.v_min = 1.0
         raw.v_max = 2.0
-        raw.ad[:] = [float(x) for x in lifted.ad.reshape(-1)]
-        raw.bd[:] = [float(x) for x in lifted.bd]
         raw.timing = _TIMING["optimal"]
         o = raw.opt
         o.nodes = t.nodes
@@ -380,46 +361,14 @@ class OptimalPlanner:
         self._attach(raw, "path", self.path.kernel_layout())
         self._attach(raw, "phi", lifted.phi[:2].reshape(-1, 9))
         self._attach(raw, "gamma", lifted.gamma[:2])
-        if limit_tables is not None:
-            tab = np.asarray(limit_tables.table, dtype=float)
-            _require(
-                tab.shape == (_DYN_ROWS, self.path.grid_n, dim),
-                "energy.dynamic",
-                f"tables need shape ({_DYN_ROWS}, {self.path.grid_n}, {dim}), got {tab.shape}",
-            )
-            _require(bool(np.all(np.isfinite(tab))), "energy.dynamic", "non-finite torque table entry")
-            self._attach(raw, "dyn", tab.transpose(1, 0, 2))
+        if limit_tables is not None:  # the torque limits use the dynamic tables with either energy model
+            pb.attach_dynamic_table(self._tables, raw, limit_tables.table, dim, self.path.grid_n)
         if dynamic is not None and model == "dynamic":
-            _require(
-                0.0 <= dynamic.regen_efficiency <= 1.0,
-                "energy.regen_efficiency",
-                f"in [0, 1], got {dynamic.regen_efficiency}",
+            pb.apply_energy_options(
+                self._tables, raw, dynamic.regeneration, dynamic.regen_efficiency, dynamic.copper, dim
             )
-            raw.regeneration = int(dynamic.regeneration)
-            raw.regen_efficiency = dynamic.regen_efficiency
-            if dynamic.copper is not None:
-                cu = np.ascontiguousarray(dynamic.copper, dtype=float)
-                _require(
-                    cu.shape == (dim,) and bool(np.all(cu >= 0)),
-                    "energy.copper",
-                    f"need {dim} non-negative coefficients",
-                )
-                self._attach(raw, "copper", cu)
         if limit_tables is not None and limit_tables.coulomb is not None:
-            tc = np.ascontiguousarray(limit_tables.coulomb, dtype=float)
-            _require(
-                tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))),
-                "energy.coulomb",
-                f"need {dim} finite non-negative Coulomb torques",
-            )
-            cv = limit_tables.coulomb_velocity
-            _require(
-                math.isfinite(cv) and cv > 0.0,
-                "energy.coulomb_velocity",
-                f"must be positive with coulomb set, got {cv}",
-            )
-            self._attach(raw, "coulomb", tc)
-            raw.coulomb_velocity = cv
+            pb.apply_coulomb(self._tables, raw, limit_tables.coulomb, limit_tables.coulomb_velocity, dim)
         rc = lib.ebp_check_params(ctypes.byref(raw))
         _require(rc == 0, "planner", "the kernel rejected the parameter block (optimal timing)")
         self._raw = raw
@@ -445,13 +394,7 @@ class OptimalPlanner:
         self.cold_status = self.reset(budget)
 
     def _attach(self, raw: ctypes.Structure, name: str, table: npt.ArrayLike) -> None:
-        arr = np.ascontiguousarray(table, dtype=np.float64)
-        ints = {f.name: int(getattr(raw, f.name)) for f in LAYOUT.params.fields if f.ctype == "int32_t"}
-        shape = LAYOUT.table_shape(name, ints)
-        if arr.shape != shape:
-            raise KernelBuildError(f"ebp_params.{name}: table of shape {arr.shape}, layout.py says {shape}")
-        self._tables[name] = arr
-        setattr(raw, name, arr.ctypes.data)
+        pb.attach(self._tables, raw, name, table)
 
     # ---- control ------------------------------------------------------------------------
     def reset(self, budget: float) -> TimingStatus:

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _binding
+from . import params_block as pb
 from .errors import KernelBuildError, PlannerParameterError
 from .layout import LAYOUT, LayoutError, check_members
 from .lifted import LiftedSystem
@@ -76,11 +77,10 @@ def _check_enums() -> None:
 
 _check_enums()
 
-_SUMS = LAYOUT.group("energy_sum").labels()
-_RULES = LAYOUT.group("update_rule").labels()
-_DERIVS = LAYOUT.group("derivative").labels()
-_MODELS = LAYOUT.group("energy_model").labels()
-_DYN_ROWS = LAYOUT.constant("EBP_DYN_ROWS")
+_SUMS = pb.SUMS
+_RULES = pb.RULES
+_DERIVS = pb.DERIVS
+_MODELS = pb.MODELS
 
 
 @dataclass(frozen=True)
@@ -311,9 +311,7 @@ def _prediction(p: ctypes.Structure) -> Prediction:
     return Prediction(J=p.J, dJ=p.dJ, e=p.e, mu=p.mu, m=p.m, flags=StepFlags(p.flags), evaluations=p.evaluations)
 
 
-def _require(cond: bool, parameter: str, message: str) -> None:
-    if not cond:
-        raise PlannerParameterError(parameter, message)
+_require = pb.require
 
 
 class Planner:
@@ -393,74 +391,27 @@ class Planner:
         self._tables: dict[str, F64 | None] = {f.name: None for f, _ in LAYOUT.tables()}
 
         raw = _binding.Params()
-        raw.dim = dim
-        raw.grid_n = self.path.grid_n
+        pb.fill_settings(raw, p, lifted, dim, self.path.grid_n)
         raw.horizon_max = lifted.horizon_max
         raw.stride_nodes = p.stride_nodes
-        raw.energy_sum = _SUMS[p.energy_sum]
-        raw.update_rule = _RULES[p.update]
-        raw.derivative = _DERIVS[p.derivative]
-        raw.armijo = int(p.armijo)
-        raw.armijo_max_backtracks = p.armijo_max_backtracks
-        raw.predict_every = p.predict_every
-        raw.freeze_ticks = p.freeze_ticks
-        raw.energy_model = _MODELS["linearized"]
-        raw.dt = lifted.dt_s
-        raw.mu = p.mu
-        raw.armijo_delta = p.armijo_delta
-        raw.armijo_sigma = p.armijo_sigma
         raw.v_min = self.v_min
         raw.v_max = self.v_max
-        raw.ad[:] = [float(x) for x in lifted.ad.reshape(-1)]
-        raw.bd[:] = [float(x) for x in lifted.bd]
         self._attach(raw, "path", self.path.kernel_layout())
         self._attach(raw, "phi", lifted.phi.reshape(-1, 9))
         self._attach(raw, "gamma", lifted.gamma)
         if dynamic is not None:
-            tab = np.asarray(dynamic.table, dtype=float)
-            _require(
-                tab.shape == (_DYN_ROWS, self.path.grid_n, dim),
-                "energy.dynamic",
-                f"tables need shape ({_DYN_ROWS}, {self.path.grid_n}, {dim}), got {tab.shape}",
-            )
-            _require(bool(np.all(np.isfinite(tab))), "energy.dynamic", "non-finite torque table entry")
             _require(
                 p.energy_sum == "integral",
                 "planner.energy_sum",
                 'the dynamic model predicts joules: use energy_sum = "integral"',
             )
-            _require(
-                0.0 <= dynamic.regen_efficiency <= 1.0,
-                "energy.regen_efficiency",
-                f"in [0, 1], got {dynamic.regen_efficiency}",
-            )
-            self._attach(raw, "dyn", tab.transpose(1, 0, 2))
+            pb.attach_dynamic_table(self._tables, raw, dynamic.table, dim, self.path.grid_n)
             raw.energy_model = _MODELS["dynamic"]
-            raw.regeneration = int(dynamic.regeneration)
-            raw.regen_efficiency = dynamic.regen_efficiency
-            if dynamic.copper is not None:
-                cu = np.ascontiguousarray(dynamic.copper, dtype=float)
-                _require(
-                    cu.shape == (dim,) and bool(np.all(cu >= 0)),
-                    "energy.copper",
-                    f"need {dim} non-negative coefficients",
-                )
-                self._attach(raw, "copper", cu)
+            pb.apply_energy_options(
+                self._tables, raw, dynamic.regeneration, dynamic.regen_efficiency, dynamic.copper, dim
+            )
             if dynamic.coulomb is not None:
-                tc = np.ascontiguousarray(dynamic.coulomb, dtype=float)
-                _require(
-                    tc.shape == (dim,) and bool(np.all(np.isfinite(tc) & (tc >= 0))),
-                    "energy.coulomb",
-                    f"need {dim} finite non-negative Coulomb torques",
-                )
-                cv = dynamic.coulomb_velocity
-                _require(
-                    math.isfinite(cv) and cv > 0.0,
-                    "energy.coulomb_velocity",
-                    f"must be positive with coulomb set, got {cv}",
-                )
-                self._attach(raw, "coulomb", tc)
-                raw.coulomb_velocity = cv
+                pb.apply_coulomb(self._tables, raw, dynamic.coulomb, dynamic.coulomb_velocity, dim)
         rc = lib.ebp_check_params(ctypes.byref(raw))
         _require(rc == 0, "planner", "the kernel rejected the parameter block")
         self._raw = raw
@@ -483,14 +434,8 @@ class Planner:
         self.reset(v0)
 
     def _attach(self, raw: ctypes.Structure, name: str, table: npt.ArrayLike) -> None:
-        """Owns ``table`` as the kernel's ``name`` table (C-contiguous float64) and points ``raw`` at it."""
-        arr = np.ascontiguousarray(table, dtype=np.float64)
-        ints = {f.name: int(getattr(raw, f.name)) for f in LAYOUT.params.fields if f.ctype == "int32_t"}
-        shape = LAYOUT.table_shape(name, ints)
-        if arr.shape != shape:  # a bug of this module, not of the caller: the layout is the contract
-            raise KernelBuildError(f"ebp_params.{name}: table of shape {arr.shape}, layout.py says {shape}")
-        self._tables[name] = arr
-        setattr(raw, name, arr.ctypes.data)
+        """Owns ``table`` as the kernel's ``name`` table and points ``raw`` at it (params_block.attach)."""
+        pb.attach(self._tables, raw, name, table)
 
     # ---- control ------------------------------------------------------------------------
     def reset(self, v0: float, z0: Sequence[float] = (0.0, 0.0, 0.0)) -> StepStatus:
