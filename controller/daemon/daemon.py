@@ -689,9 +689,12 @@ class Daemon:
         self.active = None
         summary = self._summary(run, completed, reason)
         self.last_run = summary
-        self._spawn(asyncio.to_thread(self._write_record, run, summary, completed, reason))
+        rows = np.array(run.tick.trace[: run.tick.rows])  # a copy: the mapped trace is closed with the record
+        self._spawn(asyncio.to_thread(self._write_record, run, summary, completed, reason, rows))
 
-    def _write_record(self, run: ActiveRun, summary: dict[str, Any], completed: bool, reason: str) -> None:
+    def _write_record(
+        self, run: ActiveRun, summary: dict[str, Any], completed: bool, reason: str, rows: np.ndarray
+    ) -> None:
         if run.trace_file is not None:
             run.trace_file.close(completed, reason)
             summary["trace_complete"] = run.trace_file.complete
@@ -702,8 +705,39 @@ class Daemon:
                 write_atomic(run.run_dir.path / "summary.json", dumps_strict(summary).encode("utf-8"))
             except OSError as exc:
                 logger.error("run %s: cannot write summary.json: %s", run.run_id, exc)
+            try:
+                if rows.size:  # a run refused before its first tick has nothing to record
+                    self._write_run_mcap(run, summary, completed, reason, rows)
             finally:
                 run.run_dir.close()
+
+    def _write_run_mcap(
+        self, run: ActiveRun, summary: dict[str, Any], completed: bool, reason: str, rows: np.ndarray
+    ) -> None:
+        """``run.mcap`` beside ``trace.csv``, as ``ebplan run`` writes it (a failure is logged)."""
+        from controller.views.channels import TaskView
+        from controller.views.run_file import RUN_MCAP, write_service_run_mcap
+
+        assert run.run_dir is not None
+        try:
+            write_service_run_mcap(
+                run.run_dir.path,
+                run.cfg,
+                run.tick.schema.columns,
+                rows,
+                summary,
+                completed=completed,
+                reason=reason,
+                robot_name=run.motion.robot.name,
+                task=TaskView.of(run.motion.robot, run.motion.joint_path),
+                energy_unit=run.motion.planner.kernel_block().energy_unit,
+                budget_initial=run.budget.initial_planner_units,
+                t_path_end=run.loop.stats.t_path_end,
+                started_at_ns=int(run.started_utc * 1e9),
+                extra={"daemon_run_id": run.run_id, "path": run.path, "client": run.client},
+            )
+        except (OSError, ValueError) as exc:
+            logger.error("run %s: cannot write %s: %s", run.run_id, RUN_MCAP, exc)
 
     def _summary(self, run: ActiveRun, completed: bool, reason: str) -> dict[str, Any]:
         tick, stats = run.tick, run.loop.stats

@@ -270,50 +270,28 @@ class ControllerService:
             run.close()
 
     def _write_run_mcap(self, result: RunResult, out: Path) -> None:
-        """``run.mcap`` beside ``trace.csv``: the trace as recording channels, config, versions and
-        the run id inside (:mod:`controller.views.run_file`). A failure is logged: the CSV is the record."""
-        from controller.views.channels import INFO, WARNING, TaskView
-        from controller.views.run_file import RUN_MCAP, RunInfo, config_text, write_run_mcap
+        """``run.mcap`` beside ``trace.csv`` (:func:`controller.views.run_file.write_service_run_mcap`).
+        A failure is logged: the CSV is the record."""
+        from controller.views.channels import TaskView
+        from controller.views.run_file import RUN_MCAP, write_service_run_mcap
 
-        cfg = self.cfg
-        info = RunInfo(
-            run_id=out.name,
-            kind="service",
-            robot_id=cfg.telemetry.robot_id,
-            config_json=cfg.model_dump_json(),
-            started_at_ns=self.started_at_ns,
-            config_file=self.config_file,
-            config_text=config_text(self.config_file),
-            overrides=self.overrides,
-            energy_unit=self.planner.kernel_block().energy_unit,
-        )
-        end_t = float(result.trace[-1, 0]) if result.trace.size else 0.0
-        log = [
-            (
-                0.0,
-                INFO,
-                f"run started: {self.motion.robot.name}, budget {self.budget.initial_planner_units:.4g} "
-                f"{info.energy_unit}",
-            )
-        ]
-        if self.loop.stats.t_path_end is not None:
-            log.append((self.loop.stats.t_path_end, INFO, "path finished"))
-        log.append(
-            (
-                end_t,
-                INFO if result.completed else WARNING,
-                f"{'completed' if result.completed else 'NOT completed'}: {result.reason}",
-            )
-        )
         try:
-            write_run_mcap(
-                out / RUN_MCAP,
+            write_service_run_mcap(
+                out,
+                self.cfg,
                 result.columns,
                 result.trace,
-                info,
-                TaskView.of(self.motion.robot, self.motion.joint_path),
-                summary=result.summary,
-                log=log,
+                result.summary,
+                completed=result.completed,
+                reason=result.reason,
+                robot_name=self.motion.robot.name,
+                task=TaskView.of(self.motion.robot, self.motion.joint_path),
+                energy_unit=self.planner.kernel_block().energy_unit,
+                budget_initial=self.budget.initial_planner_units,
+                t_path_end=self.loop.stats.t_path_end,
+                started_at_ns=self.started_at_ns,
+                config_file=self.config_file,
+                overrides=self.overrides,
             )
         except (OSError, ValueError) as exc:
             logger.error("%s: cannot write %s: %s", out, RUN_MCAP, exc)

@@ -205,3 +205,48 @@ def summary_json(summary: dict[str, Any]) -> str:
         return x
 
     return json.dumps(fix(summary), allow_nan=False)
+
+
+def write_service_run_mcap(
+    out: Path,
+    cfg: Any,
+    columns: Sequence[str],
+    trace: F64,
+    summary: dict[str, Any],
+    *,
+    completed: bool,
+    reason: str,
+    robot_name: str,
+    task: TaskView | None,
+    energy_unit: str,
+    budget_initial: float,
+    t_path_end: float | None,
+    started_at_ns: int,
+    config_file: str | None = None,
+    overrides: Sequence[str] = (),
+    extra: dict[str, str] | None = None,
+) -> int:
+    """``out/run.mcap`` of a service run (``ebplan run`` or a run of the daemon): the trace as
+    recording channels, the effective config (``cfg``, a ServiceConfig), versions, the run id and
+    the summary inside, with the run's start, path end and outcome on ``/log``. Raises OSError or
+    ValueError (the caller logs it: ``trace.csv`` is the record)."""
+    from controller.views.channels import INFO, WARNING
+
+    info = RunInfo(
+        run_id=out.name,
+        kind="service",
+        robot_id=cfg.telemetry.robot_id,
+        config_json=cfg.model_dump_json(),
+        started_at_ns=started_at_ns,
+        config_file=config_file,
+        config_text=config_text(config_file),
+        overrides=overrides,
+        energy_unit=energy_unit,
+        extra=extra or {},
+    )
+    end_t = float(trace[-1, 0]) if trace.size else 0.0
+    log = [(0.0, INFO, f"run started: {robot_name}, budget {budget_initial:.4g} {energy_unit}")]
+    if t_path_end is not None:
+        log.append((t_path_end, INFO, "path finished"))
+    log.append((end_t, INFO if completed else WARNING, f"{'completed' if completed else 'NOT completed'}: {reason}"))
+    return write_run_mcap(out / RUN_MCAP, columns, trace, info, task, summary=summary, log=log)

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from controller.daemon.states import State, can_go
+from controller.views.mcap_file import check, read_metadata
 from tests.support.daemon import DaemonRig, Source, StatusLog
 from tests.support.outputs import csv_rows, strict_json
 from tests.support.processes import ROOT, wait_for
@@ -161,6 +162,13 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
         assert meta["versions"]["python"]
         assert summary["trace_complete"] is True
         assert csv_rows(run / "trace.csv") == summary["ticks"] > 50
+        report = check(run / "run.mcap")  # run.mcap as ebplan run writes it: every message valid, CRCs checked
+        assert report.ok, "\n".join(report.lines())
+        assert report.error_count == 0
+        assert report.per_topic["/planner"] == summary["ticks"]
+        assert read_metadata(run / "run.mcap")["ebplan.run"]["run_id"] == run.name
+        assert summary["timing"] == "thesis"  # this test's config
+        assert summary["budget_unit"] == "J"  # the dynamic model (daemon_config.toml)
     first = strict_json(runs[0] / "summary.json")
     assert not first["completed"]
     assert first["reason"].startswith("stop")
