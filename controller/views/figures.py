@@ -165,7 +165,8 @@ def from_samples(
     def scalar(samples: list[dict[str, Any]], key: str) -> F64:
         return np.array([float(s[key]) if isinstance(s.get(key), int | float) else np.nan for s in samples])
 
-    for name, key in (("t", "t"), ("s", "s"), ("v", "v"), ("budget", "budget"), ("energy_error", "error")):
+    fields = (("t", "t"), ("s", "s"), ("sd", "sd"), ("v", "v"), ("budget", "budget"), ("energy_error", "error"))
+    for name, key in fields:
         cols[name] = scalar(planner, key)
     if joints:
         tj = scalar(joints, "t")
