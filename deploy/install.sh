@@ -96,6 +96,16 @@ elif [ -z "$DESTDIR" ] && [ $(( 0$(stat -c %a "$conf") & 7 )) -ne 0 ]; then
   chown root:ebplan "$conf" && chmod 0640 "$conf"  # an older install left it world-readable
   echo "kept $conf; made it 0640 root:ebplan (it may hold credentials)"
 fi
+# ---- the daemon's logins: one operator with a random password, never overwritten -------------
+users=$DESTDIR/etc/ebplan/users cred=$DESTDIR/etc/ebplan/operator.cred
+if [ ! -e "$users" ]; then
+  secret=$(od -An -N18 -tx1 /dev/urandom | tr -d ' \n')
+  (umask 077; printf 'operator:%s\n' "$secret" > "$users"; printf 'operator:%s\n' "$secret" > "$cred")
+  chmod 0640 "$users"
+  chmod 0600 "$cred"
+  [ -n "$DESTDIR" ] || chown root:ebplan "$users"  # staged: root:ebplan at first boot (tmpfiles)
+  echo "created ${users#"$DESTDIR"} (the daemon's logins) and ${cred#"$DESTDIR"} (the operator's: sudo ebplan ctl --credentials /etc/ebplan/operator.cred status)"
+fi
 install -m 0644 "$here/deploy/ebplan.service" "$DESTDIR/etc/systemd/system/ebplan.service"
 install -m 0644 "$here/deploy/80-can0.network" "$DESTDIR/etc/systemd/network/80-can0.network"
 

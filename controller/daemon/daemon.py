@@ -541,10 +541,15 @@ class Daemon:
             )
 
     def _hold_here(self, q: F64 | None = None) -> None:
-        """Hold at ``q`` (default: the measured position); the guard starts afresh."""
+        """Hold at ``q`` (default: the measured position); the guard starts afresh. A joint held
+        outside its position limits may stay there and move back toward them, never further out
+        (guard and jog ``allow_from``): on enable before the zero offsets are known, say."""
         self.sp.hold(self.q if q is None else q)
         if self.guard is not None:
             self.guard.reset()
+            self.guard.allow_from(self.sp.q)
+        if self.jog is not None:
+            self.jog.allow_from(self.sp.q)
         self.mode = Mode.HOLD
 
     def _goto_step(self) -> None:

@@ -96,13 +96,21 @@ class Jog:
     """One axis at a commanded speed, within its position limits (less a margin)."""
 
     def __init__(self, position_min: F64, position_max: F64, acceleration: float, margin: float, dt_s: float) -> None:
-        self.lo = position_min + margin
-        self.hi = position_max - margin
+        self._lo_cfg = position_min + margin
+        self._hi_cfg = position_max - margin
+        self.lo = self._lo_cfg.copy()
+        self.hi = self._hi_cfg.copy()
         self.acc = acceleration
         self.dt = dt_s
         self.axis = -1
         self.target = 0.0  #: commanded speed of the axis [rad/s]
         self.at_limit = False  #: the axis stopped at its limit
+
+    def allow_from(self, q: F64) -> None:
+        """A joint standing outside its range (less the margin) at ``q`` may jog back toward it,
+        never further out: its bound on that side is ``q`` (the guard's :meth:`allow_from`)."""
+        np.minimum(self._lo_cfg, q, out=self.lo)
+        np.maximum(self._hi_cfg, q, out=self.hi)
 
     def start(self, sp: Setpoint, q: F64, axis: int, velocity: float) -> None:
         """Begin (or redirect) a jog of ``axis`` from the current setpoint (or ``q`` when holding)."""

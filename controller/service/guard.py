@@ -153,6 +153,28 @@ class SetpointGuard:
         self.value = 0.0
         self.limit = 0.0
 
+    #: how far beyond where a joint stood a hold or a jog may measure it (noise, following error)
+    OUTSIDE_SLACK_RAD = 0.02
+
+    def allow_from(self, q: F64) -> None:
+        """The daemon's own moves (hold, jog, goto-start) from a pose ``q`` where joints may stand
+        outside their position limits (before the zero offsets are set, or after a power loss):
+        each such joint may hold there and move back toward its range, never further out; the
+        position bounds are widened to ``q`` (plus :attr:`OUTSIDE_SLACK_RAD`) for it. A run's own
+        guard (the control tick's) keeps the configured limits. ``allow_from(None)``-like reset:
+        :meth:`configured_limits`."""
+        lo, hi = self.limits.position_min, self.limits.position_max
+        np.minimum(lo, q - self.OUTSIDE_SLACK_RAD, out=self._lo)
+        np.maximum(hi, q + self.OUTSIDE_SLACK_RAD, out=self._hi)
+        inside = (q >= lo) & (q <= hi)  # a joint within its range keeps the configured bound
+        self._lo[inside] = lo[inside]
+        self._hi[inside] = hi[inside]
+
+    def configured_limits(self) -> None:
+        """Back to the configured position limits (undoes :meth:`allow_from`)."""
+        np.copyto(self._lo, self.limits.position_min)
+        np.copyto(self._hi, self.limits.position_max)
+
     def reset(self) -> None:
         """At rest again (a new run): previous command and path speed 0, not tripped."""
         self._u_prev.fill(0.0)

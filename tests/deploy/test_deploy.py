@@ -209,7 +209,11 @@ def test_sysusers_and_tmpfiles_record_the_user_and_the_config_owner() -> None:
     sysusers = [ln.split() for ln in (DEPLOY / "ebplan.sysusers").read_text().splitlines() if ln and ln[0] != "#"]
     assert sysusers == [["u", "ebplan", "-", '"ebplan', 'controller"', "/var/lib/ebplan", "/usr/sbin/nologin"]]
     tmpfiles = [ln.split() for ln in (DEPLOY / "ebplan.tmpfiles").read_text().splitlines() if ln and ln[0] != "#"]
-    assert tmpfiles == [["z", "/etc/ebplan/config.toml", "0640", "root", "ebplan", "-"]]
+    assert tmpfiles == [
+        ["z", "/etc/ebplan/config.toml", "0640", "root", "ebplan", "-"],
+        ["z", "/etc/ebplan/users", "0640", "root", "ebplan", "-"],  # the daemon reads its logins
+        ["z", "/etc/ebplan/operator.cred", "0600", "root", "root", "-"],
+    ]
 
 
 SYSTEM_PYTHON = "/usr/bin/python3"
@@ -239,6 +243,11 @@ def test_install_stages_into_a_destdir(tmp_path: Path) -> None:
     assert (venv / "bin/ebplan").read_text().startswith(f"#!{final}/bin/python\n")
     conf = root / "etc/ebplan/config.toml"
     assert conf.stat().st_mode & 0o777 == 0o640
+    users, cred = root / "etc/ebplan/users", root / "etc/ebplan/operator.cred"  # the template's [commands]
+    assert (users.stat().st_mode & 0o777, cred.stat().st_mode & 0o777) == (0o640, 0o600)
+    login = users.read_text()
+    assert re.fullmatch(r"operator:[0-9a-f]{36}\n", login)
+    assert cred.read_text() == login
     assert (root / "usr/lib/tmpfiles.d/ebplan.conf").read_text() == (DEPLOY / "ebplan.tmpfiles").read_text()
     assert (root / "usr/lib/sysusers.d/ebplan.conf").read_text() == (DEPLOY / "ebplan.sysusers").read_text()
     assert (root / "etc/systemd/system/ebplan.service").exists()
@@ -254,7 +263,8 @@ def test_install_stages_into_a_destdir(tmp_path: Path) -> None:
         check=True,
         cwd="/",
     )
-    assert smoke.stdout.strip().startswith(str(venv))  # the wheel's prebuilt kernel, no compile on demand
+    # the wheel's prebuilt kernel, no compile on demand (current -> venvs/<id>: the resolved path)
+    assert smoke.stdout.strip().startswith(os.path.realpath(venv))
 
     conf.write_text("# the site's configuration\n")
     build = subprocess.run(
@@ -267,6 +277,7 @@ def test_install_stages_into_a_destdir(tmp_path: Path) -> None:
     again = run_install(tmp_path, SYSTEM_PYTHON, "--wheel", build.stdout.strip())  # a prebuilt wheel, the venv replaced
     assert again.returncode == 0, again.stderr
     assert conf.read_text() == "# the site's configuration\n"  # never overwritten
+    assert users.read_text() == login  # nor the logins
 
     sysusers, tmpfiles = shutil.which("systemd-sysusers"), shutil.which("systemd-tmpfiles")
     if os.geteuid() == 0 and sysusers and tmpfiles:
@@ -304,6 +315,11 @@ def test_shipped_robot_template_validates_and_refuses_to_run() -> None:
     cfg = load_service_config(path)
     assert (cfg.sim.enabled, cfg.drives.interface, cfg.drives.channel) == (False, "socketcan", "can0")
     assert cfg.telemetry.listen == ["tcp/127.0.0.1:7447"]
+    assert (cfg.commands.auth, cfg.commands.users_file, cfg.commands.operators) == (
+        "usrpwd",
+        "/etc/ebplan/users",  # install.sh creates it, and /etc/ebplan/operator.cred
+        ["operator"],
+    )
     assert not cfg.commissioning.done
     problem = commissioning_problem(cfg)
     assert problem is not None

@@ -117,6 +117,39 @@ def test_jog_stops_short_of_the_limit() -> None:
     assert sp.qd[0] == 0.0
 
 
+def test_a_joint_outside_its_range_holds_there_and_jogs_only_back_toward_it() -> None:
+    """Before the zero offsets are set (the commissioning's sign step) a joint can read 0 rad
+    outside a range of [0.5, 2]: the hold must not fault, a jog away must not move it, a jog
+    back toward the range must (before, enabling there faulted the daemon at once)."""
+    from controller.robot.limits import JointLimits
+    from controller.service.guard import GuardLimits, SetpointGuard
+
+    limits = JointLimits.none(1).replaced(position=[(0.5, 2.0)], velocity=[2.0], acceleration=[10.0])
+    guard = SetpointGuard(GuardLimits.of(limits, path_speed_step=0.05, tracking_error=0.3, dt_s=0.02))
+    zero = np.zeros(1)
+    assert guard.check_setpoint(zero, zero, zero, 0.0, 0.0) != 0  # the configured limits: outside
+    guard.reset()
+    guard.allow_from(zero)
+    assert guard.check_setpoint(zero, zero, zero, 0.0, 0.0) == 0  # holding where it stands
+    assert guard.check_setpoint(np.array([1.0]), zero, zero, 0.0, 0.0) == 0  # back inside
+    assert guard.check_setpoint(np.array([-0.1]), zero, zero, 0.0, 0.0) != 0  # further out: tripped
+    guard.reset()
+    guard.configured_limits()
+    assert guard.check_setpoint(zero, zero, zero, 0.0, 0.0) != 0
+
+    jog = Jog(np.array([0.5]), np.array([2.0]), acceleration=1.0, margin=0.02, dt_s=0.02)
+    sp = Setpoint.zeros(1)
+    jog.allow_from(sp.q)
+    jog.start(sp, sp.q, 0, -0.1)  # away from the range
+    for _ in range(100):
+        jog.step(sp)
+    assert sp.q[0] == 0.0
+    jog.start(sp, sp.q, 0, 0.1)  # toward it
+    for _ in range(100):
+        jog.step(sp)
+    assert 0.05 < sp.q[0] < 0.25  # moving inward at its speed, no jump onto the limit
+
+
 def test_a_run_config_is_validated_like_the_file() -> None:
     base: ServiceConfig = load_service_config(ROOT / "tests" / "service" / "daemon_config.toml")
     name, cfg = run_config(base, "short", None, 0.4, "currents")
