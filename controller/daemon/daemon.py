@@ -846,12 +846,6 @@ class Daemon:
                 f"(control.start_tolerance_rad = {cfg.control.start_tolerance_rad}): goto-start first"
             )
         planner = motion.planner
-        try:
-            # In a thread: the optimal timing's cold plan takes 0.1-0.5 s, and the hold loop that
-            # keeps the drives' consumer heartbeat (0x1016) alive runs on this event loop.
-            await asyncio.to_thread(restart, planner, cfg)
-        except MotionError as exc:
-            raise ValueError(f"budget: {exc}") from None
         budget: BudgetSource
         if cfg.budget.source == "reservoir":
             budget = self.reservoir
@@ -870,16 +864,19 @@ class Daemon:
             if self.out_base is None
             else np.full((1, len(TraceSchema(joints=self.n).columns)), np.nan),
         )
+        units = budget.planner_budget(time.monotonic())
+        if tick.correction is not None:
+            units = tick.correction.planner_budget(units)
+        try:
+            # Once, at the run's budget, in a thread: the optimal timing's cold plan takes 0.1-0.5 s,
+            # and the hold loop that keeps the drives' consumer heartbeat (0x1016) alive runs on this
+            # event loop. The start check then reads that plan (it re-plans only at another budget).
+            await asyncio.to_thread(restart, planner, cfg, units)
+        except MotionError as exc:
+            raise ValueError(f"budget: {exc}") from None
         verdict = None
         if tick.guard is not None and cfg.guard.start_check:
-            units = budget.planner_budget(time.monotonic())
-            if tick.correction is not None:
-                units = tick.correction.planner_budget(units)
             verdict = await asyncio.to_thread(start_check, planner, units, tick.guard.limits, motion.joint_path)
-            try:
-                await asyncio.to_thread(restart, planner, cfg, units)
-            except MotionError as exc:
-                raise ValueError(f"budget: {exc}") from None
             if verdict.problem:
                 raise ValueError(f"guard: budget {budget.initial:g}: {verdict.problem}")
         stop = asyncio.Event()

@@ -25,7 +25,7 @@ from controller.logs import setup_logging
 from controller.progress import Progress, bar
 from controller.service.app import ControllerService, ServiceError
 from controller.service.protocols import DriveSetFactory
-from controller.service.results import ExitCode, RunResult
+from controller.service.results import ExitCode, RunResult, optimal_outcome
 from controller.stopping import StopRequested, stop_signals
 
 logger = logging.getLogger("ebplan.run")
@@ -162,11 +162,7 @@ async def _with_progress(service: ControllerService, progress: Progress) -> RunR
 def _timing_text(summary: dict[str, Any]) -> str:
     """The thesis timing's final v, or the optimal timing's rest time and binding limit."""
     opt = summary.get("optimal")
-    if isinstance(opt, dict):
-        rest = opt.get("time_at_rest_s")
-        at = f"at rest at {rest:.2f} s" if isinstance(rest, float) and rest >= 0 else "not at rest"
-        return f"{at}, binding {opt.get('binding') or 'none'}"
-    return f"v = {summary['v_final']:.4g}"
+    return optimal_outcome(opt) if isinstance(opt, dict) else f"v = {summary['v_final']:.4g}"
 
 
 def _report(result: RunResult, service: ControllerService, err: TextIO, std: TextIO) -> None:

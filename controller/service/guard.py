@@ -159,21 +159,13 @@ class SetpointGuard:
     def allow_from(self, q: F64) -> None:
         """The daemon's own moves (hold, jog, goto-start) from a pose ``q`` where joints may stand
         outside their position limits (before the zero offsets are set, or after a power loss):
-        each such joint may hold there and move back toward its range, never further out; the
-        position bounds are widened to ``q`` (plus :attr:`OUTSIDE_SLACK_RAD`) for it. A run's own
-        guard (the control tick's) keeps the configured limits. ``allow_from(None)``-like reset:
-        :meth:`configured_limits`."""
-        lo, hi = self.limits.position_min, self.limits.position_max
-        np.minimum(lo, q - self.OUTSIDE_SLACK_RAD, out=self._lo)
-        np.maximum(hi, q + self.OUTSIDE_SLACK_RAD, out=self._hi)
-        inside = (q >= lo) & (q <= hi)  # a joint within its range keeps the configured bound
-        self._lo[inside] = lo[inside]
-        self._hi[inside] = hi[inside]
-
-    def configured_limits(self) -> None:
-        """Back to the configured position limits (undoes :meth:`allow_from`)."""
-        np.copyto(self._lo, self.limits.position_min)
-        np.copyto(self._hi, self.limits.position_max)
+        each such joint may hold there and move back toward its range, never further out; its
+        bound on that side is widened to ``q`` (plus :attr:`OUTSIDE_SLACK_RAD`). A joint within its
+        range keeps the configured bounds, so ``allow_from`` at a pose within every range restores
+        them. A run's own guard (the control tick's) keeps the configured limits."""
+        lo, hi, slack = self.limits.position_min, self.limits.position_max, self.OUTSIDE_SLACK_RAD
+        np.copyto(self._lo, np.where(q < lo, q - slack, lo))
+        np.copyto(self._hi, np.where(q > hi, q + slack, hi))
 
     def reset(self) -> None:
         """At rest again (a new run): previous command and path speed 0, not tripped."""
@@ -344,6 +336,20 @@ class StartVerdict:
         return not self.problem
 
 
+def _refused(budget: float, problem: str) -> StartVerdict:
+    """A start check that found no plan to check: ``problem`` says why."""
+    empty = np.zeros(0)
+    return StartVerdict(
+        budget=float(budget),
+        v=math.nan,
+        duration_s=math.inf,
+        peak_velocity=empty,
+        peak_acceleration=empty,
+        peak_path_speed_step=math.inf,
+        problem=problem,
+    )
+
+
 def start_check(
     planner: PathPlanner, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None, iterations: int = 40
 ) -> StartVerdict:
@@ -358,17 +364,8 @@ def start_check(
     budget differs), sampled at the control period; ``v`` is then its energy price.
     Allocates (start-up only).
     """
-    empty = np.zeros(0)
     if not (math.isfinite(budget) and budget > 0.0):
-        return StartVerdict(
-            budget=float(budget),
-            v=math.nan,
-            duration_s=math.inf,
-            peak_velocity=empty,
-            peak_acceleration=empty,
-            peak_path_speed_step=math.inf,
-            problem=f"the budget is {budget:g} planner units, not a finite positive number",
-        )
+        return _refused(budget, f"the budget is {budget:g} planner units, not a finite positive number")
     reach: int | None
     if isinstance(planner, OptimalPlanner):
         # the optimal timing's own plan at this budget (its cold plan, made before moving), sampled
@@ -377,15 +374,7 @@ def start_check(
             if budget != planner.budget0:
                 planner.reset(budget)
         except PlannerError as exc:
-            return StartVerdict(
-                budget=float(budget),
-                v=math.nan,
-                duration_s=math.inf,
-                peak_velocity=empty,
-                peak_acceleration=empty,
-                peak_path_speed_step=math.inf,
-                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}",
-            )
+            return _refused(budget, f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
         prof = planner.profile()
         v = planner.v
         s, sd, sdd = np.minimum(prof.s, 1.0), prof.sd, prof.sdd
@@ -394,15 +383,7 @@ def start_check(
         try:
             plan = plan_offline(planner, budget, planner.v, tol=1e-4, max_iterations=iterations)
         except PlannerParameterError as exc:
-            return StartVerdict(
-                budget=float(budget),
-                v=math.nan,
-                duration_s=math.inf,
-                peak_velocity=empty,
-                peak_acceleration=empty,
-                peak_path_speed_step=math.inf,
-                problem=f"the planner cannot plan at this budget ({budget:g} planner units): {exc}",
-            )
+            return _refused(budget, f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
         v = float(plan.v_final)
         lifted = planner.lifted
         reach = lifted.time_to_reach(v)

@@ -43,6 +43,14 @@ def timing_summary(planner: Any) -> dict[str, Any]:
     return out
 
 
+def optimal_outcome(optimal: dict[str, Any]) -> str:
+    """The optimal timing's outcome in words, from a summary's ``optimal`` entry: where the
+    motion came to rest and the limit that binds (its ``v`` is an energy price, not a pace)."""
+    rest = optimal.get("time_at_rest_s")
+    at = f"at rest at {rest:.2f} s" if isinstance(rest, float) and rest >= 0 else "not at rest"
+    return f"{at}, binding {optimal.get('binding') or 'none'}"
+
+
 class ExitCode(IntEnum):
     """The exit codes of ``ebplan run`` (docs/service.md; deploy/ebplan.service's
     ``RestartPreventExitStatus=`` lists those a restart cannot fix)."""

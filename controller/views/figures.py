@@ -310,6 +310,15 @@ def plot(run: RunData, out_dir: Path) -> list[Path]:
     return written
 
 
+def _save(plt: Any, fig: Any, title: str, path: Path) -> Path:
+    """Titles, lays out and writes ``fig`` to ``path`` (PNG), then closes it."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _budget_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
     fig, axs = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
     budget, e = run.get("budget"), run.get("energy_error")
@@ -351,12 +360,7 @@ def _budget_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
     for ax in axs:
         ax.grid(True, alpha=0.4)
     axs[0].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"{run.title}: budget, {middle} and path progress")
-    fig.tight_layout()
-    path = out_dir / "budget_v.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, f"{run.title}: budget, {middle} and path progress", out_dir / "budget_v.png")
 
 
 def _joints_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path | None:
@@ -405,12 +409,7 @@ def _joints_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path | None
     axes[0].legend(loc="upper right", fontsize=7, ncol=min(n, 6))
     axes[-1].set_xlabel("t [s]")
     _mark(axes, run)
-    fig.suptitle(f"{run.title}: joints (one colour per joint)")
-    fig.tight_layout()
-    path = out_dir / "joints.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, f"{run.title}: joints (one colour per joint)", out_dir / "joints.png")
 
 
 def _task_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
@@ -463,12 +462,7 @@ def _task_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path:
         axes.append(ax_ang)
     axes[-1].set_xlabel("t [s]")
     _mark(axes, run)
-    fig.suptitle(f"{run.title}: task space (solid: executed, dashed: reference)")
-    fig.tight_layout()
-    path = out_dir / "task_path.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, f"{run.title}: task space (solid: executed, dashed: reference)", out_dir / "task_path.png")
 
 
 def plot_file(path: Path, out_dir: Path | None = None) -> list[Path]:

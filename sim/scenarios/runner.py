@@ -44,6 +44,7 @@ from controller.planner import (
 from controller.robot import RobotModel, TaskSpec, builtin, rr_planar_payload, tetis_friction, tetis_payload
 from controller.robot.limits import JointLimits
 from controller.service.guard import GuardCode, GuardLimits, SetpointGuard, start_check
+from controller.service.results import optimal_outcome
 from controller.trace import TraceSchema
 from controller.views.mcap_file import versions
 from sim.plants import BudgetMeter, ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
@@ -745,12 +746,8 @@ def run(args: argparse.Namespace) -> int:
         return 1
     sm = result.summary
     opt = sm.get("optimal")
-    if opt:  # the optimal timing: v is the plan's energy price, not a pace
-        rest = opt.get("time_at_rest_s")
-        timing = f"at rest at {rest:.2f} s" if isinstance(rest, float) else "not at rest"
-        timing += f", binding {opt['binding']}"
-    else:
-        timing = f"v plateaus {', '.join(f'{x:.4g}' for x in sm['v_plateaus'])}"
+    plateaus = f"v plateaus {', '.join(f'{x:.4g}' for x in sm['v_plateaus'])}"
+    timing = optimal_outcome(opt) if opt else plateaus  # the optimal timing's v is an energy price
     sys.stdout.write(
         f"{cfg.name}: {sm['status']} in {sm['duration_s']:.2f} s, {timing}, "
         f"budget left {sm['budget_left']:.4g} "

@@ -134,7 +134,7 @@ def test_a_joint_outside_its_range_holds_there_and_jogs_only_back_toward_it() ->
     assert guard.check_setpoint(np.array([1.0]), zero, zero, 0.0, 0.0) == 0  # back inside
     assert guard.check_setpoint(np.array([-0.1]), zero, zero, 0.0, 0.0) != 0  # further out: tripped
     guard.reset()
-    guard.configured_limits()
+    guard.allow_from(np.array([1.0]))  # from a pose within the range: the configured bounds again
     assert guard.check_setpoint(zero, zero, zero, 0.0, 0.0) != 0
 
     jog = Jog(np.array([0.5]), np.array([2.0]), acceleration=1.0, margin=0.02, dt_s=0.02)
