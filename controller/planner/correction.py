@@ -24,7 +24,8 @@ The consumption must come from the meter itself (currents, plant work), not from
 difference of two remaining-budget readings: a budget that drops mid-task is not consumption.
 
 Every method is plain float arithmetic (no allocation beyond Python floats), safe in the hot loop.
-A non-finite or negative tick is ignored (the budget source itself reports bad readings).
+A non-finite or negative tick is ignored (the budget source itself reports bad readings), and
+so is one that would overflow the sums.
 """
 
 from __future__ import annotations
@@ -76,9 +77,12 @@ class ModelCorrection:
             decay = math.exp(-model_tick / self.memory)
             self.model_energy *= decay
             self.measured_energy *= decay
-        self.model_energy += model_tick
-        self.measured_energy += measured_tick
-        k = (self.measured_energy + self.prior) / (self.model_energy + self.prior)
+        model_energy = self.model_energy + model_tick
+        measured_energy = self.measured_energy + measured_tick
+        if not (model_energy < math.inf and measured_energy < math.inf):
+            return  # the sums would overflow (inf / inf is NaN): a reading that large is not evidence either
+        self.model_energy, self.measured_energy = model_energy, measured_energy
+        k = (measured_energy + self.prior) / (model_energy + self.prior)  # prior > 0: finite or +inf
         self.kappa = min(max(k, self.kappa_min), self.kappa_max)
 
     def summary(self) -> dict[str, float]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from controller.config import PlannerConfig
@@ -72,6 +72,15 @@ def test_config_builds_it_only_when_selected() -> None:
         max_size=200,
     ),
     st.floats(min_value=0.0, max_value=1e12),
+)
+# found by hypothesis: the two sums overflowed to inf, and κ = inf / inf was NaN
+@example(
+    ticks=[
+        (0.0, 1.7976931348622658e308),
+        (4.999579975384473e294, 4.999579975384473e294),
+        (1.7976931348622658e308, 0.0),
+    ],
+    remaining=0.0,
 )
 def test_kappa_stays_finite_within_limits_and_a_smaller_budget_is_never_more(
     ticks: list[tuple[float, float]], remaining: float
