@@ -148,6 +148,11 @@ def session_config(settings: ZenohSettings) -> zenoh.Config:
         raise TelemetryError(f"telemetry.zenoh: invalid Zenoh configuration: {exc}") from exc
 
 
+def _wild(key: str) -> bool:
+    """``key`` holds a wildcard (``*``, ``**``, ``$*``) or a reserved character."""
+    return any(c in key for c in "*$?#")
+
+
 def open_session(settings: ZenohSettings) -> zenoh.Session:
     """Opens a session; raises TelemetryError naming the endpoints on failure."""
     try:
@@ -225,6 +230,8 @@ class Telemetry:
         self._served: list[zenoh.Queryable[None]] = []
         self.poll_s = poll_s
         self.received = 0  #: samples taken from the latest-value subscriptions
+        self.wildcard_queries = 0  #: queries on a wildcard key expression, dropped unanswered
+        self.wildcard_puts = 0  #: samples put on a wildcard key expression, ignored
         self._latest: list[tuple[zenoh.Subscriber[zenoh.Handler[zenoh.Sample]], Callable[[dict[str, Any]], None]]] = []
         self._sub_thread: threading.Thread | None = None
 
@@ -290,25 +297,37 @@ class Telemetry:
                 logger.debug("zenoh close: %s", exc)
         self._session = None
 
-    def serve(self, key_expr: str, on_query: Callable[[str, str, PendingQuery], None]) -> None:
-        """A queryable on ``key_expr``: ``on_query(key, payload text, pending)`` runs in a Zenoh
-        thread and must return at once; ``pending.reply(text)`` answers, from any thread, later."""
+    def serve(self, key: str, on_query: Callable[[str, str, PendingQuery], None]) -> None:
+        """A queryable on the concrete ``key``: ``on_query(key, payload text, pending)`` runs in a
+        Zenoh thread and must return at once; ``pending.reply(text)`` answers, from any thread, later.
+
+        Only a query on exactly ``key`` reaches ``on_query``. Zenoh hands a queryable every query
+        whose key expression *intersects* its key (``**/lease`` reaches ``<prefix>/cmd/lease``);
+        what the daemon serves is authorised by the key a peer may use, so a wildcard query is
+        dropped here, unanswered (:attr:`wildcard_queries` counts them).
+        """
         if self._session is None:
             raise TelemetryError("telemetry: serve before start()")
+        if _wild(key):
+            raise TelemetryError(f"telemetry: serve {key!r}: a queryable answers one concrete key")
 
         def callback(query: zenoh.Query) -> None:
+            if str(query.key_expr) != key:
+                self.wildcard_queries += 1
+                query.drop()  # type: ignore[no-untyped-call]
+                return
             payload = query.payload.to_string() if query.payload is not None else ""
             pending = PendingQuery(query)
             try:
                 on_query(str(query.key_expr), payload, pending)
             except Exception:  # a consumer bug must not kill the queryable
-                logger.exception("queryable %s: the handler raised", key_expr)
+                logger.exception("queryable %s: the handler raised", key)
                 pending.drop()
 
         try:
-            self._served.append(self._session.declare_queryable(key_expr, callback))
+            self._served.append(self._session.declare_queryable(key, callback))
         except zenoh.ZError as exc:
-            raise TelemetryError(f"telemetry: cannot declare a queryable on {key_expr!r}: {exc}") from exc
+            raise TelemetryError(f"telemetry: cannot declare a queryable on {key!r}: {exc}") from exc
 
     def subscribe_json(self, key: str, on_value: Callable[[dict[str, Any]], None]) -> None:
         """Latest value only: calls ``on_value(payload)`` (in the subscription thread, at most
@@ -320,6 +339,8 @@ class Telemetry:
         """
         if self._session is None:
             raise TelemetryError("telemetry: subscribe_json before start()")
+        if _wild(key):
+            raise TelemetryError(f"telemetry: subscribe_json {key!r}: one concrete key expected")
         try:
             sub = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
         except zenoh.ZError as exc:
@@ -345,6 +366,10 @@ class Telemetry:
                 logger.debug("latest-value subscription: %s", exc)
                 continue
             if sample is None:
+                continue
+            if str(sample.key_expr) != str(sub.key_expr):
+                # a put on a wildcard (``**/battery``) intersects the key: not a reading of it
+                self.wildcard_puts += 1
                 continue
             try:
                 value = json.loads(sample.payload.to_string())
@@ -372,6 +397,10 @@ class Telemetry:
 
     # -- publisher thread --------------------------------------------------------------------
     def _on_query(self, query: zenoh.Query) -> None:
+        if str(query.key_expr) != f"{self.prefix}/config":  # see serve(): exact keys only
+            self.wildcard_queries += 1
+            query.drop()  # type: ignore[no-untyped-call]
+            return
         query.reply(
             f"{self.prefix}/config",
             self.config_json,

@@ -21,8 +21,9 @@ class CommandsConfig(Frozen):
 
     ``auth = "usrpwd"``: the daemon's Zenoh session accepts only peers that log in with a user
     and password from ``users_file`` (Zenoh's dictionary file: one ``user:password`` per line,
-    keep it ``0640 root:ebplan``); its access control denies command queries (``<prefix>/cmd/**``)
-    to every user of that file who is not in ``operators``. ``auth = "none"`` is accepted only
+    keep it ``0640 root:ebplan``); its access control is an allow-list
+    (:mod:`controller.daemon.security`): every user may watch, only ``operators`` may query
+    ``<prefix>/cmd/<name>``, only ``budget_publishers`` may put the battery reading. ``auth = "none"`` is accepted only
     with the embedded simulation (``sim.enabled = true``): a real robot is never commandable
     without a login.
     """
@@ -35,6 +36,13 @@ class CommandsConfig(Frozen):
         default_factory=list,
         description=("users allowed to command (the others of users_file may watch telemetry and query the state)"),
     )
+    budget_publishers: list[str] = Field(
+        default_factory=list,
+        description=(
+            "users allowed to publish the battery reading on <prefix>/<budget.reservoir_key> "
+            '(needed with budget.source = "reservoir"; nobody else may put anything)'
+        ),
+    )
     lease_s: float = Field(
         default=3.0,
         ge=0.2,
@@ -46,7 +54,7 @@ class CommandsConfig(Frozen):
     )
     lease_max_s: float = Field(default=30.0, ge=0.2, le=600.0, description="longest lease a source may ask [s]")
 
-    @field_validator("operators")
+    @field_validator("operators", "budget_publishers")
     @classmethod
     def _names(cls, v: list[str]) -> list[str]:
         for name in v:

@@ -369,7 +369,10 @@ class Daemon:
         stack.callback(telemetry.stop)
         try:
             telemetry.start()
-            telemetry.serve(f"{tcfg.key_prefix}/cmd/*", self._on_query)
+            # one queryable per command, each on its exact key (a wildcard query gets nothing:
+            # Telemetry.serve); what a peer may query is then what the access control allows
+            for command in Command:
+                telemetry.serve(f"{tcfg.key_prefix}/cmd/{command}", self._on_query)
             telemetry.serve(f"{tcfg.key_prefix}/state", self._on_query)
             telemetry.subscribe_json(f"{tcfg.key_prefix}/{self.cfg.budget.reservoir_key}", self.reservoir.on_reservoir)
         except TelemetryError as exc:
@@ -1251,6 +1254,12 @@ class Daemon:
                     f"reload refused: {', '.join(f'[{k}]' for k in fixed)} changed, which needs a "
                     "restart (systemctl restart ebplan); the old configuration kept"
                 )
+            from controller.daemon.security import SecurityError, command_security
+
+            try:  # e.g. a budget source switched to "reservoir" that nobody may publish
+                await asyncio.to_thread(command_security, new)
+            except SecurityError as exc:
+                raise ValueError(f"reload refused, the old configuration kept: {exc}") from None
             old = self.cfg
             self.cfg = new
             try:

@@ -3,10 +3,27 @@
 With ``commands.auth = "usrpwd"`` the daemon's session takes only peers that log in with a user
 and password of ``commands.users_file`` (Zenoh's ``transport/auth/usrpwd`` dictionary file): a
 peer without credentials, or with wrong ones, gets no link at all. Its access control
-(``access_control``) then denies the queries on ``<prefix>/cmd/**`` (the commands) at ingress to
-every user of that file who is not in ``commands.operators``: such a peer may watch the
-telemetry and query ``<prefix>/state``, but its command never reaches the daemon (its ``get``
-gets no reply). The daemon reads the file to list those users; Zenoh reads it to check logins.
+(``access_control``) is an allow-list: what a logged-in peer sends the daemon is dropped at
+ingress unless a rule allows it for that peer's user.
+
+Why an allow-list: Zenoh matches an ACL rule by key-expression *inclusion* (a rule covers a
+message when the rule's key expression includes the message's). A deny rule on
+``<prefix>/cmd/**`` therefore does not cover a query on ``**/lease`` or ``<prefix>/*/lease``,
+which still reaches the daemon's ``cmd/lease`` queryable; no finite set of deny rules covers
+every wildcard form. An allow rule on ``<prefix>/state`` covers only keys inside it, so every
+wildcard form falls to the default, ``deny``. The daemon checks the exact key once more itself
+(:meth:`controller.telemetry.Telemetry.serve`): a query on a wildcard never gets an answer.
+
+Every user of the file may watch: subscribe (``**`` and the advanced publishers' ``@adv``
+caches), query liveliness, ``<prefix>/state`` and ``<prefix>/config``; the daemon's own messages
+flow out to everyone. On top of that:
+
+- ``commands.operators`` may query ``<prefix>/cmd/<name>`` (the commands);
+- ``commands.budget_publishers`` may put on ``<prefix>/<budget.reservoir_key>`` (the battery
+  reading of a ``reservoir`` budget); nobody else may put or delete anything, declare a
+  queryable or a liveliness token (which could spoof the daemon's ``<prefix>/alive``).
+
+The daemon reads the file to list those users; Zenoh reads it to check logins.
 """
 
 from __future__ import annotations
@@ -19,6 +36,23 @@ from controller.config import ServiceConfig
 
 class SecurityError(ValueError):
     """``[commands]`` cannot be made into a secure session (the message names the field)."""
+
+
+#: every message kind of Zenoh 1.x's access control (``access_control.rules[].messages``)
+ALL_MESSAGES = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+)
+#: ``**`` never spans a verbatim chunk (``@adv``, the advanced publishers' cache and liveliness
+#: keys): those are named on their own
+EVERY_KEY = ("**", "**/@adv/**", "@adv/**")
 
 
 def read_users(path: Path) -> list[str]:
@@ -40,20 +74,50 @@ def read_users(path: Path) -> list[str]:
     return users
 
 
+def _allow(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
+    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
+
+
+def access_control(
+    prefix: str, budget_key: str, users: list[str], operators: list[str], publishers: list[str]
+) -> dict[str, Any]:
+    """The allow-list ACL (Zenoh's ``access_control`` section) of the module docstring."""
+    watching = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+    rules = [
+        _allow("to-peers", "egress", list(ALL_MESSAGES), list(EVERY_KEY)),
+        _allow("watch", "ingress", watching, list(EVERY_KEY)),
+        _allow("read", "ingress", ["query"], [f"{prefix}/state", f"{prefix}/config", f"{prefix}/**/@adv/**"]),
+        _allow("command", "ingress", ["query"], [f"{prefix}/cmd/*"]),
+        _allow("budget", "ingress", ["put"], [f"{prefix}/{budget_key}"]),
+    ]
+    subjects = [{"id": f"user-{k}", "usernames": [user]} for k, user in enumerate(users)]
+    policies = []
+    for k, user in enumerate(users):
+        granted = ["to-peers", "watch", "read"]
+        if user in operators:
+            granted.append("command")
+        if user in publishers:
+            granted.append("budget")
+        policies.append({"rules": granted, "subjects": [f"user-{k}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
 def command_security(cfg: ServiceConfig) -> dict[str, Any]:
     """The Zenoh config fragment (merged over ``telemetry.zenoh``) that authenticates peers and
-    keeps the commands to the operators; ``{}`` with ``auth = "none"`` (simulation only).
+    keeps the commands to the operators and the budget key to its publishers; ``{}`` with
+    ``auth = "none"`` (simulation only).
 
-    Raises SecurityError naming the field: no users file, an operator not in it, ``auth =
-    "none"`` on a real robot, or a ``telemetry.zenoh`` fragment that sets its own login or
-    access control (one of the two would silently lose).
+    Raises SecurityError naming the field: no users file, an operator or budget publisher not in
+    it, a ``reservoir`` budget nobody may publish, ``auth = "none"`` on a real robot, or a
+    ``telemetry.zenoh`` fragment that sets its own login or access control (one of the two would
+    silently lose).
     """
     c = cfg.commands
     own = cfg.telemetry.zenoh
     if "access_control" in own or "usrpwd" in own.get("transport", {}).get("auth", {}):
         raise SecurityError(
             "telemetry.zenoh: sets its own access_control or transport.auth.usrpwd; the daemon "
-            "builds both from [commands] (users_file, operators)"
+            "builds both from [commands] (users_file, operators, budget_publishers)"
         )
     if c.auth == "none":
         if not cfg.sim.enabled:
@@ -68,26 +132,19 @@ def command_security(cfg: ServiceConfig) -> dict[str, Any]:
     users = read_users(path)
     if not c.operators:
         raise SecurityError("commands.operators: name the users of commands.users_file allowed to command")
-    missing = [u for u in c.operators if u not in users]
-    if missing:
-        raise SecurityError(f"commands.operators: {missing} not in commands.users_file {path}")
-    prefix = cfg.telemetry.key_prefix
-    others = sorted(set(users) - set(c.operators))
-    fragment: dict[str, Any] = {"transport": {"auth": {"usrpwd": {"dictionary_file": str(path)}}}}
-    if others:
-        fragment["access_control"] = {
-            "enabled": True,
-            "default_permission": "allow",
-            "rules": [
-                {
-                    "id": "no-commands",
-                    "permission": "deny",
-                    "flows": ["ingress"],
-                    "messages": ["query", "put", "delete"],
-                    "key_exprs": [f"{prefix}/cmd/**"],
-                }
-            ],
-            "subjects": [{"id": "not-operators", "usernames": others}],
-            "policies": [{"rules": ["no-commands"], "subjects": ["not-operators"]}],
-        }
-    return fragment
+    for field, names in (("operators", c.operators), ("budget_publishers", c.budget_publishers)):
+        missing = [u for u in names if u not in users]
+        if missing:
+            raise SecurityError(f"commands.{field}: {missing} not in commands.users_file {path}")
+    if cfg.budget.source == "reservoir" and not c.budget_publishers:
+        raise SecurityError(
+            'commands.budget_publishers: budget.source = "reservoir" reads '
+            f"{cfg.telemetry.key_prefix}/{cfg.budget.reservoir_key}; name the users of commands.users_file "
+            "that publish it (nobody else may)"
+        )
+    return {
+        "transport": {"auth": {"usrpwd": {"dictionary_file": str(path)}}},
+        "access_control": access_control(
+            cfg.telemetry.key_prefix, cfg.budget.reservoir_key, users, list(c.operators), list(c.budget_publishers)
+        ),
+    }

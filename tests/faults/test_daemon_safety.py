@@ -5,14 +5,13 @@ The daemon in a subprocess, simulated EPOS2 drives in another behind the 127.0.0
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from tests.support.daemon import DaemonRig, Source, StatusLog
+from tests.support.daemon import DaemonRig, DriveWatch, Source, StatusLog
 from tests.support.processes import wait_for
 
 pytestmark = pytest.mark.integration
@@ -27,30 +26,6 @@ def rig(tmp_path: Path) -> Iterator[DaemonRig]:
         yield r
     finally:
         r.close()
-
-
-class DriveWatch:
-    """Samples the simulated drives' report every 20 ms: every state and demand seen."""
-
-    def __init__(self, rig: DaemonRig) -> None:
-        self.rig = rig
-        self.states: set[str] = set()
-        self.max_demand = 0.0  #: profile demand [rpm]
-        self.max_velocity = 0.0  #: measured [rpm]
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.wait(0.02):
-            for d in self.rig.drives():
-                self.states.add(d["state"])
-                self.max_demand = max(self.max_demand, abs(d["demand_rpm"]))
-                self.max_velocity = max(self.max_velocity, abs(d["velocity_rpm"]))
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
 
 
 def test_boot_moves_nothing_and_a_crash_restart_comes_back_idle_disabled(rig: DaemonRig) -> None:

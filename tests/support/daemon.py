@@ -17,7 +17,7 @@ from tests.support.processes import ROOT, NotifySocket, Rig, free_port, spawn, w
 
 DAEMON_CONFIG = ROOT / "tests" / "service" / "daemon_config.toml"
 PREFIX = "ebplan/e2e"
-USERS = {"operator": "op-secret", "viewer": "view-secret"}
+USERS = {"operator": "op-secret", "viewer": "view-secret", "battery": "bat-secret"}
 
 
 def write_users(directory: Path) -> Path:
@@ -196,6 +196,30 @@ def embedded_daemon(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str],
         )
     )
     return proc, zport
+
+
+class DriveWatch:
+    """Samples the simulated drives' report every 20 ms: every state and demand seen."""
+
+    def __init__(self, rig: DaemonRig) -> None:
+        self.rig = rig
+        self.states: set[str] = set()
+        self.max_demand = 0.0  #: profile demand [rpm]
+        self.max_velocity = 0.0  #: measured [rpm]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.02):
+            for d in self.rig.drives():
+                self.states.add(d["state"])
+                self.max_demand = max(self.max_demand, abs(d["demand_rpm"]))
+                self.max_velocity = max(self.max_velocity, abs(d["velocity_rpm"]))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
 
 
 def until(pred: Any, timeout: float) -> bool:

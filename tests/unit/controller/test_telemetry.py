@@ -20,6 +20,7 @@ from controller.telemetry import (
     JOINTS,
     PLANNER,
     STATUS,
+    PendingQuery,
     Telemetry,
     TelemetryError,
     ZenohSettings,
@@ -256,3 +257,47 @@ def test_zenoh_is_imported_only_by_the_telemetry_module() -> None:
         if p.name != "telemetry.py" and ("import zenoh" in p.read_text() or "from zenoh" in p.read_text())
     ]
     assert offenders == []
+
+
+def test_a_queryable_answers_its_exact_key_only_and_a_wildcard_put_is_no_reading() -> None:
+    """Zenoh hands a queryable every query whose key expression intersects its key, and a
+    subscriber every put on an intersecting key: ``serve`` and ``subscribe_json`` take the exact
+    key only (the daemon authorises commands and the battery reading by key, issue 22)."""
+    port = free_port()
+    tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{port}",)), "ebplan/t5", "{}", poll_s=0.02)
+    tele.start()
+    seen: list[str] = []
+    readings: list[dict[str, Any]] = []
+
+    def on_query(key: str, payload: str, pending: PendingQuery) -> None:
+        seen.append(key)
+        pending.reply("{}")
+
+    tele.serve("ebplan/t5/cmd/lease", on_query)
+    tele.subscribe_json("ebplan/t5/battery", readings.append)
+    with pytest.raises(TelemetryError, match="one concrete key"):
+        tele.serve("ebplan/t5/cmd/*", lambda key, payload, pending: None)
+    peer = zenoh.open(session_config(ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",))))
+    try:
+
+        def answered(key: str) -> int:
+            return sum(1 for r in peer.get(key, timeout=1.0) if r.ok is not None)
+
+        assert wait_for(lambda: answered("ebplan/t5/cmd/lease") == 1)
+        wild = ["**", "**/lease", "ebplan/t5/*/lease", "ebplan/*/cmd/lease", "ebplan/t5/cmd/*", "ebplan/t5/cmd/l$*"]
+        seen.clear()
+        assert [answered(k) for k in wild] == [0] * len(wild)
+        assert seen == []
+        assert tele.wildcard_queries == len(wild) + 1  # ``**`` reached the config queryable too
+        assert answered("ebplan/t5/config") == 1
+        assert answered("ebplan/t5/*") == 0  # the config queryable too
+        for key in ("ebplan/t5/*", "**/battery", "ebplan/*/battery"):
+            peer.put(key, '{"joules": 5}')
+        time.sleep(0.1)
+        peer.put("ebplan/t5/battery", '{"joules": 7}')
+        assert wait_for(lambda: readings == [{"joules": 7}])
+        time.sleep(0.1)
+        assert readings == [{"joules": 7}]
+    finally:
+        peer.close()  # type: ignore[no-untyped-call]
+        tele.stop()
