@@ -6,8 +6,6 @@ The daemon in a subprocess, simulated EPOS2 drives in another behind the 127.0.0
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
@@ -19,16 +17,8 @@ DT = 0.02  #: the control period of tests/service/daemon_config.toml
 JOG_TIMEOUT = 0.3
 
 
-@pytest.fixture
-def rig(tmp_path: Path) -> Iterator[DaemonRig]:
-    r = DaemonRig(tmp_path)
-    try:
-        yield r
-    finally:
-        r.close()
-
-
-def test_boot_moves_nothing_and_a_crash_restart_comes_back_idle_disabled(rig: DaemonRig) -> None:
+def test_boot_moves_nothing_and_a_crash_restart_comes_back_idle_disabled(daemon_rig: DaemonRig) -> None:
+    rig = daemon_rig
     watch = DriveWatch(rig)
     q0 = [d for d in rig.drives()]
     rig.start_daemon()
@@ -82,7 +72,8 @@ def test_boot_moves_nothing_and_a_crash_restart_comes_back_idle_disabled(rig: Da
         op.close()
 
 
-def test_jog_dead_man_stops_within_one_period_plus_the_timeout(rig: DaemonRig) -> None:
+def test_jog_dead_man_stops_within_one_period_plus_the_timeout(daemon_rig: DaemonRig) -> None:
+    rig = daemon_rig
     rig.start_daemon()
     op = Source(rig.zport)
     log = StatusLog(rig.zport)
@@ -123,7 +114,8 @@ def test_jog_dead_man_stops_within_one_period_plus_the_timeout(rig: DaemonRig) -
         op.close()
 
 
-def test_an_expired_lease_stops_the_motion_it_left(rig: DaemonRig) -> None:
+def test_an_expired_lease_stops_the_motion_it_left(daemon_rig: DaemonRig) -> None:
+    rig = daemon_rig
     rig.start_daemon()
     op = Source(rig.zport, name="vanishing")
     other = Source(rig.zport, name="other")

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -87,16 +85,8 @@ class Peer:
         self.session.close()  # type: ignore[no-untyped-call]
 
 
-@pytest.fixture
-def rig(tmp_path: Path) -> Iterator[DaemonRig]:
-    r = DaemonRig(tmp_path)
-    try:
-        yield r
-    finally:
-        r.close()
-
-
-def test_wildcard_forms_of_the_command_keys(rig: DaemonRig) -> None:
+def test_wildcard_forms_of_the_command_keys(daemon_rig: DaemonRig) -> None:
+    rig = daemon_rig
     forms = [(k, form) for k in command_keys() for form in wildcard_forms(k)]
     assert len({f for _, f in forms}) > 150  # the forms, de-duplicated across commands
     for k in command_keys():  # each chunk position of each key: *, ** and a partial <head>$*
@@ -159,7 +149,8 @@ def test_wildcard_forms_of_the_command_keys(rig: DaemonRig) -> None:
     assert watch.states <= {"SWITCH_ON_DISABLED", "READY_TO_SWITCH_ON", "SWITCHED_ON", "OPERATION_ENABLED"}
 
 
-def test_only_the_budget_publisher_sets_the_reservoir_budget(rig: DaemonRig) -> None:
+def test_only_the_budget_publisher_sets_the_reservoir_budget(daemon_rig: DaemonRig) -> None:
+    rig = daemon_rig
     battery_key = f"{PREFIX}/battery"
     rig.start_daemon(*RESERVOIR)
     op = Source(rig.zport, "operator", name="operator")
