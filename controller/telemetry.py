@@ -4,13 +4,13 @@ Key layout under ``<prefix>/<robot>`` (default ``ebplan/<robot>``):
 
 | key | payload (JSON, encoding ``application/json;<schema>``) |
 |---|---|
-| ``…/planner`` | ``ebplan.planner/v1``: t, s, sd, sdd, v, error, budget, predicted_energy, step_us, horizon, status |
-| ``…/joints``  | ``ebplan.joints/v2``: t, q, qd, current, command, q_ref, qd_ref, e (= q_ref − q) |
-| ``…/status``  | ``ebplan.status/v1``: t, state, faults, overruns, dropped, ticks, message |
+| ``…/planner`` | ``ebplan.planner/v1``: :class:`controller.streams.PlannerSample` |
+| ``…/joints``  | ``ebplan.joints/v2``: :class:`controller.streams.JointsSample` |
+| ``…/status``  | ``ebplan.status/v1``: :class:`controller.streams.StatusSample` |
 | ``…/alive``   | liveliness token while the service runs |
 | ``…/config``  | queryable: the effective configuration (``ebplan.config/v1``) |
 
-The control loop never touches Zenoh: :meth:`Telemetry.offer` appends a tuple to a bounded
+The control loop never touches Zenoh: :meth:`Telemetry.offer` appends a record to a bounded
 deque and returns at once; a full buffer drops the sample and counts it. A publisher thread
 drains the deque, encodes JSON and calls ``put`` with congestion control DROP (a stalled
 subscriber can then delay the thread by at most ``wait_before_drop``, never the loop).
@@ -49,30 +49,9 @@ from typing import Any
 import zenoh
 import zenoh.ext
 
-logger = logging.getLogger(__name__)
+from controller.streams import SCHEMAS, STATUS, STREAM_OF, STREAMS, Sample, payload
 
-PLANNER, JOINTS, STATUS = 0, 1, 2
-STREAMS = ("planner", "joints", "status")
-SCHEMAS = ("ebplan.planner/v1", "ebplan.joints/v2", "ebplan.status/v1")
-PLANNER_FIELDS = ("t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us", "horizon", "status")
-JOINTS_FIELDS = ("t", "q", "qd", "current", "command", "q_ref", "qd_ref", "e")
-#: ``ebplan run`` sends the first seven; the daemon adds the transition it reports (``previous``,
-#: ``seq``: transitions so far), the run in progress, the lease holder and its monotonic clock
-STATUS_FIELDS = (
-    "t",
-    "state",
-    "faults",
-    "overruns",
-    "dropped",
-    "ticks",
-    "message",
-    "previous",
-    "seq",
-    "run_id",
-    "lease",
-    "mono",
-)
-FIELDS = (PLANNER_FIELDS, JOINTS_FIELDS, STATUS_FIELDS)
+logger = logging.getLogger(__name__)
 
 
 #: how often a connecting session retries an endpoint that is not (yet) listening [ms]
@@ -213,7 +192,7 @@ class Telemetry:
         self.settings = settings
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
-        self._queue: collections.deque[tuple[int, tuple[object, ...]]] = collections.deque()
+        self._queue: collections.deque[Sample] = collections.deque()
         self._capacity = capacity
         self.offered = 0
         self.dropped = 0
@@ -384,14 +363,15 @@ class Telemetry:
         return taken
 
     # -- the control loop's side -------------------------------------------------------------
-    def offer(self, stream: int, values: tuple[object, ...]) -> bool:
-        """Queues one sample; never blocks. Returns False (and counts) when the buffer is full."""
+    def offer(self, sample: Sample) -> bool:
+        """Queues one sample (its record type names the stream); never blocks. Returns False (and
+        counts) when the buffer is full."""
         self.offered += 1
         if len(self._queue) >= self._capacity:
             self.dropped += 1
             return False
-        self._queue.append((stream, values))
-        if stream == STATUS:
+        self._queue.append(sample)
+        if STREAM_OF[type(sample)] == STATUS:
             self._wake.set()
         return True
 
@@ -419,10 +399,10 @@ class Telemetry:
     def _drain(self) -> None:
         q = self._queue
         while q:
-            stream, values = q.popleft()
-            payload = _strict_json({k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)})
+            sample = q.popleft()
+            text = _strict_json({k: _jsonable(v) for k, v in payload(sample).items()})
             try:
-                self._publishers[stream].put(payload)
+                self._publishers[STREAM_OF[type(sample)]].put(text)
                 self.published += 1
             except zenoh.ZError as exc:
                 self.put_errors += 1

@@ -26,7 +26,8 @@ import threading
 import time
 from typing import Any
 
-from controller.telemetry import PLANNER, Telemetry, ZenohSettings, subscribe
+from controller.streams import PlannerSample
+from controller.telemetry import Telemetry, ZenohSettings, subscribe
 
 RATE_HZ = 50.0
 RUN_S = 4.0
@@ -46,7 +47,7 @@ def _publish(port: int, history: int) -> None:
         delay = t0 + k / RATE_HZ - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        tel.offer(PLANNER, (k / RATE_HZ, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1, 0))
+        tel.offer(PlannerSample(k / RATE_HZ, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1, 0))
     time.sleep(0.5)
     tel.stop()
 

@@ -55,6 +55,7 @@ from controller.service.motion import Motion, MotionError, build_motion, restart
 from controller.service.protocols import DriveSet, DriveSetFactory, Feedback, TelemetrySink
 from controller.service.results import dumps_strict, jsonable, timing_summary
 from controller.service.tick import ControlTick, guard_limits
+from controller.streams import JointsSample, StatusSample
 from controller.trace import RunDir, RunDirError, TraceFile, TraceSchema, open_run_dir, raw_trace, write_atomic
 
 logger = logging.getLogger("ebplan.daemon")
@@ -268,15 +269,12 @@ class Daemon:
         tel = self.telemetry
         if tel is None:
             return
-        from controller.telemetry import STATUS
-
         now = time.monotonic()
         self._last_status = now
         lease = self.leases.held(now)
         run = self.active
         tel.offer(
-            STATUS,
-            (
+            StatusSample(
                 now - self._t0,
                 str(self.state),
                 list(self.faults),
@@ -530,17 +528,18 @@ class Daemon:
         self._ticks += 1
         tel = self.telemetry
         if tel is not None and self._ticks % self.cfg.telemetry.decimation == 0:
-            from controller.telemetry import JOINTS
-
+            q, q_ref = fb.q_rad.tolist(), self.sp.q.tolist()
             tel.offer(
-                JOINTS,
-                (
+                JointsSample(
                     time.monotonic() - self._t0,
-                    fb.q_rad.tolist(),
+                    q,
                     fb.qd_rad_s.tolist(),
                     fb.current_a.tolist(),
                     self.cmd.tolist(),
-                ),
+                    q_ref,
+                    self.sp.qd.tolist(),
+                    [r - m for r, m in zip(q_ref, q, strict=True)],
+                )
             )
 
     def _hold_here(self, q: F64 | None = None) -> None:

@@ -19,6 +19,7 @@ from controller.planner import StepStatus
 from controller.sdnotify import Notifier
 from controller.service.protocols import DriveSet, Feedback, TelemetrySink
 from controller.service.tick import GUARD_TRIPPED, ControlTick
+from controller.streams import JointsSample, PlannerSample, StatusSample
 
 
 @dataclass
@@ -119,13 +120,10 @@ class ControlLoop:
             k += 1
 
     def _offer(self, telemetry: TelemetrySink, t: float, status: int, fb: Feedback) -> None:
-        from controller.telemetry import JOINTS, PLANNER
-
         tick = self.tick
         out = tick.planner.out.raw
         telemetry.offer(
-            PLANNER,
-            (
+            PlannerSample(
                 t,
                 out.s,
                 out.sd,
@@ -141,8 +139,7 @@ class ControlLoop:
         )
         q, q_ref = fb.q_rad.tolist(), tick.planner.out.q.tolist()
         telemetry.offer(
-            JOINTS,
-            (
+            JointsSample(
                 t,
                 q,
                 fb.qd_rad_s.tolist(),
@@ -158,9 +155,5 @@ class ControlLoop:
         """A status sample (state name, overruns, drops, ticks, message)."""
         if telemetry is None:
             return
-        from controller.telemetry import STATUS
-
-        telemetry.offer(
-            STATUS,
-            (self.tick.rows * self.dt, state, [], self.stats.overruns, telemetry.dropped, self.tick.rows, message),
-        )
+        rows = self.tick.rows
+        telemetry.offer(StatusSample(rows * self.dt, state, [], self.stats.overruns, telemetry.dropped, rows, message))

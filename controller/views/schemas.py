@@ -98,6 +98,13 @@ STATUS: dict[str, Any] = {
         "dropped": _int("telemetry samples dropped so far (full buffer)"),
         "ticks": _int("control ticks so far"),
         "message": {"type": "string", "description": "why the state changed (empty if nothing to say)"},
+        # the daemon's (ebplan serve): the transition it reports, the run in progress, the lease
+        # (left out when there is none: no state before the first, no run, no lease)
+        "previous": {"type": "string", "description": "the state before this transition (daemon)"},
+        "seq": _int("state transitions so far (daemon)"),
+        "run_id": {"type": "string", "description": "the run in progress (daemon)"},
+        "lease": {"type": "string", "description": "who holds the command lease (daemon)"},
+        "mono": _num("the daemon's monotonic clock at the sample [s] (daemon)"),
     },
     "required": ["t", "state"],
     "additionalProperties": False,

@@ -16,10 +16,8 @@ from typing import Any
 import pytest
 import zenoh
 
+from controller.streams import FIELDS, RECORDS, JointsSample, PlannerSample, StatusSample, payload
 from controller.telemetry import (
-    JOINTS,
-    PLANNER,
-    STATUS,
     PendingQuery,
     Telemetry,
     TelemetryError,
@@ -61,9 +59,10 @@ def test_samples_arrive_and_the_config_is_served() -> None:
         assert wait_for(lambda: query_config(session, "ebplan/t1", timeout_s=0.3) is not None)
         assert query_config(session, "ebplan/t1") == {"robot": "x"}
         for k in range(20):
-            tele.offer(PLANNER, (k * 0.02, 0.1, 0.2, 0.0, 42.0, -1.0, 100.0, 101.0, 12.0, 900, 1))
-            tele.offer(JOINTS, (k * 0.02, [0.0, 1.0], [0.0, 0.0], [0.1, 0.2], [0.0, 0.0]))
-        tele.offer(STATUS, (0.4, "running", [], 0, 0, 20, ""))
+            tele.offer(PlannerSample(k * 0.02, 0.1, 0.2, 0.0, 42.0, -1.0, 100.0, 101.0, 12.0, 900, 1))
+            two = [0.0, 1.0]
+            tele.offer(JointsSample(k * 0.02, two, two, two, two, two, two, two))
+        tele.offer(StatusSample(0.4, "running", [], 0, 0, 20, ""))
         assert wait_for(lambda: sum(s == "planner" for s, _ in got) == 20)
         planner = [p for s, p in got if s == "planner"]
         assert planner[0]["v"] == 42.0
@@ -81,17 +80,42 @@ def test_samples_arrive_and_the_config_is_served() -> None:
             "status",
         }
         assert wait_for(lambda: any(s == "status" for s, _ in got))
+        status = next(p for s, p in got if s == "status")
+        assert set(status) == {"t", "state", "faults", "overruns", "dropped", "ticks", "message"}  # no daemon fields
+        joints = next(p for s, p in got if s == "joints")
+        assert set(joints) == set(FIELDS[1])
     finally:
         sub.undeclare()
         session.close()
         tele.stop()
 
 
+def test_every_stream_record_is_its_payload_schema() -> None:
+    """The records the senders build and the schemas the subscribers read name the same fields:
+    a field added to one and not the other fails here, not in a subscriber."""
+    from controller.streams import SCHEMAS
+    from controller.views.schemas import EBPLAN
+
+    for record, schema_name in zip(RECORDS, SCHEMAS, strict=True):
+        schema = EBPLAN[schema_name]
+        run_file_only = {k for k, v in schema["properties"].items() if "run files only" in v["description"]}
+        assert set(record._fields) == set(schema["properties"]) - run_file_only, schema_name
+        assert set(schema["required"]) <= set(record._fields)
+        optional = set(record._field_defaults)
+        assert set(schema["required"]).isdisjoint(optional)
+    daemon = StatusSample(1.0, "ready", [], 0, 0, 5, "", previous="enabling", seq=3, run_id=None, lease="op", mono=9.0)
+    assert "run_id" not in payload(daemon)  # a None default is left out
+    assert payload(daemon)["previous"] == "enabling"
+    with pytest.raises(TypeError):
+        JointsSample(0.0, [], [], [], [])  # type: ignore[call-arg]  # the hold's old five fields
+
+
 def test_a_full_buffer_drops_and_counts_without_blocking() -> None:
     tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{free_port()}",)), "ebplan/t2", "{}", capacity=8)
     # not started: nothing drains the buffer
     t0 = time.perf_counter()
-    results = [tele.offer(PLANNER, (0.0,)) for _ in range(1000)]
+    sample = PlannerSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0)
+    results = [tele.offer(sample) for _ in range(1000)]
     elapsed = time.perf_counter() - t0
     assert results.count(True) == 8
     assert tele.dropped == 992
@@ -205,7 +229,7 @@ def test_tls_settings_pass_through_and_a_foreign_ca_is_refused(tmp_path: Path) -
     try:
         assert wait_for(lambda: query_config(good, "ebplan/tls", timeout_s=0.3) is not None)
         for _ in range(5):
-            tele.offer(STATUS, (0.0, "running", [], 0, 0, 0, ""))
+            tele.offer(StatusSample(0.0, "running", [], 0, 0, 0, ""))
         assert wait_for(lambda: len(got) >= 5)
         time.sleep(0.3)
         assert got_bad == []  # the certificate does not chain to the CA this client trusts
@@ -237,7 +261,7 @@ def test_user_password_settings_pass_through(tmp_path: Path) -> None:
     try:
         assert wait_for(lambda: query_config(good, "ebplan/pw", timeout_s=0.3) is not None)
         for _ in range(5):
-            tele.offer(STATUS, (0.0, "running", [], 0, 0, 0, ""))
+            tele.offer(StatusSample(0.0, "running", [], 0, 0, 0, ""))
         assert wait_for(lambda: len(got) >= 5)
         time.sleep(0.3)
         assert got_bad == []
