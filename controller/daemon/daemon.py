@@ -44,7 +44,20 @@ from pydantic import ValidationError
 from controller.config import ServiceConfig, commissioning_problem, deep_merge, format_validation_error
 from controller.daemon.lease import LeaseError, Leases
 from controller.daemon.moves import Jog, Setpoint, Trapezoid
-from controller.daemon.protocol import STATE_SCHEMA, LeaseInfo, Reply, RequestError, StateReply, parse_request
+from controller.daemon.protocol import (
+    STATE_SCHEMA,
+    AnyRequest,
+    BudgetRequest,
+    GotoRequest,
+    JogRequest,
+    LeaseInfo,
+    LeaseRequest,
+    Reply,
+    RequestError,
+    RunRequest,
+    StateReply,
+    parse_request,
+)
 from controller.daemon.states import MOTION, WITHOUT_LEASE, Command, State, allowed, can_go
 from controller.logs import set_context as set_log_context
 from controller.sdnotify import Notifier
@@ -830,7 +843,7 @@ class Daemon:
             raise ValueError(f"run directory {out}: cannot write the trace: {exc.strerror or exc}") from None
         run.trace_file.start()
 
-    async def _prepare_run(self, req: Any) -> ActiveRun:
+    async def _prepare_run(self, req: RunRequest) -> ActiveRun:
         """Everything a run needs, checked before it moves (ValueError: refused, nothing moved)."""
         a = req.args
         name, cfg = run_config(self.cfg, a.path, a.path_config, a.budget, a.budget_source)
@@ -997,7 +1010,7 @@ class Daemon:
                 id=req.id, command=str(cmd), accepted=False, reason=reason, state=str(self.state), lease=lease_info
             )
 
-        if cmd is Command.LEASE:
+        if isinstance(req, LeaseRequest):
             return self._lease_command(req, now)
         if cmd not in WITHOUT_LEASE:
             try:
@@ -1032,7 +1045,7 @@ class Daemon:
             data=data,
         )
 
-    def _lease_command(self, req: Any, now: float) -> Reply:
+    def _lease_command(self, req: LeaseRequest, now: float) -> Reply:
         action = req.args.action
         try:
             if action == "acquire":
@@ -1057,7 +1070,7 @@ class Daemon:
             lease=info,
         )
 
-    async def _carry_out(self, cmd: Command, req: Any) -> tuple[str, dict[str, Any]]:
+    async def _carry_out(self, cmd: Command, req: AnyRequest) -> tuple[str, dict[str, Any]]:
         """Does ``cmd`` (allowed in this state); ValueError refuses it, naming why."""
         if cmd is Command.ENABLE:
             return await self._enable()
@@ -1078,13 +1091,13 @@ class Daemon:
         if cmd is Command.QUICK_STOP:
             self._stop_motion("quick", f"quick stop (from {req.client or 'a client'})")
             return "quick stop, then disabled", {}
-        if cmd is Command.RUN:
+        if isinstance(req, RunRequest):
             return await self._run(req)
-        if cmd is Command.BUDGET:
+        if isinstance(req, BudgetRequest):
             return self._budget(req.args.budget)
-        if cmd is Command.GOTO_START:
+        if isinstance(req, GotoRequest):
             return self._goto(req.args.path)
-        if cmd is Command.JOG:
+        if isinstance(req, JogRequest):
             return self._jog(req.args.axis, req.args.velocity_rad_s)
         if cmd is Command.RESET:
             return await self._reset()
@@ -1118,7 +1131,7 @@ class Daemon:
         self._set(State.READY, "enabled, holding position")
         return "enabled", {"q": self.q.tolist()}
 
-    async def _run(self, req: Any) -> tuple[str, dict[str, Any]]:
+    async def _run(self, req: RunRequest) -> tuple[str, dict[str, Any]]:
         problem = commissioning_problem(self.cfg)  # jog, goto-start, home: allowed; a path: not yet
         if problem is not None:
             raise ValueError(problem)

@@ -98,10 +98,10 @@ class PlainRequest(_Base):
     args: NoArgs = NoArgs()
 
 
-Request = Annotated[
-    LeaseRequest | RunRequest | BudgetRequest | GotoRequest | JogRequest | PlainRequest, Field(discriminator="command")
-]
-_REQUEST: TypeAdapter[Any] = TypeAdapter(Request)
+#: every request, told apart by its ``command`` (what :func:`parse_request` returns)
+AnyRequest = LeaseRequest | RunRequest | BudgetRequest | GotoRequest | JogRequest | PlainRequest
+Request = Annotated[AnyRequest, Field(discriminator="command")]
+_REQUEST: TypeAdapter[AnyRequest] = TypeAdapter(Request)
 
 
 class LeaseInfo(_Model):
@@ -139,7 +139,7 @@ class RequestError(ValueError):
     """A request that does not parse or validate (the message names the field)."""
 
 
-def parse_request(command: str, payload: str) -> Any:
+def parse_request(command: str, payload: str) -> AnyRequest:
     """The request for ``<prefix>/cmd/<command>`` from its JSON payload (an empty payload is
     ``{}``); the key's command wins over one in the body, which must agree."""
     try:

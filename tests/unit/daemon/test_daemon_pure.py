@@ -13,7 +13,7 @@ from controller.config import ServiceConfig, load_service_config
 from controller.daemon.daemon import run_config
 from controller.daemon.lease import LeaseError, Leases
 from controller.daemon.moves import Jog, Setpoint, Trapezoid
-from controller.daemon.protocol import SCHEMA_DIR, RequestError, json_schemas, parse_request
+from controller.daemon.protocol import SCHEMA_DIR, RequestError, RunRequest, json_schemas, parse_request
 from controller.daemon.states import ACCEPTS, TRANSITIONS, WHY, Command, State, commands_table, markdown_table
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -44,6 +44,7 @@ def test_the_shipped_json_schemas_are_generated_from_the_models() -> None:
 
 def test_requests_parse_and_bad_ones_name_the_field() -> None:
     req = parse_request("run", '{"client": "c", "args": {"path": "short", "budget": 0.3}}')
+    assert isinstance(req, RunRequest)  # the typed union: the command picks the model
     assert req.args.budget == 0.3
     assert parse_request("enable", "").command == "enable"
     for command, payload, text in (
