@@ -14,7 +14,14 @@ stream's daemon-only fields (the transition it reports, the run and the lease) a
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
+
+
+class _Vector(Protocol):
+    """A joint vector (a numpy array)."""
+
+    def tolist(self) -> list[float]: ...
+
 
 #: stream index → key below the prefix, payload schema name
 PLANNER, JOINTS, STATUS = 0, 1, 2
@@ -49,6 +56,23 @@ class JointsSample(NamedTuple):
     q_ref: list[float]  #: position setpoints [rad]
     qd_ref: list[float]  #: velocity setpoints (feed-forward) [rad/s]
     e: list[float]  #: q_ref − q [rad]
+
+    @classmethod
+    def of(
+        cls, t: float, q: _Vector, qd: _Vector, current: _Vector, command: _Vector, q_ref: _Vector, qd_ref: _Vector
+    ) -> JointsSample:
+        """From the loop's arrays (``.tolist()``: outside the tick's allocation budget), ``e`` computed."""
+        qs, refs = q.tolist(), q_ref.tolist()
+        return cls(
+            t,
+            qs,
+            qd.tolist(),
+            current.tolist(),
+            command.tolist(),
+            refs,
+            qd_ref.tolist(),
+            [r - m for r, m in zip(refs, qs, strict=True)],
+        )
 
 
 class StatusSample(NamedTuple):

@@ -79,11 +79,11 @@ def run(rates: tuple[float, ...] = RATES_HZ, telemetry_port: int = 7449) -> list
     records = []
     for rate in rates:
         service, completed = service_run(rate, telemetry_port)
-        stats = service.loop.stats
-        duration = len(stats.late_s) / rate
+        clock = service.loop.clock
+        duration = len(clock.late_s) / rate
         bare = asyncio.run(bare_loop(1.0 / rate, duration))
-        late = np.asarray(stats.late_s)
-        steps = np.asarray(stats.step_s)
+        late = np.asarray(clock.late_s)
+        steps = np.asarray(service.core.step_s)
         per_pred = service.cfg.planner.predict_every
         pred_steps = steps[::per_pred]
         dt = 1.0 / rate
@@ -95,7 +95,7 @@ def run(rates: tuple[float, ...] = RATES_HZ, telemetry_port: int = 7449) -> list
                 bare_overruns=int(np.sum(bare > 1.0 / rate)),
                 service_late_p50_ms=float(np.percentile(late, 50) * 1e3),
                 service_late_p99_ms=float(np.percentile(late, 99) * 1e3),
-                service_overruns=stats.overruns,
+                service_overruns=clock.overruns,
                 ticks=len(late),
                 planner_p50_fraction=float(np.percentile(steps, 50) / dt),
                 planner_p99_fraction=float(np.percentile(steps, 99) / dt),

@@ -6,7 +6,11 @@ commands over Zenoh, and its client (``ebplan ctl``).
 - :mod:`.lease` — one command source at a time;
 - :mod:`.moves` — hold, jog and goto-start setpoints (slow, limited);
 - :mod:`.security` — the Zenoh login and access control of the command keys;
-- :mod:`.daemon` — the daemon itself: the drive set opened once, the control loop whenever the
-  drives are enabled, a run record per ``run``;
+- :mod:`.daemon` — the daemon's lifecycle: start-up, the state machine, the cycle, faults, wind-down;
+- :mod:`.commands` — the command dispatch: each query parsed, checked, carried out, answered;
+- :mod:`.cycle` — its own motion between runs (hold, jog, goto-start, ramp) on the run core's clock
+  and command law;
+- :mod:`.runs` — a run per ``run`` command: the run core, its record, its summary;
+- :mod:`.errors` — the start-up error;
 - :mod:`.entry` — ``ebplan serve`` from arguments to exit code; :mod:`.ctl` — ``ebplan ctl``.
 """

@@ -83,7 +83,8 @@ def serve_command(
 
 
 def _serve(args: argparse.Namespace, factory: Callable[[ServiceConfig], DriveSetFactory], err: TextIO) -> int:
-    from controller.daemon.daemon import Daemon, DaemonError
+    from controller.daemon.daemon import Daemon
+    from controller.daemon.errors import DaemonError
     from controller.daemon.security import SecurityError, command_security
 
     overrides = tuple(args.set or ())

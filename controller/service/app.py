@@ -28,13 +28,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 import signal
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -42,13 +40,16 @@ from controller.config import ServiceConfig
 from controller.logs import set_context as set_log_context
 from controller.sdnotify import Notifier
 from controller.service.budget import ReservoirBudget, budget_source
-from controller.service.guard import StartVerdict, start_check
+from controller.service.core import RunCore
+from controller.service.guard import StartVerdict
 from controller.service.loop import ControlLoop
-from controller.service.motion import Motion, MotionError, build_motion
+from controller.service.motion import Motion, MotionError, build_motion, restart
 from controller.service.protocols import DriveSet, DriveSetFactory, TelemetrySink
-from controller.service.results import ExitCode, RunResult, timing_summary
-from controller.service.tick import ControlTick
-from controller.trace import RunDir, RunDirError, TraceFile, TraceSchema, claim_dir, open_run_dir, raw_trace
+from controller.service.record import RecordError, RunRecord, service_run_mcap
+from controller.service.results import ExitCode, RunResult
+from controller.service.summary import complete
+from controller.service.tick import service_tick
+from controller.trace import TraceSchema
 
 logger = logging.getLogger("ebplan.service")
 
@@ -65,10 +66,6 @@ class ConfigRefusedError(ServiceError):
 class StartupError(ServiceError):
     """A start-up step failed (exit 3): output directory, telemetry, bus, drives, start position;
     nothing moved."""
-
-
-def _oserror_text(exc: OSError) -> str:
-    return exc.strerror if exc.strerror and exc.filename is None and str(exc).startswith("[Errno") else str(exc)
 
 
 class _StopError(Exception):
@@ -108,7 +105,7 @@ class ControllerService:
         self.drives = drives
         self.out_dir = out_dir  #: the run directory (set by run() when opened in out_base)
         self.out_base = out_base
-        self.run_dir: RunDir | None = None
+        self.record: RunRecord | None = None  #: the run's directory and files (opened by run())
         self.notifier = Notifier(environ)
         self.dt = cfg.lifted.dt_s
         self._stop_requested = asyncio.Event()
@@ -124,36 +121,28 @@ class ControllerService:
         schema = TraceSchema(joints=self.motion.joints)
         self.columns = schema.columns
         self.max_ticks = int(cfg.loops.max_duration_s / self.dt) + 10
-        self.trace_file: TraceFile | None = None
         # with an output directory the run's file mapping replaces this at start (use_trace)
         rows = 1 if (out_dir is not None or out_base is not None) else self.max_ticks
-        self.tick = ControlTick(cfg, self.planner, self.budget, np.full((rows, len(self.columns)), np.nan))
-        self.loop = ControlLoop(cfg, self.tick, self.notifier, self._stop_requested)
-        self.start_verdict: StartVerdict | None = None
+        self.tick = service_tick(cfg, self.planner, self.budget, np.full((rows, len(self.columns)), np.nan))
+        self.core = RunCore(
+            self.tick,
+            joint_path=self.motion.joint_path,
+            restart=lambda budget: restart(self.planner, cfg, budget),
+            start_check=cfg.guard.start_check,
+        )
+        self.loop = ControlLoop(cfg, self.core, self.notifier, self._stop_requested)
+        # the planner's plan at the configured budget was made with the motion (build_motion); a
+        # battery's budget is known once its first reading comes (_await_reservoir checks it then)
         if not isinstance(self.budget, ReservoirBudget):
-            problem = self._start_check(self.budget.initial_planner_units)
-            if problem:
-                raise ConfigRefusedError(
-                    f"guard: budget.initial = {cfg.budget.initial:g} ({self._budget_unit()}): {problem}"
-                )
+            verdict = self.core.check_start(self.core.planner_units_now(time.monotonic()))
+            if verdict is not None and verdict.problem:
+                unit = self.budget.unit(self.core.planner_unit)
+                raise ConfigRefusedError(f"guard: budget.initial = {cfg.budget.initial:g} ({unit}): {verdict.problem}")
 
-    def _budget_unit(self) -> str:
-        return {
-            "currents": "A·rad",
-            "model": "planner units × budget.measured_per_model",
-            "reservoir": self.cfg.budget.reservoir_unit,
-        }[self.cfg.budget.source]
-
-    def _start_check(self, planner_units: float) -> str:
-        """The guard's start check at a budget in planner units; the problem, or ""."""
-        guard = self.tick.guard
-        if guard is None or not self.cfg.guard.start_check:
-            return ""
-        budget = planner_units
-        if self.tick.correction is not None:
-            budget = self.tick.correction.planner_budget(budget)
-        self.start_verdict = start_check(self.planner, budget, guard.limits, self.motion.joint_path)
-        return self.start_verdict.problem
+    @property
+    def start_verdict(self) -> StartVerdict | None:
+        """The guard's start check of the run's budget (None: not checked yet, or off)."""
+        return self.core.verdict
 
     @property
     def phase(self) -> str:
@@ -253,48 +242,27 @@ class ControllerService:
         return result
 
     def _write_outputs_and_release(self, result: RunResult | None) -> None:
-        """``summary.json`` (the reserved space given back first), then the run lock released."""
-        run = self.run_dir
-        if run is None:
+        """``summary.json`` and ``run.mcap`` (:meth:`RunRecord.finish`), then the run lock released."""
+        record = self.record
+        if record is None:
             return
-        try:
-            run.release_reserve()
-            if result is not None:
-                try:
-                    result.write_summary(run.path)
-                except OSError as exc:
-                    self.output_error = f"cannot write {run.path / 'summary.json'}: {exc.strerror or exc}"
-                    logger.error("%s", self.output_error)
-                self._write_run_mcap(result, run.path)
-        finally:
-            run.close()
-
-    def _write_run_mcap(self, result: RunResult, out: Path) -> None:
-        """``run.mcap`` beside ``trace.csv`` (:func:`controller.views.run_file.write_service_run_mcap`).
-        A failure is logged: the CSV is the record."""
-        from controller.views.channels import TaskView
-        from controller.views.run_file import RUN_MCAP, write_service_run_mcap
-
-        try:
-            write_service_run_mcap(
-                out,
-                self.cfg,
-                result.columns,
-                result.trace,
-                result.summary,
-                completed=result.completed,
-                reason=result.reason,
-                robot_name=self.motion.robot.name,
-                task=TaskView.of(self.motion.robot, self.motion.joint_path),
-                energy_unit=self.planner.kernel_block().energy_unit,
-                budget_initial=self.budget.initial_planner_units,
-                t_path_end=self.loop.stats.t_path_end,
-                started_at_ns=self.started_at_ns,
-                config_file=self.config_file,
-                overrides=self.overrides,
-            )
-        except (OSError, ValueError) as exc:
-            logger.error("%s: cannot write %s: %s", out, RUN_MCAP, exc)
+        if result is None:
+            record.close()
+            return
+        mcap = service_run_mcap(
+            self.cfg,
+            self.motion,
+            result.columns,
+            result.trace,
+            completed=result.completed,
+            reason=result.reason,
+            t_path_end=self.core.path_end_t,
+            started_at_ns=self.started_at_ns,
+            config_file=self.config_file,
+            overrides=self.overrides,
+        )
+        record.finish(result.summary, mcap if result.ticks else None)
+        self.output_error = record.error
 
     def _open_outputs(self, stack: contextlib.AsyncExitStack) -> None:
         """The run directory (locked), ``trace.f64`` reserved and mapped, the ``trace.csv`` thread."""
@@ -304,25 +272,22 @@ class ControllerService:
         self.notifier.status("opening the run directory")
         try:
             if self.out_base is not None:
-                self.run_dir = open_run_dir(self.out_base, self.cfg.loops.keep_runs, meta)
+                self.record = RunRecord.open(meta, base=self.out_base, keep_runs=self.cfg.loops.keep_runs)
             else:
-                assert self.out_dir is not None
-                self.run_dir = claim_dir(self.out_dir, meta)
-        except RunDirError as exc:
-            raise StartupError(f"output directory: {exc}") from None
-        out = self.out_dir = self.run_dir.path
-        set_log_context(run_id=self.run_dir.run_id or out.name)
-        logger.info("run directory %s", out)
+                self.record = RunRecord.open(meta, path=self.out_dir)
+        except RecordError as exc:
+            raise StartupError(str(exc)) from None
+        record = self.core.record = self.record
+        self.out_dir = record.path
+        set_log_context(run_id=record.run_id)
+        logger.info("run directory %s", record.path)
         try:
-            trace = raw_trace(out, self.columns, self.max_ticks)
-            self.run_dir.reserve()  # given back for summary.json at the end (a disk that filled mid-run)
-            self.tick.use_trace(trace)
-            self.trace_file = TraceFile(out, self.columns, trace, lambda: self.tick.rows, self.cfg.loops.trace_flush_s)
-        except OSError as exc:
-            raise StartupError(f"output directory {out}: cannot write the trace: {_oserror_text(exc)}") from None
-        self.trace_file.start()
-        trace_file = self.trace_file
-        stack.callback(lambda: trace_file.close(self._completed_so_far, self._reason_so_far))
+            flush_s = self.cfg.loops.trace_flush_s
+            trace = record.stream_trace(self.columns, self.max_ticks, lambda: self.tick.rows, flush_s)
+        except RecordError as exc:
+            raise StartupError(str(exc)) from None
+        self.tick.use_trace(trace)
+        stack.callback(lambda: record.close_trace(self._completed_so_far, self._reason_so_far))
 
     _completed_so_far = False
     _reason_so_far = ""
@@ -373,10 +338,10 @@ class ControllerService:
                 raise _StopError
             axes.tick(self.tick.cmd)
             await asyncio.sleep(self.dt)
-        # the guard's start check on the first reading, in a thread: the axes keep ticking at 0
-        # (the host heartbeat) while the planner predicts
-        budget = source.planner_budget(time.monotonic())
-        check = asyncio.ensure_future(asyncio.to_thread(self._start_check, budget))
+        # the plan at the first reading and the guard's start check of it, in a thread: the axes keep
+        # ticking at 0 (the host heartbeat) while the planner plans
+        budget = self.core.planner_units_now(time.monotonic())
+        check = asyncio.ensure_future(asyncio.to_thread(self._plan_and_check, budget))
         while not check.done():
             axes.tick(self.tick.cmd)
             await asyncio.wait({check}, timeout=self.dt)
@@ -386,6 +351,16 @@ class ControllerService:
                 f"guard: the first reading of {self.cfg.telemetry.key_prefix}/{b.reservoir_key} "
                 f"({source.remaining(time.monotonic()):g} {b.reservoir_unit}): {problem}"
             )
+
+    def _plan_and_check(self, budget: float) -> str:
+        """The planner's plan at ``budget`` (planner units) and the guard's start check of it; the
+        problem, or ""."""
+        try:
+            self.core.restart(budget)
+        except MotionError as exc:
+            return str(exc)
+        verdict = self.core.check_start(budget)
+        return "" if verdict is None else verdict.problem
 
     async def _shutdown(self, axes: DriveSet) -> None:
         """Ramp to zero over ``loops.ramp_down_s``, disable; never raises (the bus is closed by
@@ -437,94 +412,25 @@ class ControllerService:
         return telemetry
 
     def _result(self, completed: bool, reason: str, code: ExitCode = ExitCode.OK, phase: str = "running") -> RunResult:
-        tick, stats = self.tick, self.loop.stats
-        rows = np.array(tick.trace[: tick.rows])
-        late = np.asarray(stats.late_s) if stats.late_s else np.zeros(1)
-        steps = np.asarray(stats.step_s) if stats.step_s else np.zeros(1)
-        budget0 = self.budget.initial_planner_units
-        at_end = self.loop.budget_at_path_end
-        err = float(np.max(rows[:, self.columns.index("tracking_error")])) if rows.size else math.nan
-        model_used = float(np.sum(rows[:, self.columns.index("energy_tick")])) if rows.size else 0.0
-        guard = tick.guard
-        verdict = self.start_verdict
-        trace_file = self.trace_file
-        summary: dict[str, Any] = {
-            "completed": completed,
-            "reason": reason,
-            "exit_code": int(code),
-            "exit": code.name.lower(),
-            "ended_in": phase,  #: starting (nothing moved) or running
-            "duration_s": float(rows[-1, 0]) if rows.size else 0.0,
-            "path_end_s": stats.t_path_end,
-            "budget_source": self.budget.kind,
-            "budget_initial": budget0,
-            "budget_left": at_end,
-            "budget_left_fraction": at_end / budget0 if budget0 else math.nan,
-            "budget_left_after_stop": self.budget.remaining_planner_units(time.monotonic()),
-            "measured_per_model": self.budget.measured_per_model,
-            "reservoir_readings": getattr(self.budget, "readings", 0),
-            "energy_used": budget0 - at_end,
-            "model_energy_used": model_used,
-            "meter_used": self.budget.consumed(),
-            "v_final": float(self.planner.v),
-            "predictions": int(np.ceil(tick.rows / self.cfg.planner.predict_every)),
-            "max_tracking_error": err,
-            "model_correction": None if tick.correction is None else tick.correction.summary(),
-            "ticks": tick.rows,
-            "axes_disabled": self.axes_disabled,
-            "overruns": stats.overruns,
-            "lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
-            "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
-            "planner_step_p50_us": float(np.percentile(steps, 50) * 1e6),
-            "planner_step_p99_us": float(np.percentile(steps, 99) * 1e6),
-            "planner_fraction_of_period_p50": float(np.percentile(steps, 50) / self.dt),
-            "guard": None
-            if guard is None
-            else {
-                "tripped": guard.code.name if guard.code else None,
-                "message": guard.message() or None,
-                "start_check": None
-                if verdict is None
-                else {
-                    "v": verdict.v,
-                    "duration_s": verdict.duration_s,
-                    "peak_joint_velocity_rad_s": verdict.peak_velocity.tolist(),
-                    "peak_joint_acceleration_rad_s2": verdict.peak_acceleration.tolist(),
-                    "peak_path_speed_step": verdict.peak_path_speed_step,
-                    "joint_velocity_limit_rad_s": guard.limits.velocity.tolist(),
-                },
-            },
-            "run_dir": None if self.out_dir is None else str(self.out_dir),
-            "trace_complete": None if trace_file is None else trace_file.complete,
-            "trace_error": None if trace_file is None or trace_file.complete else trace_file.message(),
-        }
-        summary.update(timing_summary(self.planner))
+        """The run's result and its ``summary.json`` figures (:class:`~.summary.ServiceRunSummary`)."""
+        tick, record = self.tick, self.record
+        rows = np.array(self.core.rows)
+        summary = self.core.summary(completed, reason, self.loop.clocked, time.monotonic())
+        summary.update(
+            {
+                "kind": "run",
+                "exit_code": int(code),
+                "exit": code.name.lower(),
+                "ended_in": phase,  #: starting (nothing moved) or running
+                "axes_disabled": self.axes_disabled,
+                "run_dir": None if self.out_dir is None else str(self.out_dir),
+                "trace_complete": None if record is None else record.trace_complete,
+                "trace_error": None if record is None else record.trace_error,
+            }
+        )
         summary.update(self.drives.summary())
-        from controller.views.mcap_file import versions
-
-        summary["versions"] = versions()  # the software that ran (run.mcap carries them too)
-        summary["null_reasons"] = _null_reasons(summary, reached_end=stats.t_path_end is not None, ticks=tick.rows)
-        return RunResult(completed, reason, tick.rows, stats.overruns, self.columns, rows, summary, exit_code=code)
-
-
-def _null_reasons(summary: dict[str, Any], *, reached_end: bool, ticks: int) -> dict[str, str]:
-    """Why each figure of ``summary`` that is not a finite number is ``null`` in summary.json."""
-    reasons: dict[str, str] = {}
-    for key, value in summary.items():
-        if value is None or (isinstance(value, float) and not math.isfinite(value)):
-            if key in ("path_end_s", "budget_left", "budget_left_fraction", "energy_used"):
-                reasons[key] = "the path end was not reached"
-            elif not ticks and key in ("max_tracking_error", "budget_left_after_stop"):
-                reasons[key] = "no control tick ran"
-            elif key in ("meter_used",):
-                reasons[key] = "this budget source meters nothing"
-            elif key in ("run_dir", "trace_complete", "trace_error", "model_correction", "guard"):
-                continue  # null by design: not configured, or nothing to say
-            else:
-                reasons[key] = "not measured in this run"
-    if not reached_end:
-        reasons.setdefault("budget_left", "the path end was not reached")
-    return reasons
+        overruns = self.loop.clock.overruns
+        return RunResult(completed, reason, tick.rows, overruns, self.columns, rows, complete(summary), exit_code=code)
 
 
 def run_service(cfg: ServiceConfig, drives: DriveSetFactory, out_dir: Path | None = None) -> RunResult:

@@ -1,9 +1,11 @@
 """Budget sources: where the remaining budget comes from (thesis Remark 5, §5.1), one interface.
 
-Every source reports the remaining budget in its own unit (A·rad for the drive currents, J for a
-battery, the planner's unit for the model) and what it has metered so far; the control tick
-hands the planner ``remaining / measured_per_model`` (eq. 3.22: ``budget.measured_per_model`` is
-the measured energy per planner unit, found with ``ebplan calibrate``). No method ever blocks.
+Every source reports the remaining budget in its own unit (:func:`budget_unit`: A·rad for the
+drive currents, J for a battery, the planner's unit for the model), meters each tick and says what
+it has metered so far; the control tick hands the planner ``remaining / measured_per_model``
+(eq. 3.22: ``budget.measured_per_model`` is the measured energy per planner unit, found with
+``ebplan calibrate``). A budget change while the path runs (the daemon's ``budget`` command, a
+scenario's disturbance) is one operation, :meth:`BudgetSource.set_left`. No method ever blocks.
 
 - :class:`ModelBudget` — the planner's own model of the executed ticks (simulation-style meter);
 - :class:`CurrentsBudget` — eq. 5.1 ``Σ|i|ᵀ|q̇|Δt`` from the drives' feedback [A·rad];
@@ -28,8 +30,9 @@ class BudgetSource:
     kind = ""
 
     def __init__(self, cfg: BudgetSourceConfig) -> None:
-        self.initial = cfg.initial  #: initial budget in the source's unit
+        self.initial = cfg.initial  #: the path's budget in the source's unit
         self.measured_per_model = cfg.measured_per_model
+        self._tolerance = cfg.overspend_tolerance
         self._floor = -cfg.overspend_tolerance * cfg.initial
 
     # -- what each source says ------------------------------------------------------------------
@@ -38,25 +41,43 @@ class BudgetSource:
         raise NotImplementedError
 
     def consumed(self) -> float:
-        """What the source has metered so far, in its own unit (NaN if it meters nothing)."""
+        """What the source's meter has read so far, in the meter's own unit (NaN if it meters
+        nothing); the service's meters read in the budget's unit."""
         return math.nan
+
+    def used(self) -> float:
+        """What the path has used so far, in the budget's unit (NaN if the source meters nothing)."""
+        return self.consumed()
+
+    def unit(self, planner_unit: str) -> str:
+        """The unit of this source's budget figures (:func:`budget_unit`)."""
+        return budget_unit(self.kind, self.measured_per_model, planner_unit)
+
+    def planner_units(self, amount: float) -> float:
+        """An amount of this source's unit in planner units (eq. 3.22)."""
+        return amount / self.measured_per_model
 
     def on_planned(self, energy_tick: float) -> None:
         """The planner's model energy of the tick just planned (planner units)."""
 
-    def on_feedback(self, fb: Feedback) -> None:
-        """The drives' feedback of the tick just commanded."""
+    def meter(self, fb: Feedback) -> float:
+        """The drives' feedback of the tick just commanded → the energy that tick took, in planner
+        units (what the online model correction compares with the model; NaN: meters nothing)."""
+        return math.nan
 
     def start_from(self, meter_total: float) -> None:
         """The drives' meter reads ``meter_total`` when the path starts (the daemon keeps the drive
         set open across runs: what holding and earlier runs metered is not this path's)."""
 
     # -- shared --------------------------------------------------------------------------------
-    def set_initial(self, initial: float, overspend_tolerance: float) -> None:
-        """A new budget for the path in progress (the daemon's ``budget`` command): what is left
-        becomes ``initial`` minus what was metered so far."""
-        self.initial = initial
-        self._floor = -overspend_tolerance * initial
+    def set_left(self, left: float) -> None:
+        """From now on the path has ``left`` (the source's unit) to spend: the path's budget becomes
+        what was metered so far plus ``left`` (the daemon's ``budget`` command, a disturbance)."""
+        used = self.used()
+        if not math.isfinite(used):
+            raise ValueError(f"budget.source = {self.kind!r}: its budget is what it reads, it cannot be changed")
+        self.initial = left + used
+        self._floor = -self._tolerance * self.initial
 
     @property
     def initial_planner_units(self) -> float:
@@ -73,11 +94,7 @@ class BudgetSource:
 
     def remaining_planner_units(self, now: float) -> float:
         """``remaining / measured_per_model`` as it is, an overspend negative (for reports)."""
-        return self.remaining(now) / self.measured_per_model
-
-    def consumed_planner_units(self) -> float:
-        """:meth:`consumed` in planner units (what the online model correction compares with)."""
-        return self.consumed() / self.measured_per_model
+        return self.planner_units(self.remaining(now))
 
 
 class ModelBudget(BudgetSource):
@@ -88,9 +105,14 @@ class ModelBudget(BudgetSource):
     def __init__(self, cfg: BudgetSourceConfig) -> None:
         super().__init__(cfg)
         self.model_used = 0.0  #: planner-unit energy of the executed ticks
+        self._tick = 0.0
 
     def on_planned(self, energy_tick: float) -> None:
         self.model_used += energy_tick
+        self._tick = energy_tick
+
+    def meter(self, fb: Feedback) -> float:
+        return self._tick
 
     def consumed(self) -> float:
         return self.model_used * self.measured_per_model
@@ -112,8 +134,11 @@ class CurrentsBudget(BudgetSource):
     def start_from(self, meter_total: float) -> None:
         self._base = meter_total
 
-    def on_feedback(self, fb: Feedback) -> None:
-        self.measured_used = fb.energy_a_rad - self._base
+    def meter(self, fb: Feedback) -> float:
+        used = fb.energy_a_rad - self._base
+        tick = used - self.measured_used
+        self.measured_used = used
+        return tick / self.measured_per_model
 
     def consumed(self) -> float:
         return self.measured_used
@@ -159,6 +184,16 @@ class ReservoirBudget(BudgetSource):
         if now - self._t > self._timeout:
             return math.nan
         return self._value
+
+
+def budget_unit(source: str, measured_per_model: float, planner_unit: str) -> str:
+    """The unit of a budget source's figures (``budget.initial``, a summary's ``budget_*``):
+    ``planner_unit`` is the planner's (``J`` with the full-dynamics energy model)."""
+    if source == "currents":
+        return "A·rad"
+    if source == "reservoir":
+        return "J"
+    return planner_unit if measured_per_model == 1.0 else f"{planner_unit} × budget.measured_per_model"
 
 
 def budget_source(cfg: BudgetSourceConfig) -> BudgetSource:

@@ -159,10 +159,15 @@ async def _with_progress(service: ControllerService, progress: Progress) -> RunR
     return task.result()
 
 
+def _fig(x: float | None, spec: str) -> str:
+    """A summary's figure as text (``null`` in the summary: n/a)."""
+    return "n/a" if x is None else format(x, spec)
+
+
 def _timing_text(summary: dict[str, Any]) -> str:
     """The thesis timing's final v, or the optimal timing's rest time and binding limit."""
     opt = summary.get("optimal")
-    return optimal_outcome(opt) if isinstance(opt, dict) else f"v = {summary['v_final']:.4g}"
+    return optimal_outcome(opt) if isinstance(opt, dict) else f"v = {_fig(summary['v_final'], '.4g')}"
 
 
 def _report(result: RunResult, service: ControllerService, err: TextIO, std: TextIO) -> None:
@@ -174,13 +179,13 @@ def _report(result: RunResult, service: ControllerService, err: TextIO, std: Tex
         err.write(f"ebplan run: {result.reason} (a bug; the traceback is above; the axes were stopped)\n")
     else:
         left = s["budget_left_fraction"]
-        left_text = f"{left * 100:.3f} %" if left == left else "n/a (the path end was not reached)"
+        left_text = "n/a (the path end was not reached)" if left is None else f"{left * 100:.3f} %"
         std.write(
             f"{'completed' if result.completed else 'NOT completed'}: {result.reason}; "
             f"{s['duration_s']:.2f} s, budget left {left_text} at the path end, "
-            f"{_timing_text(s)}, max tracking error {s['max_tracking_error']:.4f} rad, "
-            f"{s['overruns']} overruns, lateness p50/p99 {s['lateness_p50_ms']:.2f}/"
-            f"{s['lateness_p99_ms']:.1f} ms\n"
+            f"{_timing_text(s)}, max tracking error {_fig(s['max_tracking_error'], '.4f')} rad, "
+            f"{s['overruns']} overruns, lateness p50/p99 {_fig(s['lateness_p50_ms'], '.2f')}/"
+            f"{_fig(s['lateness_p99_ms'], '.1f')} ms\n"
         )
         if code == ExitCode.FAILED:
             err.write(f"ebplan run: the run failed: {result.reason}\n")

@@ -8,47 +8,79 @@ at the path end of a run that stopped before it) is ``null``, never ``NaN``, and
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from controller.planner import StepStatus
+from controller.service.summary import OptimalSummary, finite
+
+if TYPE_CHECKING:
+    from controller.planner import PathPlanner
+
 F64 = npt.NDArray[np.float64]
 
 
-def timing_summary(planner: Any) -> dict[str, Any]:
-    """The summary entries that say how the run was timed and in which unit its budget columns are
-    (``ebplan run`` and the daemon's runs alike; the figures read them): ``timing``, ``budget_unit``
-    (the planner's: ``J`` with the full-dynamics model) and, for the optimal timing, ``optimal``."""
+def timing_summary(
+    planner: PathPlanner, status: int, peak_torque: F64 | None = None, tau_limit: F64 | None = None
+) -> tuple[Literal["thesis", "optimal"], OptimalSummary | None]:
+    """How the run was timed (``planner.timing``) and, for the optimal timing, what it planned and
+    did (every writer's ``timing`` and ``optimal``): the cold plan, the rest, the binding limit;
+    with ``peak_torque`` (a computed-torque plant's commanded torque) its ratio to ``tau_limit``."""
     from controller.planner import OptimalPlanner
 
-    out: dict[str, Any] = {
-        "timing": "optimal" if isinstance(planner, OptimalPlanner) else "thesis",
-        "budget_unit": "J" if planner.kernel_block().energy_unit == "J" else "planner unit",
+    if not isinstance(planner, OptimalPlanner):
+        return "thesis", None
+    cold, last = planner.cold_plan, planner.last_plan
+    peak: dict[str, Any] = {}
+    if peak_torque is not None and tau_limit is not None and bool(np.any(np.isfinite(tau_limit))):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(np.isfinite(tau_limit), peak_torque / tau_limit, 0.0)
+        peak = {"peak_torque_commanded_nm": peak_torque.tolist(), "peak_torque_ratio_commanded": float(np.max(ratio))}
+    data = {
+        "time_at_rest_s": planner.time_at_rest,
+        "at_rest": planner.finished,
+        "stopped_short": status == StepStatus.STOPPED,
+        "s_rest": planner.state[0] if planner.finished else None,
+        "binding": planner.binding,
+        "cold_plan": {
+            "status": cold.status.name,
+            "time_s": cold.time,
+            "energy": cold.energy,
+            "least_energy": cold.energy_least if cold.energy_least >= 0 else None,
+            "quasi_static_floor": cold.energy_floor_qs,
+            "binding": cold.binding,
+            "peak_tau_ratio": cold.peak_tau_ratio,
+            "peak_joint_speed_rad_s": cold.peak_velocity,
+            "iterations": cold.iterations,
+        },
+        "last_plan": {
+            "status": last.status.name,
+            "binding": last.binding,
+            "least_energy": planner.least_energy if planner.least_energy >= 0 else None,
+        },
+        **peak,
     }
-    if isinstance(planner, OptimalPlanner):
-        cold = planner.cold_plan
-        out["optimal"] = {
-            "time_at_rest_s": planner.time_at_rest,
-            "binding": planner.binding,
-            "planned_time_s": cold.time,
-            "planned_binding": cold.binding,
-            "peak_tau_ratio_planned": cold.peak_tau_ratio,
-            "peak_joint_speed_planned_rad_s": cold.peak_velocity,
-        }
-    return out
+    optimal = OptimalSummary.model_validate(finite(data))  # NaN (not at rest): null
+    return "optimal", optimal
 
 
-def optimal_outcome(optimal: dict[str, Any]) -> str:
+def planner_unit(planner: PathPlanner) -> str:
+    """The planner's energy unit: ``J`` with the full-dynamics energy model, else its own."""
+    return "J" if planner.kernel_block().energy_unit == "J" else "planner unit"
+
+
+def optimal_outcome(optimal: dict[str, Any] | OptimalSummary) -> str:
     """The optimal timing's outcome in words, from a summary's ``optimal`` entry: where the
     motion came to rest and the limit that binds (its ``v`` is an energy price, not a pace)."""
-    rest = optimal.get("time_at_rest_s")
+    data = optimal.model_dump() if isinstance(optimal, OptimalSummary) else optimal
+    rest = data.get("time_at_rest_s")
     at = f"at rest at {rest:.2f} s" if isinstance(rest, float) and rest >= 0 else "not at rest"
-    return f"{at}, binding {optimal.get('binding') or 'none'}"
+    return f"{at}, binding {data.get('binding') or 'none'}"
 
 
 class ExitCode(IntEnum):
@@ -62,22 +94,9 @@ class ExitCode(IntEnum):
     INTERNAL = 4  #: a bug (traceback logged); the teardown ran
 
 
-def jsonable(x: Any) -> Any:
-    """``x`` with every non-finite float replaced by None and numpy scalars made plain."""
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    return x
-
-
 def dumps_strict(data: Any) -> str:
     """Strict JSON text of ``data`` (NaN/inf → null); raises ValueError on anything else non-JSON."""
-    return json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
+    return json.dumps(finite(data), indent=2, allow_nan=False) + "\n"
 
 
 @dataclass

@@ -272,6 +272,7 @@ class TraceFile:
         self.error: OSError | None = None  #: the first write error (the thread then stops)
         self.complete = False  #: close() left trace.csv with every row
         self.kept_raw = False  #: close() kept trace.f64 (trace.csv incomplete: recover from it)
+        self.closed = False  #: close() ran
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()  # the thread's flush vs close()'s final flush
@@ -325,6 +326,7 @@ class TraceFile:
             self._progress("ended", **extra)
         except OSError as exc:
             logger.error("--out %s: cannot write progress.json: %s", self.out_dir, exc)
+        self.closed = True
 
     def message(self) -> str:
         """Why ``trace.csv`` is incomplete (empty when it is not)."""

@@ -123,8 +123,11 @@ def _from_csv(path: Path) -> RunData:
     if data.shape[1] != len(header):
         raise FigureError(f"{path}: rows of {data.shape[1]} values under a header of {len(header)}")
     summary, config = _beside(path), _run_config(path)
+    # the trace's budget column is in planner units: ``planner_unit`` (summary.json's one schema,
+    # ebplan.summary/v1, whose budget_unit is the budget source's); before it, budget_unit named it
     unit = (
-        summary.get("budget_unit")
+        summary.get("planner_unit")
+        or (summary.get("budget_unit") if "schema" not in summary else None)
         or summary.get("energy_unit")
         or ("J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit")
     )

@@ -22,7 +22,7 @@ def run_data(result: Result) -> RunData:
     run = RunData(
         dict(result.trace),
         title=str(result.config.name),
-        energy_unit=str(sm.get("budget_unit", "")),
+        energy_unit=str(sm.get("planner_unit", "")),  # the trace's budget column
         task_units=[str(u) for u in sm.get("task_units", [])],
     )
     run.disturbances = budget_drops(run)

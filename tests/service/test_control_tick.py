@@ -36,23 +36,41 @@ def _service(*overrides: str) -> ControllerService:
     )
 
 
+class FollowingDrives:
+    """Drive feedback of a robot that follows the setpoint exactly, its eq. 5.1 meter reading
+    ``excess`` × the model energy of each tick (allocation-free: the arrays are its own)."""
+
+    def __init__(self, service: ControllerService, excess: float = 1.0) -> None:
+        n = service.motion.joints
+        self.out = service.planner.out
+        self.q_rad = service.motion.q_start.copy()
+        self.qd_rad_s = np.zeros(n)
+        self.current_a = np.zeros(n)
+        self.energy_a_rad = 0.0
+        self._per_model = excess * service.budget.measured_per_model
+
+    def tick(self) -> FollowingDrives:
+        np.copyto(self.q_rad, self.out.q)
+        np.copyto(self.qd_rad_s, self.out.qd)
+        self.energy_a_rad += self.out.raw.energy_tick * self._per_model
+        return self
+
+
 @pytest.mark.alloc
-def test_plan_and_command_allocates_less_than_one_temporary(service: ControllerService) -> None:
-    """With the setpoint guard in: the robot follows the setpoint exactly and the meter reads the
-    model's energy (so the guard checks every bound every tick and never trips)."""
+def test_a_tick_allocates_less_than_one_temporary(service: ControllerService) -> None:
+    """The whole tick (plan and command, then settle with the drives' answer) with the setpoint
+    guard in: the robot follows the setpoint exactly and the meter reads the model's energy (so the
+    guard checks every bound every tick and never trips)."""
     now = time.monotonic()
     tick = service.tick
-    cmd, q, q_d, out = tick.cmd, tick.q, service.planner.out.q, service.planner.out
-    np.copyto(q, service.motion.q_start)
-    meter = service.budget if isinstance(service.budget, CurrentsBudget) else None
+    drives = FollowingDrives(service)
+    np.copyto(tick.q, service.motion.q_start)
 
     def one_tick() -> None:
-        tick.plan_and_command(now)
-        np.copyto(q, q_d)
-        if meter is not None:
-            meter.measured_used += out.raw.energy_tick * meter.measured_per_model
+        status = tick.plan_and_command(now)
+        tick.settle(0.0, status, drives.tick())
 
-    _, one_temporary = traced_bytes(lambda: np.negative(cmd))
+    _, one_temporary = traced_bytes(lambda: np.negative(tick.cmd))
     grown, peak = traced_bytes(one_tick)
     assert tick.guard is not None
     assert tick.guard.code == 0, tick.guard.message()
@@ -129,10 +147,10 @@ def test_the_online_correction_learns_the_metered_excess_and_scales_the_planner_
     assert tick.correction is not None
     now = time.monotonic()
     np.copyto(tick.q, service.motion.q_start)
-    for _ in range(300):  # the drives meter 10 % more than the model of the executed ticks
-        tick.plan_and_command(now)
-        np.copyto(tick.q, service.planner.out.q)  # the robot follows (the guard stays quiet)
-        b.measured_used += 1.10 * service.planner.out.energy_tick * b.measured_per_model
+    drives = FollowingDrives(service, excess=1.10)  # the drives meter 10 % more than the model
+    for _ in range(300):  # the robot follows (the guard stays quiet)
+        status = tick.plan_and_command(now)
+        assert tick.settle(0.0, status, drives.tick()) >= 0
     corr = tick.correction
     assert corr.model_energy > 0.0
     assert corr.kappa == pytest.approx(1.10, rel=0.05)  # the prior (2 % of the budget) pulls it toward 1
@@ -156,7 +174,9 @@ def test_the_optimal_timing_replans_in_the_tick_without_allocating() -> None:
     now = time.monotonic()
     cmd = service.tick.cmd
     _, one_temporary = traced_bytes(lambda: np.negative(cmd))
-    grown, peak = traced_bytes(lambda: service.tick.plan_and_command(now), calls=300)
+    grown, peak = traced_bytes(
+        lambda: service.tick.plan_and_command(now), calls=300
+    )  # the re-plan is in the planning half
     assert grown == 0
     assert peak < one_temporary
     assert service.tick.status_message().startswith("binding: ")

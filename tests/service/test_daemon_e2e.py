@@ -15,9 +15,10 @@ from pathlib import Path
 import pytest
 
 from controller.daemon.states import State, can_go
+from controller.service.summary import validate as validate_summary
 from controller.views.mcap_file import check, read_metadata
 from tests.support.daemon import DaemonRig, Source, StatusLog
-from tests.support.outputs import csv_rows, strict_json
+from tests.support.outputs import csv_rows, run_summary, strict_json
 from tests.support.processes import ROOT, wait_for
 
 pytestmark = pytest.mark.integration
@@ -155,7 +156,7 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
     ids = {r1["run_id"], summary2["run_id"], r3["run_id"]}
     assert {p.name.rsplit("-", 1)[1] for p in runs} == ids
     for run in runs:
-        summary = strict_json(run / "summary.json")
+        summary = run_summary(run / "summary.json")  # the one schema, its budget figures consistent
         meta = strict_json(run / "run.json")
         assert meta["config"]["paths"]["short"]["terms"][0]["amplitude"] == 0.5
         assert meta["versions"]["ebplan"]
@@ -168,11 +169,19 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
         assert report.per_topic["/planner"] == summary["ticks"]
         assert read_metadata(run / "run.mcap")["ebplan.run"]["run_id"] == run.name
         assert summary["timing"] == "thesis"  # this test's config
-        assert summary["budget_unit"] == "J"  # the dynamic model (daemon_config.toml)
+        assert summary["planner_unit"] == "J"  # the dynamic model (daemon_config.toml)
+        # the model source's budget: the model's energy times budget.measured_per_model
+        assert summary["budget_unit"] == "J × budget.measured_per_model"
+        assert validate_summary(summary).kind == "daemon"
     first = strict_json(runs[0] / "summary.json")
     assert not first["completed"]
     assert first["reason"].startswith("stop")
-    assert first["budget_changes"][0]["to"] == 0.25
+    change = first["budget_changes"][0]
+    # the budget command sets what is left (0.25 less what was used); the path's budget is that
+    # plus what was used: 0.25 to the rounding of one subtraction and one addition
+    assert change["budget_after"] == pytest.approx(0.25, rel=1e-15, abs=1e-16)
+    assert change["left_after"] == pytest.approx(0.25 - change["used"], rel=1e-15)
+    assert first["budget_initial"] == change["budget_after"]
     assert all(strict_json(r / "summary.json")["completed"] for r in runs[1:])
     rc, out = rig.daemon_output(1) if rig.daemon and rig.daemon.poll() is not None else (0, "")
     assert rc == 0, out

@@ -177,5 +177,5 @@ def test_sim_refuses_an_absurd_budget_and_with_the_check_off_does_not_call_it_fi
     summary = strict_json(tmp_path / "b" / "summary.json")
     assert summary["finished"] is False
     assert summary["status"].startswith("GUARD_")
-    bound = 100.0 if summary["error_unit"] == "mm" else 0.3  # guard.tracking_error_mm / _rad
+    bound = 100.0 if summary["tracking_error_unit"] == "mm" else 0.3  # guard.tracking_error_mm / _rad
     assert summary["max_tracking_error"] < bound  # not the 470 rad the unguarded run reported

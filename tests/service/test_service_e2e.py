@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 
 from controller.telemetry import ZenohSettings, query_config, subscribe
+from tests.support.outputs import run_summary
 from tests.support.processes import NotifySocket, free_port, spawn, stop
 
 pytestmark = pytest.mark.integration
@@ -119,7 +120,8 @@ def test_path_completes_with_the_budget_used_and_telemetry_and_notify(tmp_path: 
         notify.close()
         stop(proc)
     assert proc.returncode == 0, out
-    summary = json.loads((tmp_path / "out" / "latest" / "summary.json").read_text())
+    summary = run_summary(tmp_path / "out" / "latest" / "summary.json")  # the one schema
+    assert summary["kind"] == "run"
     assert summary["completed"], summary["reason"]
     assert abs(summary["budget_left_fraction"]) < 0.01, summary
     assert summary["axes_disabled"]

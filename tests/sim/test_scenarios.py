@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -10,6 +9,7 @@ import pytest
 from controller.trace import TraceSchema
 from sim.scenarios.config import ScenarioError, builtin_scenarios, load_scenario
 from sim.scenarios.runner import main, run_scenario
+from tests.support.outputs import run_summary
 
 
 def test_builtin_scenarios_load_with_variants() -> None:
@@ -88,7 +88,8 @@ def test_cli_writes_trace_summary_and_plots(tmp_path: Path) -> None:
     # the one trace schema, the service's columns first: rr-planar has 2 joints and a 2-entry task map
     assert header == TraceSchema(joints=2, task=2).columns
     assert header[: len(TraceSchema(joints=2).columns)] == TraceSchema(joints=2).columns
-    sm = json.loads((out / "summary.json").read_text())
+    sm = run_summary(out / "summary.json")  # the one schema of every run record
+    assert sm["kind"] == "sim"
     for key in (
         "duration_s",
         "budget_initial",

@@ -80,7 +80,7 @@ def test_soak_200hz_four_drives_telemetry_on(tmp_path: Path) -> None:
     # with --out: the trace thread appends trace.csv every loops.trace_flush_s during the soak
     service = ControllerService(cfg, EmbeddedDrives(), out_dir=tmp_path / "out")
     result = asyncio.run(service.run())
-    late = np.asarray(service.loop.stats.late_s)
+    late = np.asarray(service.loop.clock.late_s)
     bare = asyncio.run(bare_loop(dt, min(soak_s, 60.0)))
     figures = {
         "soak_s": soak_s,

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from controller.config import ServiceConfig, load_service_config
-from controller.daemon.daemon import run_config
 from controller.daemon.lease import LeaseError, Leases
 from controller.daemon.moves import Jog, Setpoint, Trapezoid
 from controller.daemon.protocol import SCHEMA_DIR, RequestError, RunRequest, json_schemas, parse_request
+from controller.daemon.runs import run_config
 from controller.daemon.states import ACCEPTS, TRANSITIONS, WHY, Command, State, commands_table, markdown_table
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -58,6 +58,16 @@ def test_a_trace_csv_is_drawn_with_units_and_the_drop_marked(tmp_path: Path) -> 
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+def test_the_budget_column_is_labelled_in_the_planner_unit_not_the_sources(tmp_path: Path) -> None:
+    """summary.json's one schema names the budget source's unit budget_unit (A·rad for the drive
+    currents) and the planner's planner_unit: the trace's budget column is the planner's."""
+    columns, rows = _trace()
+    path = _csv(tmp_path, columns, rows)
+    summary = {"schema": "ebplan.summary/v1", "budget_unit": "A·rad", "planner_unit": "J"}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert load(path).energy_unit == "J"
+
+
 def test_a_daemon_run_read_through_latest_is_named_timed_and_unit_labelled(tmp_path: Path) -> None:
     """A daemon's run directory: no budget_unit in an old summary, the config in run.json says the
     optimal timing with the dynamic model; read through BASE/latest it keeps its own name."""
