@@ -36,9 +36,16 @@ from .planner import (
     StepStatus,
     kernel_sources,
 )
+from .timing_api import RunPrediction, Timing
 
-#: Either timing's planner (``planner.timing``): the same surface for the service, sim and FMU.
+#: Either timing's planner (``planner.timing``). Code that needs only the common surface takes a
+#: :class:`Timing`; this union remains for the call sites that still tell the two apart.
 PathPlanner = Planner | OptimalPlanner
+
+# mypy checks here that both timings satisfy the one surface (a missing or mistyped member of
+# either class is a type error on these lines).
+_THESIS_TIMING: type[Timing] = Planner
+_OPTIMAL_TIMING: type[Timing] = OptimalPlanner
 
 __all__ = [
     "DynamicTables",
@@ -59,6 +66,7 @@ __all__ = [
     "PlannerParams",
     "Prediction",
     "PredictionProbe",
+    "RunPrediction",
     "Setpoint",
     "ShortBudgetError",
     "SinusoidPath",
@@ -67,6 +75,7 @@ __all__ = [
     "StepFlags",
     "StepStatus",
     "TabulatedPath",
+    "Timing",
     "TimingFlags",
     "TimingParams",
     "TimingStatus",

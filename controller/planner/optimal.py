@@ -26,11 +26,12 @@ import numpy.typing as npt
 
 from . import _binding
 from . import params_block as pb
-from .errors import KernelBuildError, PlannerError
+from .errors import KernelBuildError, PlannerError, PlannerParameterError
 from .layout import LAYOUT, LayoutError, check_members
 from .lifted import LiftedSystem
 from .paths import GeometricPath, TabulatedPath
 from .planner import DynamicTables, KernelBlock, ParamValue, PlannerParams, Setpoint, StepStatus
+from .timing_api import RunPrediction, budget_unit_of
 
 F64 = npt.NDArray[np.float64]
 
@@ -391,6 +392,7 @@ class OptimalPlanner:
         self._budget = ctypes.c_double(0.0)
         self._step_fn = ctypes.CFUNCTYPE(ctypes.c_int32)(("ebt_step", lib))
         self.budget0 = math.nan
+        self._start_budget = math.nan  # the budget of the last successful cold plan
         self.cold_status = self.reset(budget)
 
     def _attach(self, raw: ctypes.Structure, name: str, table: npt.ArrayLike) -> None:
@@ -403,6 +405,7 @@ class OptimalPlanner:
         Raises :class:`ShortBudgetError` under policy refuse when the budget is short, and
         :class:`PlannerParameterError` for a non-finite or negative budget."""
         _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
+        self._start_budget = math.nan
         rc = self._lib.ebt_reset(
             ctypes.byref(self._raw),
             ctypes.byref(self._pl),
@@ -417,7 +420,19 @@ class OptimalPlanner:
         if status < 0:
             raise PlannerError(f"the cold plan failed: {status.name}")
         self.out.raw.status = int(StepStatus.OK)
+        self._start_budget = float(budget)
         return status
+
+    def restart(self, budget: float, state: Sequence[float] | None = None) -> None:
+        """Back to the start of a run (:class:`~controller.planner.Timing`): the cold plan for
+        ``budget`` at rest at ``s = 0`` (``state``, if given, must be that rest). A planner that
+        already stands there, at that budget and not stepped since, keeps its plan: the cold plan
+        is made once (0.1-0.5 s). Raises :class:`ShortBudgetError` under policy refuse."""
+        if state is not None and any(float(x) != 0.0 for x in state):
+            raise PlannerParameterError("state", f"the optimal timing restarts at rest at s = 0, got {list(state)}")
+        if budget == self._start_budget and self.tick == 0:
+            return
+        self.cold_status = self.reset(budget)
 
     def step(self, budget: float) -> int:
         """One control tick with the remaining ``budget`` (planner units); returns a StepStatus code.
@@ -545,21 +560,46 @@ class OptimalPlanner:
         s, b = self.followed_nodes() if nodes is None else nodes
         return sample_profile(s, b, self.lifted.dt_s)
 
-    def predicted_peaks(self, joint_path: TabulatedPath | None = None) -> dict[str, Any]:
-        """The followed plan's prediction (the guard's start check): duration, peak joint speed and
-        acceleration per joint, the largest path-speed change per tick."""
-        pr = self.profile()
-        jp = self.path if joint_path is None else joint_path
-        f = jp.values(np.minimum(pr.s, 1.0), order=2)
-        qd = f[1] * pr.sd[:, None]
-        qdd = f[2] * (pr.sd**2)[:, None] + f[1] * pr.sdd[:, None]
-        steps = np.abs(np.diff(pr.sd))
+    # ---- the run's check and record (Timing; allocating) -----------------------------------
+    def predict_run(self, budget: float) -> RunPrediction:
+        """The cold plan for ``budget`` sampled at the control period, without changing the plan
+        being followed: the followed plan itself when it is that cold plan (restarted at this
+        budget, not stepped since), else a twin's (:meth:`with_params`, one more cold plan).
+        Raises :class:`ShortBudgetError` under policy refuse, :class:`PlannerError` otherwise."""
+        _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
+        src = self if budget == self._start_budget and self.tick == 0 else self.with_params(budget=budget)
+        prof = src.profile()
+        return RunPrediction(
+            budget=float(budget),
+            v=src.v,
+            s=np.minimum(prof.s, 1.0),
+            sd=prof.sd,
+            sdd=prof.sdd,
+            reach_ticks=max(1, prof.t.size - 1),
+            dt_s=self.lifted.dt_s,
+            peak_torque_ratio=src.cold_plan.peak_tau_ratio,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The run record's timing entries: ``timing``, ``budget_unit`` and ``optimal`` (where the
+        run came to rest, the binding limit, what the cold plan planned)."""
+        cold = self.cold_plan
         return {
-            "duration_s": float(pr.t[-1]) if pr.t.size else 0.0,
-            "peak_velocity": np.max(np.abs(qd), axis=0),
-            "peak_acceleration": np.max(np.abs(qdd), axis=0),
-            "peak_path_speed_step": float(np.max(steps)) if steps.size else 0.0,
+            "timing": "optimal",
+            "budget_unit": budget_unit_of("J" if self._energy_model == "dynamic" else "EU"),
+            "optimal": {
+                "time_at_rest_s": self.time_at_rest,
+                "binding": self.binding,
+                "planned_time_s": cold.time,
+                "planned_binding": cold.binding,
+                "peak_tau_ratio_planned": cold.peak_tau_ratio,
+                "peak_joint_speed_planned_rad_s": cold.peak_velocity,
+            },
         }
+
+    def status_text(self) -> str:
+        """The limit that binds in the plan being followed: ``"binding: energy+torque"``."""
+        return f"binding: {self.binding}"
 
     def path_jerk(self) -> float:
         """s⃛ at the last setpoint (the tick start): ṡ · ds̈/ds of the follower (0 where s̈ steps),

@@ -27,6 +27,7 @@ from .errors import KernelBuildError, PlannerParameterError
 from .layout import LAYOUT, LayoutError, check_members
 from .lifted import LiftedSystem
 from .paths import GeometricPath, TabulatedPath
+from .timing_api import RunPrediction, budget_unit_of
 
 F64 = npt.NDArray[np.float64]
 
@@ -431,6 +432,7 @@ class Planner:
         self._budget = ctypes.c_double(0.0)
         self._step_fn = ctypes.CFUNCTYPE(ctypes.c_int32)(("ebp_step", lib))
         self._z0 = (ctypes.c_double * 3)()
+        self.v0 = float(v0)  #: where restart() starts v
         self.reset(v0)
 
     def _attach(self, raw: ctypes.Structure, name: str, table: npt.ArrayLike) -> None:
@@ -455,6 +457,16 @@ class Planner:
         """
         self._budget.value = budget
         return self._step_fn(self._ref_p, self._ref_s, self._budget, self._ref_o)  # type: ignore[no-any-return]
+
+    def restart(self, budget: float, state: Sequence[float] | None = None) -> None:
+        """Back to the start of a run (:class:`~controller.planner.Timing`): ``v`` at ``v0`` (the
+        constructor's), the lifted state at ``state`` (default rest at ``s = 0``). The thesis timing
+        starts the same at any budget (the budget enters at the first step); ``budget`` is checked
+        only. Raises :class:`PlannerParameterError` for a non-finite budget or state."""
+        _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
+        z0 = (0.0, 0.0, 0.0) if state is None else state
+        if self.reset(self.v0, z0) < 0:
+            raise PlannerParameterError("state", f"cannot restart from {list(z0)} (not finite)")
 
     # ---- inspection (allocating; not for the hot loop) ----------------------------------
     @property
@@ -499,6 +511,48 @@ class Planner:
         zz = (ctypes.c_double * 3)(*[float(x) for x in z])
         return float(self._lib.ebp_tick_energy(self._pp, zz))
 
+    # ---- the run's check and record (Timing; allocating) -----------------------------------
+    def predict_run(self, budget: float, max_iterations: int = 40) -> RunPrediction:
+        """The run from rest at ``budget`` (thesis chapter 3): ``v`` iterated offline from the
+        current ``v`` until the predicted energy meets the budget (or ``max_iterations``), then the
+        lifted trajectory with that ``v`` held, ``z_j = Γ_j v``, up to ``s = 1``. Pure: the
+        offline updates run on their own buffers. Raises :class:`PlannerParameterError`."""
+        from .offline import plan_offline  # offline.py is built on this module
+
+        _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
+        v = float(plan_offline(self, budget, self.v, tol=1e-4, max_iterations=max_iterations).v_final)
+        lifted = self.lifted
+        reach = lifted.time_to_reach(v)
+        m = lifted.horizon_max if reach is None else max(1, reach)
+        z = lifted.gamma[: m + 1] * v  # (m + 1, 3) from rest
+        return RunPrediction(
+            budget=float(budget),
+            v=v,
+            s=np.minimum(z[:, 0], 1.0),
+            sd=z[:, 1],
+            sdd=z[:, 2],
+            reach_ticks=reach,
+            dt_s=lifted.dt_s,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The run record's timing entries: ``timing`` and ``budget_unit`` (``J`` with the
+        full-dynamics model, else the planner's own unit)."""
+        return {"timing": "thesis", "budget_unit": budget_unit_of(self._energy_unit())}
+
+    def status_text(self) -> str:
+        """Nothing beyond the trace's ``v`` to say: ""."""
+        return ""
+
+    def path_jerk(self) -> float:
+        """s⃛ at the last setpoint: ``(A_z z + B_z v)[2]`` with ``z = (s, ṡ, s̈)`` of ``out`` (allocates)."""
+        out = self.out
+        lifted = self.lifted
+        return float(lifted.a_z[2] @ np.array([out.s, out.sd, out.sdd])) + float(lifted.b_z[2]) * out.v
+
+    def _energy_unit(self) -> str:
+        return "J" if int(self._raw.energy_model) == _MODELS["dynamic"] else "EU"
+
     # ---- export (for the FMU builder and benchmarks; not for the hot loop) ------------------
     def kernel_block(self) -> KernelBlock:
         """The parameter block and tables the kernel runs on, read-only, by layout name."""
@@ -518,13 +572,12 @@ class Planner:
             if view is not None:
                 view.setflags(write=False)
             tables[name] = view
-        dynamic = int(raw.energy_model) == _MODELS["dynamic"]
         return KernelBlock(
             params=MappingProxyType(params),
             tables=MappingProxyType(tables),
             v=self.v,
             space=str(getattr(self.path, "space", "joint")),
-            energy_unit="J" if dynamic else "EU",
+            energy_unit=self._energy_unit(),
             kernel_version=int(self._lib.ebp_version()),
             kernel_digest=_binding.source_digest(),
         )

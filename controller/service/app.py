@@ -153,6 +153,8 @@ class ControllerService:
         if self.tick.correction is not None:
             budget = self.tick.correction.planner_budget(budget)
         self.start_verdict = start_check(self.planner, budget, guard.limits, self.motion.joint_path)
+        if self.start_verdict.ok:  # the check is pure: the run is restarted at the budget it accepted
+            self.planner.restart(budget)
         return self.start_verdict.problem
 
     @property

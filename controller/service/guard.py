@@ -34,9 +34,8 @@ from enum import IntEnum
 import numpy as np
 import numpy.typing as npt
 
-from controller.planner import OptimalPlanner, PathPlanner, TabulatedPath
-from controller.planner.errors import PlannerError, PlannerParameterError
-from controller.planner.offline import plan_offline
+from controller.planner import TabulatedPath, Timing
+from controller.planner.errors import PlannerError
 from controller.robot.limits import JointLimits
 
 F64 = npt.NDArray[np.float64]
@@ -350,60 +349,35 @@ def _refused(budget: float, problem: str) -> StartVerdict:
     )
 
 
-def start_check(
-    planner: PathPlanner, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None, iterations: int = 40
-) -> StartVerdict:
+def start_check(planner: Timing, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None) -> StartVerdict:
     """The planner's own prediction at ``budget`` (planner units), checked against ``limits``.
 
-    ``v`` is iterated offline from the planner's current ``v`` at rest (thesis chapter 3) until
-    the predicted energy matches the budget (or ``iterations``), then the lifted trajectory with
-    that ``v`` held, ``z_j = Γ_j v`` up to ``s = 1``, gives ``s, ṡ, s̈`` per tick and, on
-    ``joint_path``, the joint speeds ``f'(s) ṡ`` and accelerations ``f''(s) ṡ² + f'(s) s̈``.
-    ``joint_path`` None (a task-space path in ``sim``): only the path-speed step is checked.
-    The optimal timing (:class:`OptimalPlanner`): its own cold plan at ``budget`` (re-made if the
-    budget differs), sampled at the control period; ``v`` is then its energy price.
+    The prediction is the timing's :meth:`~controller.planner.Timing.predict_run`: the thesis
+    timing iterates ``v`` offline from its current ``v`` at rest (thesis chapter 3) until the
+    predicted energy matches the budget, then holds it (``z_j = Γ_j v`` up to ``s = 1``); the
+    optimal timing samples its cold plan at ``budget`` at the control period (``v`` is then its
+    energy price). On ``joint_path`` that gives the joint speeds ``f'(s) ṡ`` and accelerations
+    ``f''(s) ṡ² + f'(s) s̈``; ``joint_path`` None (a task-space path in ``sim``): only the
+    path-speed step is checked.
+
+    Pure: the plan the planner follows is not touched (a caller that checks another budget than
+    the planner's restarts it there itself, :meth:`~controller.planner.Timing.restart`).
     Allocates (start-up only).
     """
     if not (math.isfinite(budget) and budget > 0.0):
         return _refused(budget, f"the budget is {budget:g} planner units, not a finite positive number")
-    reach: int | None
-    if isinstance(planner, OptimalPlanner):
-        # the optimal timing's own plan at this budget (its cold plan, made before moving), sampled
-        # at the control period
-        try:
-            if budget != planner.budget0:
-                planner.reset(budget)
-        except PlannerError as exc:
-            return _refused(budget, f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
-        prof = planner.profile()
-        v = planner.v
-        s, sd, sdd = np.minimum(prof.s, 1.0), prof.sd, prof.sdd
-        reach = max(1, prof.t.size - 1)
-    else:
-        try:
-            plan = plan_offline(planner, budget, planner.v, tol=1e-4, max_iterations=iterations)
-        except PlannerParameterError as exc:
-            return _refused(budget, f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
-        v = float(plan.v_final)
-        lifted = planner.lifted
-        reach = lifted.time_to_reach(v)
-        m = lifted.horizon_max if reach is None else max(1, reach)
-        z = lifted.gamma[: m + 1] * v  # (m + 1, 3) from rest
-        s = np.minimum(z[:, 0], 1.0)
-        sd, sdd = z[:, 1], z[:, 2]
-    lifted = planner.lifted
-    steps = np.abs(np.diff(sd))
-    peak_step = float(np.max(steps)) if steps.size else 0.0
-    duration = math.inf if reach is None else reach * lifted.dt_s
+    try:
+        prediction = planner.predict_run(budget)
+    except PlannerError as exc:
+        return _refused(budget, f"the planner cannot plan at this budget ({budget:g} planner units): {exc}")
+    v, reach = prediction.v, prediction.reach_ticks
+    peak_step = prediction.peak_path_speed_step
+    duration = prediction.duration_s
     n = 0 if joint_path is None else joint_path.dim
     peak_v, peak_a = np.zeros(n), np.zeros(n)
     problems: list[str] = []
     if joint_path is not None:
-        f = joint_path.values(s, order=2)
-        qd = f[1] * sd[:, None]
-        qdd = f[2] * (sd**2)[:, None] + f[1] * sdd[:, None]
-        peak_v = np.max(np.abs(qd), axis=0)
-        peak_a = np.max(np.abs(qdd), axis=0)
+        peak_v, peak_a = prediction.joint_peaks(joint_path)
         grid = joint_path.values(np.linspace(0.0, 1.0, joint_path.grid_n), order=0)[0]
         lo, hi = np.min(grid, axis=0), np.max(grid, axis=0)
         problems.extend(

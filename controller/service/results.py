@@ -12,35 +12,23 @@ import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
+if TYPE_CHECKING:  # the summary module stays light: no kernel import for a reader of results
+    from controller.planner import Timing
+
 F64 = npt.NDArray[np.float64]
 
 
-def timing_summary(planner: Any) -> dict[str, Any]:
+def timing_summary(planner: Timing) -> dict[str, Any]:
     """The summary entries that say how the run was timed and in which unit its budget columns are
     (``ebplan run`` and the daemon's runs alike; the figures read them): ``timing``, ``budget_unit``
-    (the planner's: ``J`` with the full-dynamics model) and, for the optimal timing, ``optimal``."""
-    from controller.planner import OptimalPlanner
-
-    out: dict[str, Any] = {
-        "timing": "optimal" if isinstance(planner, OptimalPlanner) else "thesis",
-        "budget_unit": "J" if planner.kernel_block().energy_unit == "J" else "planner unit",
-    }
-    if isinstance(planner, OptimalPlanner):
-        cold = planner.cold_plan
-        out["optimal"] = {
-            "time_at_rest_s": planner.time_at_rest,
-            "binding": planner.binding,
-            "planned_time_s": cold.time,
-            "planned_binding": cold.binding,
-            "peak_tau_ratio_planned": cold.peak_tau_ratio,
-            "peak_joint_speed_planned_rad_s": cold.peak_velocity,
-        }
-    return out
+    (the planner's: ``J`` with the full-dynamics model) and, for the optimal timing, ``optimal``
+    (:meth:`controller.planner.Timing.summary`)."""
+    return planner.summary()
 
 
 def optimal_outcome(optimal: dict[str, Any]) -> str:

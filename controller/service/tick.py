@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.config import ServiceConfig
-from controller.planner import ModelCorrection, OptimalPlanner, PathPlanner, StepStatus
+from controller.planner import ModelCorrection, PathPlanner, StepStatus
 from controller.service.budget import BudgetSource
 from controller.service.guard import GuardLimits, SetpointGuard
 from controller.service.protocols import Feedback
@@ -157,10 +157,7 @@ class ControlTick:
     def status_message(self) -> str:
         """The planner's state in words for the status telemetry (the optimal timing: the limit that
         binds in the plan being followed, e.g. ``"binding: energy+torque"``); allocates."""
-        p = self.planner
-        if isinstance(p, OptimalPlanner):
-            return f"binding: {p.binding}"
-        return ""
+        return self.planner.status_text()
 
     def on_feedback(self, fb: Feedback) -> None:
         """The drives' answer to the tick's command: latest positions, the meter."""
