@@ -44,19 +44,6 @@ class BenchRecord:
     with_armijo_update_median_us: float
 
 
-def v_for_horizon(lifted: LiftedSystem, horizon: int) -> float:
-    """Smallest v whose prediction from rest reaches s = 1 within ``horizon`` samples."""
-    lo, hi = 1.0001 / lifted.dc_gain, 1e7
-    for _ in range(80):
-        mid = math.sqrt(lo * hi)
-        m = lifted.time_to_reach(mid)
-        if m is None or m > horizon:
-            lo = mid
-        else:
-            hi = mid
-    return hi
-
-
 def naive_energy(v: float, lifted: LiftedSystem, omega: float) -> float:
     """Plain Python: propagate z sample by sample and sum eq. 4.2 on the analytic path."""
     ad = lifted.ad.tolist()
@@ -91,7 +78,7 @@ def run(nodes: int = 1024, repeats: int = 300, naive_repeats: int = 3) -> list[B
     records: list[BenchRecord] = []
     for horizon in HORIZONS:
         lifted = LiftedSystem(a_z, b_z, 0.01, horizon + 16)
-        v = v_for_horizon(lifted, horizon)
+        v = lifted.v_for_horizon(horizon)
 
         def naive(v: float = v, lifted: LiftedSystem = lifted) -> None:
             naive_energy(v, lifted, 20 * math.pi)

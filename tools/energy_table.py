@@ -50,23 +50,13 @@ from typing import Any
 import numpy as np
 
 from sim.scenarios.config import ScenarioConfig, load_scenario
+from tools.scenario_runs import REFERENCE, run_figures
 
 __all__ = ["Case", "Row", "main", "prediction_cost", "run_table"]
 
-BASE = (
-    "budget.disturbances=[]",
-    'planner.update="newton"',
-    "planner.newton_step=1.0",
-    "planner.armijo=true",
-    'planner.energy_sum="integral"',
-    'budget.meter="plant-work"',
-    "budget.measured_per_model=1.0",
-    "budget.calibrate=false",
-)
 #: how the joint plant's control law extends the tick's setpoint between ticks (sim/plants/joint.py):
 #: "cubic" follows the planned jerk (the table's default), "quadratic" is the thesis-style extension
 EXTRAPOLATIONS = ("cubic", "quadratic")
-REFERENCE = ('planner.update="fixed-gain"', "planner.mu=1e-300", "budget.initial=1e12")
 
 
 @dataclass(frozen=True)
@@ -106,29 +96,13 @@ class Row:
     note: str = ""
 
 
-def _run(scenario: str, overrides: Sequence[str]) -> dict[str, Any]:
-    from sim.scenarios.runner import run_scenario
-
-    cfg = load_scenario(scenario, [*BASE, *overrides])
-    sm = run_scenario(cfg).summary
-    return {
-        "finished": bool(sm["finished"]),
-        "left": float(sm["budget_left"]),
-        "initial": float(sm["budget_initial"]),
-        "duration": float(sm["duration_s"]),
-        "v_final": float(sm["v_final"]),
-        "err": float(sm["max_tracking_error"]),
-        "totals": dict(sm["meter_totals"]),
-    }
-
-
 def _extrapolation(name: str) -> str:
     return f'controller.setpoint_extrapolation="{name}"'
 
 
 def _reference(args: tuple[Case, str]) -> dict[str, Any]:
     case, extrapolation = args
-    return _run(case.scenario, [*REFERENCE, _extrapolation(extrapolation)])
+    return run_figures(case.scenario, [*REFERENCE, _extrapolation(extrapolation)])
 
 
 def _jobs(
@@ -198,7 +172,7 @@ def _jobs(
 
 def _one(args: tuple[str, dict[str, Any], list[str]]) -> Row:
     scenario, meta, overrides = args
-    r = _run(scenario, overrides)
+    r = run_figures(scenario, overrides)
     return Row(
         case=meta["case"],
         model=meta["model"],
@@ -294,11 +268,10 @@ def prediction_cost(horizon: int = 10_000, repeats: int = 200) -> dict[str, floa
     from controller.robot import builtin
     from controller.robot.tables import dynamic_tables
     from sim.scenarios.runner import build_path
-    from tools.bench import v_for_horizon
 
     cfg = load_scenario("rr-planar")
     lifted = cfg.lifted.build()
-    v = v_for_horizon(lifted, horizon)
+    v = lifted.v_for_horizon(horizon)
     path = build_path(cfg)
     tab = path.tabulate(cfg.path.grid_n)
     params = cfg.planner.model_copy(

@@ -571,15 +571,15 @@ def model_error_table(
     scenarios: Sequence[str] = TABLE_SCENARIOS, factor: float = 1.5, progress: Callable[[str], None] | None = None
 ) -> list[ModelErrorRow]:
     """The ``-optimal`` variants with their unmodelled payload, the dynamic model, the plant-work
-    meter, budget ``factor`` × the default run's work (``tools/energy_table.py``'s reference: the
+    meter, budget ``factor`` × the default run's work (``tools/scenario_runs.py``'s reference: the
     thesis timing at its ``v0`` held), online model correction and none."""
     from sim.scenarios.config import load_scenario
     from sim.scenarios.runner import run_scenario
-    from tools.energy_table import REFERENCE, _run
+    from tools.scenario_runs import REFERENCE, run_figures
 
     out: list[ModelErrorRow] = []
     for name in scenarios:
-        ref = _run(name, [*REFERENCE, 'controller.setpoint_extrapolation="cubic"'])
+        ref = run_figures(name, [*REFERENCE, 'controller.setpoint_extrapolation="cubic"'])
         w = float(ref["totals"]["plant-work"])
         for corr in ("none", "online"):
             ov = [

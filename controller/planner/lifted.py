@@ -8,6 +8,7 @@ exactly with a zero-order hold at the control period, and its horizon transition
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -128,6 +129,19 @@ class LiftedSystem:
         s = self.phi[:, 0, :] @ np.asarray(z0, dtype=float) + self.gamma[:, 0] * v
         idx = np.flatnonzero(s >= 1.0)
         return int(idx[0]) if idx.size else None
+
+    def v_for_horizon(self, horizon: int) -> float:
+        """Smallest ``v`` whose prediction from rest reaches ``s = 1`` within ``horizon`` samples
+        (bisection in log v; benchmarks pick the horizon they time with it)."""
+        lo, hi = 1.0001 / self.dc_gain, 1e7
+        for _ in range(80):
+            mid = math.sqrt(lo * hi)
+            m = self.time_to_reach(mid)
+            if m is None or m > horizon:
+                lo = mid
+            else:
+                hi = mid
+        return hi
 
 
 def _transitions(ad: F64, bd: F64, horizon_max: int, block: int = 256) -> tuple[F64, F64]:

@@ -10,7 +10,8 @@ import numpy as np
 from controller.robot import RobotModel, builtin, tetis_payload
 from sim.scenarios.config import load_scenario
 from sim.scenarios.runner import build_plant_model, energy_model_robot, run_scenario
-from tools.energy_table import BASE, prediction_cost
+from tools.energy_table import prediction_cost
+from tools.scenario_runs import BASE
 
 
 def _dynamic(scenario: str, *extra: str) -> dict[str, Any]:
