@@ -25,6 +25,7 @@ import numpy as np
 
 from controller.planner import StepStatus
 from controller.trace import TraceSchema
+from sim.openloop import BudgetDrop, OpenLoopTick, run_open_loop
 
 from .build import MeterSpec
 
@@ -216,6 +217,41 @@ class PlannerFmu(Fmu2):
         return int(st), int(fl)
 
 
+class _FmuStepper:
+    """The planner FMU as the open loop steps it (``sim.openloop``): ``step`` sets the budget,
+    steps one tick and reads the Real outputs into ``values``; ``out`` reads ``s``, ``sd``, ``v``
+    and ``energy_tick`` from them."""
+
+    def __init__(self, fmu: PlannerFmu) -> None:
+        self._fmu = fmu
+        self.values: list[float] = []
+        self.s_idx, self.sd_idx, self.sdd_idx, self.v_idx, self.err_idx, self.e_idx = (
+            fmu.out_names.index(nm) for nm in ("s", "sd", "sdd", "v", "error", "energy_tick")
+        )
+        self.out = self
+
+    def step(self, budget: float) -> int:
+        status = self._fmu.step(budget)
+        self.values = self._fmu.outputs()
+        return status
+
+    @property
+    def s(self) -> float:
+        return self.values[self.s_idx]
+
+    @property
+    def sd(self) -> float:
+        return self.values[self.sd_idx]
+
+    @property
+    def v(self) -> float:
+        return self.values[self.v_idx]
+
+    @property
+    def energy_tick(self) -> float:
+        return self.values[self.e_idx]
+
+
 @dataclass(frozen=True)
 class CosimSummary:
     """What ``summary.json`` holds."""
@@ -250,9 +286,9 @@ def run_cosim(
     The trace has the columns of :mod:`controller.trace.schema` (the FMU's ``error`` output is
     ``energy_error``; what the co-simulation does not know, e.g. currents, is NaN).
 
-    Meter "model" (no ``plant_path``): the loop of ``sim.thesis.rr_planar_planner``: step with
-    ``max(budget, 0)``; stop on an error status or FINISHED; else ``budget -= energy_tick`` and,
-    once, ``budget *= 1 - drop_fraction`` when ``s >= drop_at_s``.
+    Meter "model" (no ``plant_path``): the open loop of ``sim.openloop`` (``sim.thesis``'s): step
+    with ``max(budget, 0)``; stop on an error status, FINISHED or STOPPED; else ``budget -=
+    energy_tick`` and, once, ``budget *= 1 - drop_fraction`` when ``s >= drop_at_s``.
 
     Meter "plant" (``plant_path``: a plant FMU with inputs q_d/qd_d/qdd_d and an ``energy``
     output, e.g. :func:`fmu.plant.build_plant_fmu`): Gauss-Seidel, planner first; the planner's
@@ -263,9 +299,6 @@ def run_cosim(
     Writes ``trace.csv`` and ``summary.json`` into ``out_dir`` if given.
     """
     rows: list[Sequence[float]] = []
-    budget = meter.budget0
-    dropped = meter.drop_at_s is None
-    v_before: float | None = None
     plant: Fmu2 | None = None
     with PlannerFmu(fmu_path, start_values=start_values, log=log, instance_name="planner") as fmu:
         try:
@@ -278,59 +311,60 @@ def run_cosim(
             ]
             plant_names = [*(f"q[{i + 1}]" for i in range(n)), "energy"]
             sp_idx = [fmu.out_names.index(nm) for nm in set_names]
+            stepper = _FmuStepper(fmu)
+            plant_out: list[float] = []
+            plant_energy = 0.0
+            meter_fn: Callable[[], float] | None = None
             if plant_path is not None:
                 plant = Fmu2(plant_path, log=log, instance_name="plant")
                 if plant.dim != n:
                     raise FmuError(f"the plant has {plant.dim} joints, the planner {n}")
+                the_plant = plant
                 in_vrs = [plant.vr(nm) for nm in set_names]
                 out_vrs = [plant.vr(nm) for nm in plant_names]
-            limit = max_ticks if max_ticks is not None else 10_000_000
-            status = 0
-            energy = 0.0
-            s_idx, sd_idx, sdd_idx, v_idx, err_idx, e_idx = (
-                fmu.out_names.index(nm) for nm in ("s", "sd", "sdd", "v", "error", "energy_tick")
-            )
-            while fmu.ticks < limit:
-                status = fmu.step(max(budget, 0.0))
-                if status < 0 or status == FINISHED:
-                    break
-                out = fmu.outputs()
-                extra: list[float] = []
-                if plant is None:
-                    used = out[e_idx]
-                else:
-                    plant.raw.setReal(in_vrs, [out[i] for i in sp_idx])
-                    plant.raw.doStep(currentCommunicationPoint=fmu.t - fmu.dt, communicationStepSize=fmu.dt)
-                    extra = [float(x) for x in plant.raw.getReal(out_vrs)]
-                    used = extra[-1] - energy
-                budget -= used
-                energy += used
-                if not dropped and meter.drop_at_s is not None and out[s_idx] >= meter.drop_at_s:
-                    v_before = out[v_idx]
-                    budget *= 1.0 - meter.drop_fraction
-                    dropped = True
+
+                def plant_meter() -> float:
+                    """The plant steps dt under the tick's setpoint; the tick used its energy increment."""
+                    nonlocal plant_out, plant_energy
+                    the_plant.raw.setReal(in_vrs, [stepper.values[i] for i in sp_idx])
+                    the_plant.raw.doStep(currentCommunicationPoint=fmu.t - fmu.dt, communicationStepSize=fmu.dt)
+                    plant_out = [float(x) for x in the_plant.raw.getReal(out_vrs)]
+                    used = plant_out[-1] - plant_energy
+                    plant_energy = plant_out[-1]
+                    return used
+
+                meter_fn = plant_meter
+
+            def on_tick(tick: OpenLoopTick) -> None:
+                out = stepper.values
                 st, fl = fmu.status_flags()
-                q_meas = extra[:n] if plant is not None else [math.nan] * n
+                q_meas = plant_out[:n] if plant is not None else [math.nan] * n
                 q_set = [out[i] for i in sp_idx]
                 tracking = max(abs(a - b) for a, b in zip(q_set[:n], q_meas, strict=True)) if plant else math.nan
                 row: list[float] = [
                     fmu.t,
-                    out[s_idx],
-                    out[sd_idx],
-                    out[sdd_idx],
-                    out[v_idx],
-                    budget,
-                    out[err_idx],
+                    out[stepper.s_idx],
+                    out[stepper.sd_idx],
+                    out[stepper.sdd_idx],
+                    out[stepper.v_idx],
+                    tick.budget,
+                    out[stepper.err_idx],
                     float(st),
                     float(fl),
-                    out[e_idx],
-                    used,
-                    energy,
+                    out[stepper.e_idx],
+                    tick.used,
+                    tick.energy_used,
                     tracking,
                 ]
                 for i in range(n):
                     row += [q_meas[i], q_set[i], math.nan, q_set[n + i], math.nan, math.nan, math.nan]
                 rows.append(row)
+
+            drop = None if meter.drop_at_s is None else BudgetDrop(meter.drop_fraction, at_s=meter.drop_at_s)
+            limit = max_ticks if max_ticks is not None else 10_000_000
+            run = run_open_loop(stepper, meter.budget0, drop, max_ticks=limit, meter=meter_fn, on_tick=on_tick)
+            status, budget, energy = run.status, run.budget_left, run.energy_used
+            v_before = run.v_before_drop if run.drop_tick else None
             header = TraceSchema(joints=n).columns
             summary = CosimSummary(
                 fmu=str(fmu_path),

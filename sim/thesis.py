@@ -3,7 +3,8 @@
 - ``one_joint_examples``: §3.3 examples 1–3 (offline planning on ``f(s) = s·q_f``).
 - ``rr_planar_planner``: §4.3.1 with the planner closed on its own energy model (the budget
   meter "model": the remaining budget is the initial one minus the per-sample energy of the
-  ticks executed), the 20 % drop of the remaining budget when ``s`` reaches 0.3.
+  ticks executed), the 20 % drop of the remaining budget when ``s`` reaches 0.3
+  (``sim.openloop``).
 
 Decisions on the thesis's gaps (documented in docs/thesis-decisions.md):
 - one-joint: the thesis prints neither ``q_f`` nor the sampling period of chapter 3. The ratio
@@ -26,10 +27,10 @@ from controller.planner import (
     PlannerParams,
     SinusoidPath,
     SinusoidTerm,
-    StepStatus,
     thesis_system,
 )
 from controller.planner.offline import OfflinePlan, plan_offline
+from sim.openloop import BudgetDrop, run_open_loop
 
 ONE_JOINT_QF = 30.0
 ONE_JOINT_DT = 1e-3
@@ -89,36 +90,17 @@ def rr_planar_planner(
     lifted = LiftedSystem(a_z, b_z, 0.01, 60_000)
     params = PlannerParams(mu=mu, update=update, energy_sum=energy_sum, armijo=armijo)  # type: ignore[arg-type]
     planner = Planner(rr_planar_path(), lifted, params, v0=v0)
-    budget = budget0
-    dropped = False
-    t: list[float] = []
-    s: list[float] = []
-    v: list[float] = []
-    b: list[float] = []
-    v_before = math.nan
-    status = 0
-    while True:
-        status = planner.step(max(budget, 0.0))
-        if status < 0 or status == StepStatus.FINISHED:
-            break
-        out = planner.out
-        budget -= out.energy_tick
-        if not dropped and out.s >= drop_at_s:
-            v_before = out.v
-            budget *= 1.0 - drop_fraction
-            dropped = True
-        t.append(planner.tick * lifted.dt_s)
-        s.append(out.s)
-        v.append(out.v)
-        b.append(budget)
+    run = run_open_loop(planner, budget0, BudgetDrop(drop_fraction, at_s=drop_at_s), record=True)
+    t = [k * lifted.dt_s for k in range(1, run.s.size + 1)]
+    v = run.v.tolist()
     return PlannerRun(
         t=t,
-        s=s,
+        s=run.s.tolist(),
         v=v,
-        budget=b,
-        status=status,
-        v_before_drop=v_before,
+        budget=run.budget.tolist(),
+        status=run.status,
+        v_before_drop=run.v_before_drop,
         v_after_drop=v[-1] if v else math.nan,
-        budget_left=budget,
+        budget_left=run.budget_left,
         duration_s=t[-1] if t else 0.0,
     )

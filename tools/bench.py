@@ -21,11 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.extras import MissingExtraError, require
-from controller.planner import (
-    LiftedSystem,
-    Planner,
-    PlannerParams,
-)
+from controller.planner import LiftedSystem, Planner, PlannerParams, Timing
 from controller.planner.lifted import thesis_system
 from sim.thesis import rr_planar_path
 
@@ -225,21 +221,37 @@ def _toppra_solver(planner: Any, robot: Any, nodes: int) -> Callable[[], object]
     return solve
 
 
+class _TimedStep:
+    """A planner whose ``step`` is timed, one call at a time (``last_ms``: the wall time of the
+    last call, ctypes included), for the open loop (``sim.openloop``)."""
+
+    def __init__(self, planner: Timing) -> None:
+        self._planner = planner
+        self.out = planner.out
+        self.last_ms = math.nan
+
+    def step(self, budget: float) -> int:
+        t0 = time.perf_counter()
+        status = self._planner.step(budget)
+        self.last_ms = (time.perf_counter() - t0) * 1e3
+        return status
+
+
 def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     """tetis-joint, dynamic model, the Tetis torque limits, ``nodes`` segments: closed loops (model
     meter, the variant's re-plan rate) at 1.1 / 1.5 / 2.5 × the floor, one of them with a 5 % cut of
     the budget at s = 0.4; one cold plan per budget; one TOPP-RA solve and one yardstick solve per
     round, interleaved (the machine's noise hits all alike). Times are wall times of the calls
     (ctypes included for the planner)."""
-    from controller.planner import OptimalPlanner, StepStatus
+    from controller.planner import StepStatus
     from controller.planner.optimal import TimingFlags
     from controller.robot import builtin
+    from sim.openloop import BudgetDrop, OpenLoopTick, run_open_loop
     from tools.optimum import Problem, scenario_optimal_planner, solve
 
     pl, cfg = scenario_optimal_planner(
         "tetis-joint", [f"planner.optimal.nodes={nodes}", 'planner.short_budget="finish"'], budget=1e12
     )
-    assert isinstance(pl, OptimalPlanner)
     pr = Problem.of(pl)
     floor = pr.floor()
     top = _toppra_solver(pl, builtin("tetis"), nodes)
@@ -252,35 +264,31 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
         notes.append("cvxpy not installed (the bench extra): no yardstick timing")
     if top is None:
         notes.append("toppra not installed (the bench extra): no TOPP-RA timing")
-    warm, jump, follow, its, cold, tp, yw, ys = [], [], [], [], [], [], [], []
+    warm: list[float] = []
+    jump: list[float] = []
+    follow: list[float] = []
+    its, cold, tp, yw, ys = [], [], [], [], []
+    timed = _TimedStep(pl)
     for _ in range(rounds):
         for k, cut in ((1.1, False), (1.5, True), (2.5, False)):
             e0 = k * floor
             t0 = time.perf_counter()
             pl.reset(e0)
             cold.append((time.perf_counter() - t0) * 1e3)
-            budget, cutting, after = e0, cut, False
-            for _tick in range(100_000):
-                t1 = time.perf_counter()
-                st = pl.step(max(budget, 0.0))
-                dt_ms = (time.perf_counter() - t1) * 1e3
-                if st < 0 or st == StepStatus.FINISHED:
-                    break
+            after = False
+
+            def on_tick(tick: OpenLoopTick) -> None:
+                nonlocal after
                 flags = int(pl.out.raw.flags)
-                replan = st == StepStatus.PREDICTED or bool(flags & TimingFlags.IN_PROGRESS)
-                if replan and after:
-                    jump.append(dt_ms)
-                elif replan:
-                    warm.append(dt_ms)
-                else:
-                    follow.append(dt_ms)
-                if st == StepStatus.PREDICTED:
+                replan = tick.status == StepStatus.PREDICTED or bool(flags & TimingFlags.IN_PROGRESS)
+                (jump if replan and after else warm if replan else follow).append(timed.last_ms)
+                if tick.status == StepStatus.PREDICTED:
                     its.append(float(pl.out.raw.pred.evaluations))
                     after = False
-                budget -= pl.out.energy_tick
-                if cutting and pl.out.s >= 0.4:
-                    budget *= 0.95
-                    cutting, after = False, True
+                if tick.dropped:
+                    after = True
+
+            run_open_loop(timed, e0, BudgetDrop(0.05, at_s=0.4) if cut else None, max_ticks=100_000, on_tick=on_tick)
         if top is not None:
             t0 = time.perf_counter()
             top()

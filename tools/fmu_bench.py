@@ -16,8 +16,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from controller.planner import Planner
 from fmu.build import build_fmu, meter_for, planner_for
 from fmu.cosim import PlannerFmu
+from sim.openloop import BudgetDrop, run_open_loop
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,50 @@ class BenchResult:
 def _us(ns: list[int], q: float = 0.5) -> float:
     xs = sorted(ns)
     return xs[min(len(xs) - 1, int(q * len(xs)))] / 1e3
+
+
+#: the two implementations disagreed on a tick's status: the open loop stops there
+DISAGREE = -100
+
+
+class _Lockstep:
+    """One tick of both implementations, each timed (``time.perf_counter_ns``), for the open
+    loop (``sim.openloop``): the FMU's whole master tick (setReal budget, doStep timed on its own
+    inside it, getReal outputs, getInteger status), then ``planner.step()``. The loop meters the
+    Python planner's ``out``; a status the two disagree on is returned as :data:`DISAGREE`."""
+
+    def __init__(self, fmu: PlannerFmu, planner: Planner) -> None:
+        self.fmu, self.planner, self.out = fmu, planner, planner.out
+        self._slave = fmu.raw
+        self._bvr = [fmu.vr("budget")]
+        self._out_vrs = [fmu.vr(n) for n in fmu.out_names]
+        self._int_vrs = [fmu.vr("status"), fmu.vr("flags")]
+        self._v_idx = fmu.out_names.index("v")
+        self.t_do: list[int] = []
+        self.t_tick: list[int] = []
+        self.t_py: list[int] = []
+        self.max_dv = 0.0
+
+    def step(self, budget: float) -> int:
+        clock, fmu, slave = time.perf_counter_ns, self.fmu, self._slave
+        t0 = clock()
+        slave.setReal(self._bvr, [budget])
+        t1 = clock()
+        slave.doStep(currentCommunicationPoint=fmu.t, communicationStepSize=fmu.dt)
+        t2 = clock()
+        out = slave.getReal(self._out_vrs)
+        st_f = slave.getInteger(self._int_vrs)[0]
+        t3 = clock()
+        fmu.ticks += 1
+        fmu.t = fmu.ticks * fmu.dt
+        t4 = clock()
+        st = self.planner.step(budget)
+        t5 = clock()
+        self.t_do.append(t2 - t1)
+        self.t_tick.append(t3 - t0)
+        self.t_py.append(t5 - t4)
+        self.max_dv = max(self.max_dv, abs(out[self._v_idx] - self.planner.out.v))
+        return st if st_f == st else DISAGREE
 
 
 def run(
@@ -64,48 +110,12 @@ def run(
         if predict_every != 1:
             start["predict_every"] = predict_every
             planner = planner.with_params(predict_every=predict_every)  # the same tunable, on the Python side
-        t_do: list[int] = []
-        t_tick: list[int] = []
-        t_py: list[int] = []
-        max_dv = 0.0
-        budget = meter.budget0
-        dropped = False
-        clock = time.perf_counter_ns
         with PlannerFmu(fmu_path, start_values=start) as fmu:
-            slave = fmu.raw
-            bvr = [fmu.vr("budget")]
-            out_vrs = [fmu.vr(n) for n in fmu.out_names]
-            int_vrs = [fmu.vr("status"), fmu.vr("flags")]
-            v_idx = fmu.out_names.index("v")
-            ticks = 0
-            while max_ticks is None or ticks < max_ticks:
-                b = max(budget, 0.0)
-                # FMU: the whole master tick, with doStep timed on its own inside it
-                t0 = clock()
-                slave.setReal(bvr, [b])
-                t1 = clock()
-                slave.doStep(currentCommunicationPoint=fmu.t, communicationStepSize=fmu.dt)
-                t2 = clock()
-                out = slave.getReal(out_vrs)
-                st_f = slave.getInteger(int_vrs)[0]
-                t3 = clock()
-                fmu.ticks += 1
-                fmu.t = fmu.ticks * fmu.dt
-                # Python planner
-                t4 = clock()
-                st = planner.step(b)
-                t5 = clock()
-                ticks += 1
-                t_do.append(t2 - t1)
-                t_tick.append(t3 - t0)
-                t_py.append(t5 - t4)
-                max_dv = max(max_dv, abs(out[v_idx] - planner.out.v))
-                if st < 0 or st == 2 or st_f != st:
-                    break
-                budget -= planner.out.energy_tick
-                if not dropped and meter.drop_at_s is not None and planner.out.s >= meter.drop_at_s:
-                    budget *= 1.0 - meter.drop_fraction
-                    dropped = True
+            pair = _Lockstep(fmu, planner)
+            drop = None if meter.drop_at_s is None else BudgetDrop(meter.drop_fraction, at_s=meter.drop_at_s)
+            run = run_open_loop(pair, meter.budget0, drop, max_ticks=10**9 if max_ticks is None else max_ticks)
+    t_do, t_tick, t_py, ticks = pair.t_do, pair.t_tick, pair.t_py, run.ticks
+    max_dv = pair.max_dv
     do_med, py_med = statistics.median(t_do) / 1e3, statistics.median(t_py) / 1e3
     return BenchResult(
         scenario="rr-planar",

@@ -39,6 +39,7 @@ import numpy.typing as npt
 from controller.extras import require
 from controller.planner import OptimalPlanner, StepStatus
 from controller.planner.optimal import TimingFlags
+from sim.openloop import BudgetDrop, OpenLoopTick, run_open_loop
 
 F64 = npt.NDArray[np.float64]
 
@@ -402,33 +403,31 @@ def run_closed_loop(
     cold_ms = (time.perf_counter() - t0) * 1e3
     dt = planner.lifted.dt_s
     tau = np.array(Problem.of(planner).tau_max)
-    budget, t, replans, progress = budget0, 0.0, 0, 0
+    torque_limited = bool(np.any(np.isfinite(tau)))
+    t, replans, progress = 0.0, 0, 0
     peak_plan, peak_exec = planner.cold_plan.peak_tau_ratio, 0.0
     statuses: dict[str, int] = {}
     drop_state = None
-    dropped = drop_at_s is None
-    status = 0
-    for _ in range(int(max_time_s / dt) + 1):
-        status = planner.step(max(budget, 0.0))
-        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
-            break
-        out = planner.out
-        budget -= out.energy_tick
-        t += dt
-        if status == StepStatus.PREDICTED:
+
+    def on_tick(tick: OpenLoopTick) -> None:
+        nonlocal t, replans, progress, peak_plan, peak_exec, drop_state
+        t += dt  # summed tick by tick, as the table has always timed the run
+        if tick.status == StepStatus.PREDICTED:
             replans += 1
             lp = planner.last_plan
             statuses[lp.status.name] = statuses.get(lp.status.name, 0) + 1
             peak_plan = max(peak_plan, lp.peak_tau_ratio)
-        if int(out.raw.flags) & TimingFlags.IN_PROGRESS:
+        if int(planner.out.raw.flags) & TimingFlags.IN_PROGRESS:
             progress += 1
-        if np.any(np.isfinite(tau)):
+        if torque_limited:
             peak_exec = max(peak_exec, float(np.max(np.abs(planner.model_torque) / tau)))
-        if not dropped and out.s >= float(drop_at_s or 0.0):
-            budget *= 1.0 - drop_fraction
-            dropped = True
+        if tick.dropped:
             s_now, sd_now, _ = planner.state
-            drop_state = (t, s_now, sd_now, budget)
+            drop_state = (t, s_now, sd_now, tick.budget)
+
+    drop = None if drop_at_s is None else BudgetDrop(drop_fraction, at_s=drop_at_s)
+    run = run_open_loop(planner, budget0, drop, max_ticks=int(max_time_s / dt) + 1, on_tick=on_tick)
+    budget, status = run.budget_left, run.status
     rest = planner.time_at_rest
     return ClosedLoop(
         time=rest if math.isfinite(rest) else t,
@@ -766,18 +765,12 @@ def _one(args: argparse.Namespace) -> int:
 
 
 def _trace_sd(pl: OptimalPlanner, budget: float) -> tuple[F64, F64]:
-    """(s, ṡ) of a closed-loop run (model meter), for the plot."""
+    """(s, ṡ) of a closed-loop run (model meter), the last tick's setpoint included, for the plot."""
     pl.reset(budget)
-    s, sd = [], []
-    b = budget
-    for _ in range(10**6):
-        st = pl.step(max(b, 0.0))
-        s.append(pl.out.s)
-        sd.append(pl.out.sd)
-        if st < 0 or st in (StepStatus.FINISHED, StepStatus.STOPPED):
-            break
-        b -= pl.out.energy_tick
-    return np.array(s), np.array(sd)
+    run = run_open_loop(pl, budget, max_ticks=10**6, record=True)
+    if not run.ended:
+        return run.s, run.sd
+    return np.append(run.s, pl.out.s), np.append(run.sd, pl.out.sd)
 
 
 if __name__ == "__main__":
