@@ -14,12 +14,12 @@ from typing import TYPE_CHECKING, Any
 from .build import SCENARIOS, FmuBuildError, MeterSpec
 
 if TYPE_CHECKING:
-    from controller.planner import PathPlanner
+    from controller.planner import Timing
 
 
 def _resolve(
     args: argparse.Namespace, config: str, overrides: dict[str, Any] | None = None
-) -> tuple[PathPlanner, MeterSpec, str]:
+) -> tuple[Timing, MeterSpec, str]:
     """A built-in FMU scenario (``planner_for``) or else a TOML scenario name/file (sim/scenarios)."""
     from .build import from_scenario_file, meter_for, planner_for
 

@@ -1,5 +1,7 @@
 """A plant FMU for FMU-to-FMU co-simulation: n independent joints (inertia J, damping b) under
-computed-torque tracking of the planner's setpoints (``fmu/c/plant_joints.c``).
+computed-torque tracking of the planner's setpoints (``fmu/c/plant_model.c`` beside the FMI
+plumbing ``fmu/c/fmi2_common.c``; its variables declared once below, into modelDescription.xml and
+the binary's ``fmu_variables.h``).
 
 With J = 1, b = 0 it is the unit-mass double integrator of thesis §3.2, the model the planner's
 linearized energy counts: its ``energy`` output, ∫ Σ|q̇ᵢ τᵢ| dt, is what the ``integral``
@@ -9,14 +11,17 @@ energy sum predicts when the tracking is perfect.
 from __future__ import annotations
 
 import os
-import tempfile
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from .build import FmuBuildError, Var, compile_binary, guid_of, model_xml, platform_dir
+from .binary import common_sources, guid_of, write_fmu
+from .errors import FmuBuildError
+from .model_description import model_xml
+from .variables import Var, variables_header, vector
 
-SOURCE = Path(__file__).resolve().parent / "c" / "plant_joints.c"
+SOURCE = Path(__file__).resolve().parent / "c" / "plant_model.c"
+#: the plant's vectors: ``q_d[i] = VR_Q_D_BASE + i`` and so on (n <= 16)
+PLANT_VECTORS = {"q0": 400, "q_d": 100, "qd_d": 200, "qdd_d": 300, "q": 500, "qd": 600, "tau": 700}
 
 
 def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
@@ -35,6 +40,7 @@ def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
             initial="exact",
             unit=inertia,
             min=0.0,
+            c_name="J",
         ),
         Var(
             "b",
@@ -45,6 +51,7 @@ def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
             "viscous damping of every joint [N.m.s/rad]",
             start=0.0,
             initial="exact",
+            c_name="B",
         ),
         Var(
             "kp",
@@ -56,6 +63,7 @@ def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
             start=400.0,
             initial="exact",
             unit="1/s2",
+            c_name="KP",
         ),
         Var(
             "kd",
@@ -67,6 +75,7 @@ def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
             start=40.0,
             initial="exact",
             unit="1/s",
+            c_name="KD",
         ),
         Var(
             "substeps",
@@ -78,6 +87,7 @@ def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
             start=10,
             initial="exact",
             min=1,
+            c_name="SUBSTEPS",
         ),
         Var(
             "energy",
@@ -88,40 +98,31 @@ def plant_variables(q0: Sequence[float], unit: str = "rad") -> list[Var]:
             "integral of sum_i |qd_i tau_i| dt",
             unit="J",
             initial="calculated",
+            c_name="ENERGY",
         ),
-        Var("power", 11, "Real", "output", "continuous", "sum_i |qd_i tau_i|", unit="W", initial="calculated"),
+        Var(
+            "power",
+            11,
+            "Real",
+            "output",
+            "continuous",
+            "sum_i |qd_i tau_i|",
+            unit="W",
+            initial="calculated",
+            c_name="POWER",
+        ),
     ]
-    blocks: list[tuple[str, int, str, str, str, str | None]] = [
-        ("q0", 400, "parameter", "fixed", "initial position of joint {k}", unit),
-        ("q_d", 100, "input", "continuous", "setpoint position of joint {k} (held over the step)", unit),
-        ("qd_d", 200, "input", "continuous", "setpoint velocity of joint {k}", f"{unit}/s"),
-        ("qdd_d", 300, "input", "continuous", "setpoint acceleration of joint {k}", f"{unit}/s2"),
-        ("q", 500, "output", "continuous", "position of joint {k}", unit),
-        ("qd", 600, "output", "continuous", "velocity of joint {k}", f"{unit}/s"),
-        ("tau", 700, "output", "continuous", "actuator effort of joint {k}", tq),
+    blocks: list[tuple[str, str, str, str, str | None, Sequence[float] | None]] = [
+        ("q0", "parameter", "fixed", "initial position of joint {k}", unit, q0),
+        ("q_d", "input", "continuous", "setpoint position of joint {k} (held over the step)", unit, q0),
+        ("qd_d", "input", "continuous", "setpoint velocity of joint {k}", f"{unit}/s", [0.0] * n),
+        ("qdd_d", "input", "continuous", "setpoint acceleration of joint {k}", f"{unit}/s2", [0.0] * n),
+        ("q", "output", "continuous", "position of joint {k}", unit, None),
+        ("qd", "output", "continuous", "velocity of joint {k}", f"{unit}/s", None),
+        ("tau", "output", "continuous", "actuator effort of joint {k}", tq, None),
     ]
-    for name, base, caus, var, desc, u in blocks:
-        for i in range(n):
-            start: float | None
-            if caus == "parameter":
-                start = float(q0[i])
-            elif caus == "input":
-                start = float(q0[i]) if name == "q_d" else 0.0
-            else:
-                start = None
-            out.append(
-                Var(
-                    f"{name}[{i + 1}]",
-                    base + i,
-                    "Real",
-                    caus,
-                    var,
-                    desc.format(k=i + 1),
-                    start=start,
-                    initial="exact" if caus == "parameter" else ("calculated" if caus == "output" else None),
-                    unit=u,
-                )
-            )
+    for name, caus, var, desc, u, starts in blocks:
+        out += vector(name, PLANT_VECTORS[name], n, caus, var, desc, u, starts)
     return out
 
 
@@ -138,36 +139,35 @@ def build_plant_fmu(
         raise FmuBuildError(f"1..16 joints, got {n}")
     if not model_name.isidentifier():
         raise FmuBuildError(f"model_name must be a C identifier, got {model_name!r}")
-    plat = platform_dir()
     src_c = SOURCE.read_bytes()
-    guid = guid_of(iter([model_name.encode(), src_c, repr([float(x) for x in q0]).encode(), unit.encode()]))
-    header = (
-        "/* generated by fmu/plant.py */\n#ifndef PLANT_CONFIG_H\n#define PLANT_CONFIG_H\n"
-        f'#define PLANT_GUID "{guid}"\n#define PLANT_DIM {n}\n'
-        f"#define PLANT_Q0 {{{', '.join(float(x).hex() for x in q0)}}}\n#endif\n"
+    common = common_sources()
+    guid = guid_of(
+        iter(
+            [
+                model_name.encode(),
+                src_c,
+                *(common[k] for k in sorted(common)),
+                repr([float(x) for x in q0]).encode(),
+                unit.encode(),
+            ]
+        )
+    )
+    variables = plant_variables(q0, unit)
+    header = variables_header(
+        variables,
+        guid,
+        model_name,
+        PLANT_VECTORS,
+        {"PLANT_DIM": str(n), "PLANT_Q0": "{" + ", ".join(float(x).hex() for x in q0) + "}"},
     )
     xml = model_xml(
         model_name,
         guid,
         f"{n}-joint computed-torque plant (ebplan)",
-        plant_variables(q0, unit),
+        variables,
         step_size=step_size,
         variable_step=True,
-        source_files=("plant_joints.c",),
+        source_files=(SOURCE.name, "fmi2_common.c"),
         tool="ebplan fmu plant",
     )
-    out = Path(out_path)
-    with tempfile.TemporaryDirectory(prefix="ebplan-plant-") as tmp:
-        src = Path(tmp) / "sources"
-        src.mkdir()
-        (src / "plant_joints.c").write_bytes(src_c)
-        (src / "plant_config.h").write_text(header)
-        so = Path(tmp) / f"{model_name}.so"
-        compile_binary(src, ("plant_joints.c",), so)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("modelDescription.xml", xml)
-            zf.write(src / "plant_joints.c", "sources/plant_joints.c")
-            zf.write(src / "plant_config.h", "sources/plant_config.h")
-            zf.write(so, f"binaries/{plat}/{model_name}.so")
-    return out
+    return write_fmu(Path(out_path), model_name, xml, {SOURCE.name: src_c, "fmu_variables.h": header.encode()})

@@ -323,7 +323,7 @@ def kernel_abi_md(lay: Layout = LAYOUT) -> Text:
     add(
         f"Kernel version **{lay.version}**. The planner's C kernel (`controller/planner/kernel.c`) reads and writes "
         "the structs below; Python binds them with ctypes (`_binding.py`) and the native FMU "
-        "(`fmu/c/ebplan_fmu.c`) loads the parameter block from `resources/params.txt` and the tables from "
+        "(`fmu/c/planner_model.c`) loads the parameter block from `resources/params.txt` and the tables from "
         "`resources/*.f64`. All of it is declared once, in `controller/planner/layout.py`; "
         f"`{COMMAND}` writes `kernel_abi.h`, `fmu/c/ebp_params_keys.h` and this page, a test fails when they "
         "differ from the layout, and loading the kernel checks its version, every struct size, field "

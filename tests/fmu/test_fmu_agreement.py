@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.planner import PathPlanner, StepStatus
+from controller.planner import PathPlanner, StepStatus, Timing
 from fmu.build import planner_for
 from fmu.cosim import PlannerFmu
 
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.fmu
 RTOL = 1e-9
 
 
-def _reference(p: PathPlanner) -> list[float]:
+def _reference(p: Timing) -> list[float]:
     o = p.out
     return [o.s, o.sd, o.sdd, o.v, o.energy_tick, *o.q, *o.qd, *o.qdd]
 
@@ -29,7 +29,7 @@ def _fmu_values(f: PlannerFmu) -> list[float]:
 
 
 def lockstep(
-    planner: PathPlanner,
+    planner: Timing,
     fmu: PlannerFmu,
     budget0: float,
     drop_at_s: float | None = 0.3,
