@@ -6,7 +6,8 @@ start check's verdict, the budget changes, when the path ended and with how much
 
 - :meth:`RunCore.restart` — the planner's plan at the run's budget (the thesis timing at
   ``planner.v0``, the optimal timing's cold plan), then :meth:`RunCore.check_start`, the guard's
-  start check on that plan (it changes nothing: it reads the plan ``restart`` made). The daemon
+  start check (pure: the timing's own prediction, ``Timing.predict_run``, which reads the plan
+  ``restart`` made rather than planning again). The daemon
   runs both in a thread (the optimal timing's cold plan takes 0.1–0.5 s while the hold cycle keeps
   ticking); ``ebplan run`` at start-up, before anything opens;
 - the tick, through :attr:`RunCore.tick`, driven by a loop: :mod:`controller.service.loop` on
@@ -28,10 +29,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from controller.planner import OptimalPlanner, TabulatedPath
+from controller.planner import TabulatedPath
 from controller.service.budget import BudgetSource
-from controller.service.guard import GuardLimits, StartVerdict, start_check
-from controller.service.results import planner_unit, timing_summary
+from controller.service.guard import StartVerdict, start_check
+from controller.service.results import timing_summary
 from controller.service.summary import BudgetChange, finite
 from controller.service.tick import ControlTick
 from controller.views.mcap_file import versions
@@ -48,19 +49,6 @@ class Clocked:
 
     overruns: int
     late_s: list[float]
-
-
-def predict_start(planner: Any, budget: float, limits: GuardLimits, joint_path: TabulatedPath | None) -> StartVerdict:
-    """The guard's start check of the plan the planner follows at ``budget`` (planner units).
-
-    The one place the core asks the planner for its prediction: the optimal timing's check reads
-    the cold plan :meth:`RunCore.restart` made at this very budget (asked at another one it would
-    re-plan, which is a side effect on the followed plan: refused here). When the planner offers
-    a side-effect-free prediction (the timing interface), this is where it is called.
-    """
-    if isinstance(planner, OptimalPlanner) and planner.budget0 != budget:
-        raise RuntimeError(f"start check at {budget:g} planner units of a plan made for {planner.budget0:g}")
-    return start_check(planner, budget, limits, joint_path)
 
 
 class RunCore:
@@ -90,7 +78,8 @@ class RunCore:
         self._restart = restart
         self._start_check = start_check and tick.guard is not None
         self.tracking_error_unit = tracking_error_unit
-        self.planner_unit = planner_unit(self.planner)
+        self.timing = timing_summary(self.planner)
+        self.planner_unit = self.timing.planner_unit
         self.verdict: StartVerdict | None = None  #: the start check's (None: not checked)
         self.budget_changes: list[BudgetChange] = []
         self.path_end_t: float | None = None  #: run time at which s reached 1 (or the stop short)
@@ -107,12 +96,13 @@ class RunCore:
             self._restart(budget)
 
     def check_start(self, budget: float) -> StartVerdict | None:
-        """The guard's start check of the plan :meth:`restart` made at ``budget`` (planner units,
-        after the model correction); None when the check is off. Kept in :attr:`verdict`."""
+        """The guard's start check at ``budget`` (planner units, after the model correction): the
+        run the planner predicts from rest, checked against the limits; it changes nothing. None
+        when the check is off. Kept in :attr:`verdict`."""
         guard = self.tick.guard
         if not self._start_check or guard is None:
             return None
-        self.verdict = predict_start(self.planner, budget, guard.limits, self.joint_path)
+        self.verdict = start_check(self.planner, budget, guard.limits, self.joint_path)
         return self.verdict
 
     def planner_units_now(self, now: float) -> float:
@@ -160,14 +150,14 @@ class RunCore:
         used = self.used_at_path_end
         guard = tick.guard
         verdict = self.verdict
-        timing, optimal = timing_summary(self.planner, int(rows[-1, col("status")]) if n else 0)
+        timing = timing_summary(self.planner)
         late = np.asarray(clocked.late_s) if clocked is not None and clocked.late_s else None
         steps = np.asarray(self.step_s) if clocked is not None and self.step_s else None
         out: dict[str, Any] = {
             "completed": completed,
             "reason": reason,
-            "timing": timing,
-            "optimal": None if optimal is None else optimal.model_dump(),
+            "timing": timing.timing,
+            "optimal": None if timing.optimal is None else timing.optimal.model_dump(),
             "duration_s": float(rows[-1, col("t")]) if n else 0.0,
             "path_end_s": self.path_end_t,
             "ticks": int(n),

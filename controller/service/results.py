@@ -16,62 +16,33 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from controller.planner import StepStatus
 from controller.service.summary import OptimalSummary, finite
 
-if TYPE_CHECKING:
-    from controller.planner import PathPlanner
+if TYPE_CHECKING:  # annotations only: a reader of results imports no kernel
+    from controller.planner import Timing
 
 F64 = npt.NDArray[np.float64]
 
 
-def timing_summary(
-    planner: PathPlanner, status: int, peak_torque: F64 | None = None, tau_limit: F64 | None = None
-) -> tuple[Literal["thesis", "optimal"], OptimalSummary | None]:
-    """How the run was timed (``planner.timing``) and, for the optimal timing, what it planned and
-    did (every writer's ``timing`` and ``optimal``): the cold plan, the rest, the binding limit;
-    with ``peak_torque`` (a computed-torque plant's commanded torque) its ratio to ``tau_limit``."""
-    from controller.planner import OptimalPlanner
+@dataclass(frozen=True)
+class TimingSummary:
+    """How a run was timed, in the one schema's terms (:mod:`controller.service.summary`)."""
 
-    if not isinstance(planner, OptimalPlanner):
-        return "thesis", None
-    cold, last = planner.cold_plan, planner.last_plan
-    peak: dict[str, Any] = {}
-    if peak_torque is not None and tau_limit is not None and bool(np.any(np.isfinite(tau_limit))):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(np.isfinite(tau_limit), peak_torque / tau_limit, 0.0)
-        peak = {"peak_torque_commanded_nm": peak_torque.tolist(), "peak_torque_ratio_commanded": float(np.max(ratio))}
-    data = {
-        "time_at_rest_s": planner.time_at_rest,
-        "at_rest": planner.finished,
-        "stopped_short": status == StepStatus.STOPPED,
-        "s_rest": planner.state[0] if planner.finished else None,
-        "binding": planner.binding,
-        "cold_plan": {
-            "status": cold.status.name,
-            "time_s": cold.time,
-            "energy": cold.energy,
-            "least_energy": cold.energy_least if cold.energy_least >= 0 else None,
-            "quasi_static_floor": cold.energy_floor_qs,
-            "binding": cold.binding,
-            "peak_tau_ratio": cold.peak_tau_ratio,
-            "peak_joint_speed_rad_s": cold.peak_velocity,
-            "iterations": cold.iterations,
-        },
-        "last_plan": {
-            "status": last.status.name,
-            "binding": last.binding,
-            "least_energy": planner.least_energy if planner.least_energy >= 0 else None,
-        },
-        **peak,
-    }
-    optimal = OptimalSummary.model_validate(finite(data))  # NaN (not at rest): null
-    return "optimal", optimal
+    timing: Literal["thesis", "optimal"]  #: ``planner.timing``
+    planner_unit: str  #: the planner's energy unit (``J`` with the full-dynamics model)
+    optimal: OptimalSummary | None  #: what the optimal timing planned and did (None: thesis)
 
 
-def planner_unit(planner: PathPlanner) -> str:
-    """The planner's energy unit: ``J`` with the full-dynamics energy model, else its own."""
-    return "J" if planner.kernel_block().energy_unit == "J" else "planner unit"
+def timing_summary(planner: Timing) -> TimingSummary:
+    """The run record's timing entries, from what the timing says of itself
+    (:meth:`controller.planner.Timing.summary`; its ``budget_unit`` is the planner's unit)."""
+    own = planner.summary()
+    optimal = own.get("optimal")
+    return TimingSummary(
+        timing=own["timing"],
+        planner_unit=str(own["budget_unit"]),
+        optimal=None if optimal is None else OptimalSummary.model_validate(finite(optimal)),  # NaN: null
+    )
 
 
 def optimal_outcome(optimal: dict[str, Any] | OptimalSummary) -> str:

@@ -76,40 +76,16 @@ class CorrectionSummary(_Model):
     measured_energy: float = Field(description="the metered energy of those ticks [planner_unit]")
 
 
-class ColdPlan(_Model):
-    """The optimal timing's plan made before moving, at the run's budget."""
-
-    status: str
-    time_s: float = Field(description="planned time to rest at s = 1 [s]")
-    energy: float = Field(description="[planner_unit]")
-    least_energy: float | None = Field(description="the least energy within the limits, when the budget is short")
-    quasi_static_floor: float | None = Field(description="[planner_unit]")
-    binding: str = Field(description="the limits that bind, e.g. energy+torque")
-    peak_tau_ratio: float = Field(description="peak |τ| / τ_max of the plan (0: no torque limit)")
-    peak_joint_speed_rad_s: float
-    iterations: int
-
-
-class LastPlan(_Model):
-    """The optimal timing's last finished re-plan."""
-
-    status: str
-    binding: str
-    least_energy: float | None
-
-
 class OptimalSummary(_Model):
-    """What the optimal timing (``planner.timing = "optimal"``) planned and did."""
+    """What the optimal timing (``planner.timing = "optimal"``) planned and did (its own summary,
+    :meth:`controller.planner.Timing.summary`)."""
 
-    time_at_rest_s: float | None = Field(description="run time at rest at s = 1 (null: not at rest)")
-    at_rest: bool
-    stopped_short: bool = Field(description="stopped at rest before s = 1: the budget ran out")
-    s_rest: float | None
-    binding: str = Field(description="the limits that bind in the plan followed last")
-    cold_plan: ColdPlan
-    last_plan: LastPlan
-    peak_torque_commanded_nm: list[float] | None = Field(default=None, description="computed-torque plants (sim)")
-    peak_torque_ratio_commanded: float | None = Field(default=None, description="computed-torque plants (sim)")
+    time_at_rest_s: float | None = Field(description="run time at rest at the end (null: not at rest)")
+    binding: str = Field(description="the limits that bind in the plan followed last, e.g. energy+torque")
+    planned_time_s: float | None = Field(description="the cold plan's time to rest [s]")
+    planned_binding: str = Field(description="the limits that bind in the cold plan")
+    peak_tau_ratio_planned: float | None = Field(description="the cold plan's peak |τ| / τ_max (0: no torque limit)")
+    peak_joint_speed_planned_rad_s: float | None = Field(description="the cold plan's peak joint speed [rad/s]")
 
 
 class RunSummary(_Model):
@@ -220,6 +196,10 @@ class SimRunSummary(RunSummary):
     max_tracking_error_deg: list[float] | None = None
     max_tracking_error_settled_deg: list[float] | None = None
     current_energy: float = Field(description="the currents meter's total (eq. 5.1) [A·rad]")
+    peak_torque_commanded_nm: list[float] | None = Field(
+        default=None, description="per joint, the peak |τ| a computed-torque plant was commanded (torque limits set)"
+    )
+    peak_torque_ratio_commanded: float | None = Field(default=None, description="its peak ratio to the torque limits")
     meter_totals: dict[str, float] = Field(description="every meter's total over the run, each in its unit")
     reported: dict[str, Any] = Field(description="what the thesis reports for the scenario")
 

@@ -38,7 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.config import ServiceConfig
-from controller.planner import ModelCorrection, OptimalPlanner, PathPlanner, StepStatus
+from controller.planner import ModelCorrection, PathPlanner, StepStatus
 from controller.service.budget import BudgetSource
 from controller.service.guard import GuardLimits, SetpointGuard
 from controller.service.laws import CommandLaw, VelocityLaw
@@ -226,10 +226,7 @@ class ControlTick:
     def status_message(self) -> str:
         """The planner's state in words for the status telemetry (the optimal timing: the limit that
         binds in the plan being followed, e.g. ``"binding: energy+torque"``); allocates."""
-        p = self.planner
-        if isinstance(p, OptimalPlanner):
-            return f"binding: {p.binding}"
-        return ""
+        return self.planner.status_text()
 
     def settle(self, t: float, status: int, fb: Feedback) -> int:
         """The actuator's answer to the tick's command at run time ``t``: the latest measurement,

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from controller.planner import OptimalPlanner, PathPlanner
+from controller.planner import Timing
 from controller.service.laws import SetpointLike
 from sim.plants import ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
 
@@ -95,7 +95,7 @@ class PlantActuator:
         dt_s: float,
         *,
         continuous: ComputedTorquePD | None = None,
-        planner: PathPlanner | None = None,
+        planner: Timing | None = None,
         jerk: bool = False,
         peak_torque: bool = False,
     ) -> None:
@@ -109,9 +109,6 @@ class PlantActuator:
         self._nan = np.full(n, math.nan)
         self.energy_a_rad = 0.0
         self.peak_torque: F64 | None = np.zeros(n) if peak_torque else None
-        if planner is not None:
-            lifted = planner.lifted
-            self._jerk_row, self._jerk_input = lifted.a_z[2], float(lifted.b_z[2])
 
     def tick(self, cmd: F64) -> PlantFeedback:
         """Advances the plant one period under ``cmd`` (held), or under the continuous law."""
@@ -141,17 +138,13 @@ class PlantActuator:
         )
 
     def _planned_jerk(self) -> F64 | None:
-        """The planned jerk ``f‴ ṡ³ + 3 f″ ṡ s̈ + f′ s⃛``, with ``s⃛ = (A_z z + B_z v)[2]`` at the tick
-        start (f′…f‴ the path's derivatives in s); None without the cubic extension."""
+        """The planned jerk ``f‴ ṡ³ + 3 f″ ṡ s̈ + f′ s⃛`` at the tick start (f′…f‴ the path's
+        derivatives in s, s⃛ the timing's own, ``Timing.path_jerk``); None without the cubic extension."""
         planner = self._planner
         if not self._jerk or planner is None:
             return None
         out = planner.out
         f = planner.path.values([min(out.s, 1.0)], order=3)[:, 0]
-        s3 = (
-            planner.path_jerk()
-            if isinstance(planner, OptimalPlanner)
-            else float(self._jerk_row @ np.array([out.s, out.sd, out.sdd])) + self._jerk_input * out.v
-        )
+        s3 = planner.path_jerk()
         jerk: F64 = f[3] * out.sd**3 + 3.0 * f[2] * out.sd * out.sdd + f[1] * s3
         return jerk

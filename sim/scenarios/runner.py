@@ -29,7 +29,6 @@ import numpy.typing as npt
 from controller.config.planner import build_planner
 from controller.planner import (
     GeometricPath,
-    OptimalPlanner,
     PathPlanner,
     ShortBudgetError,
     StepStatus,
@@ -39,7 +38,7 @@ from controller.robot.limits import JointLimits
 from controller.service.core import RunCore
 from controller.service.guard import GuardCode, GuardLimits, SetpointGuard
 from controller.service.record import RecordError, RunRecord
-from controller.service.results import optimal_outcome, timing_summary
+from controller.service.results import optimal_outcome
 from controller.service.summary import complete
 from controller.service.tick import GUARD_TRIPPED
 from controller.trace import TraceSchema
@@ -256,7 +255,8 @@ def _closed_loop(
         continuous=ctl_j if continuous else None,
         planner=planner,
         jerk=continuous and cfg.controller.setpoint_extrapolation == "cubic",
-        peak_torque=isinstance(planner, OptimalPlanner) and not kinematic,
+        # the torque commanded against the torque limits, where the scenario sets them
+        peak_torque=not kinematic and bool(np.any(np.isfinite(scenario_limits(cfg).torque))),
     )
     x0, xd0 = path_coords(plant.q, plant.qd)
     budget = MeterBudget(
@@ -367,12 +367,14 @@ def _summary(
         )
     status = _status_name(run, guard)
     finished = run.status == StepStatus.FINISHED
-    peak = actuator.peak_torque
-    tau_limit = scenario_limits(cfg).torque if peak is not None else None
     summary = core.summary(finished, run.reason, None, 0.0)
-    if isinstance(core.planner, OptimalPlanner):
-        _, optimal = timing_summary(core.planner, run.status, peak, tau_limit)
-        summary["optimal"] = None if optimal is None else optimal.model_dump()
+    peak = actuator.peak_torque
+    if peak is not None:
+        tau_limit = scenario_limits(cfg).torque
+        with np.errstate(divide="ignore", invalid="ignore"):
+            to_limit = np.where(np.isfinite(tau_limit), peak / tau_limit, 0.0)
+        summary["peak_torque_commanded_nm"] = peak.tolist()
+        summary["peak_torque_ratio_commanded"] = float(np.max(to_limit))
     totals = dict(budget.totals)
     summary.update(
         {

@@ -12,12 +12,13 @@ from sim.scenarios.runner import run_scenario
 def test_tetis_joint_optimal_ends_at_rest_with_the_budget_spent_and_the_torque_binding() -> None:
     sm = run_scenario(load_scenario("tetis-joint", variant="optimal")).summary
     assert sm["finished"]
-    opt = sm["optimal"]
-    assert opt["at_rest"]
+    opt = sm["optimal"]  # the timing's own summary (Timing.summary)
+    assert opt["time_at_rest_s"] is not None  # at rest
     assert abs(sm["budget_left_fraction"]) <= 5e-3
     assert "torque" in opt["binding"]
-    assert opt["cold_plan"]["peak_tau_ratio"] <= 1.0 + 1e-9
-    assert opt["time_at_rest_s"] == pytest.approx(opt["cold_plan"]["time_s"], rel=0.02)
+    assert opt["peak_tau_ratio_planned"] <= 1.0 + 1e-9
+    assert opt["time_at_rest_s"] == pytest.approx(opt["planned_time_s"], rel=0.02)
+    assert sm["peak_torque_ratio_commanded"] <= 1.1  # the plant's, against the Tetis torque limits
 
 
 @pytest.mark.slow
