@@ -34,11 +34,10 @@ from controller.service.budget import BudgetSource, ReservoirBudget, budget_sour
 from controller.service.core import RunCore
 from controller.service.loop import ControlLoop
 from controller.service.motion import Motion, MotionError, build_motion, restart
-from controller.service.record import RecordError, RunRecord, service_run_mcap
+from controller.service.record import RecordError, RunRecord, service_run_mcap, versions
 from controller.service.summary import complete
 from controller.service.tick import service_tick
 from controller.trace import TraceSchema
-from controller.views.mcap_file import versions
 
 logger = logging.getLogger("ebplan.daemon")
 

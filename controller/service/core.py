@@ -32,10 +32,10 @@ import numpy.typing as npt
 from controller.planner import TabulatedPath
 from controller.service.budget import BudgetSource
 from controller.service.guard import StartVerdict, start_check
+from controller.service.record import versions
 from controller.service.results import timing_summary
 from controller.service.summary import BudgetChange, finite
 from controller.service.tick import ControlTick
-from controller.views.mcap_file import versions
 
 if TYPE_CHECKING:
     from controller.service.record import RunRecord

@@ -50,6 +50,23 @@ logger = logging.getLogger("ebplan.record")
 F64 = npt.NDArray[np.float64]
 
 
+def versions() -> dict[str, str]:
+    """The software a run record names (``summary.json``, the daemon's ``run.json``): what
+    ``run.mcap`` names (:func:`controller.views.mcap_file.versions`: ebplan, the kernel, numpy,
+    scipy, Pinocchio, Zenoh, pydantic, …) and the CAN stack a run on the drives goes through."""
+    import importlib.metadata
+
+    from controller.views.mcap_file import versions as file_versions
+
+    out = file_versions()
+    for dist in ("python-can", "canopen"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
 class RecordError(Exception):
     """The run record cannot be had: the directory, its lock, or the trace's space (nothing ran)."""
 

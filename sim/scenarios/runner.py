@@ -422,12 +422,14 @@ def open_record(cfg: ScenarioConfig, out: FsPath | None) -> RunRecord:
     """The run's record: ``out`` itself (refused if it holds another run's data), or a new run
     directory in ``sim-out/<scenario>/`` (``latest`` points at it); ScenarioError naming why."""
     meta = {"scenario": cfg.name, "config": cfg.model_dump(mode="json"), "argv": list(sys.argv)}
+    base = FsPath("sim-out") / cfg.name.replace("@", "-")
     try:
         if out is not None:
             return RunRecord.open(meta, path=out)
-        return RunRecord.open(meta, base=FsPath("sim-out") / cfg.name.replace("@", "-"), keep_runs=KEEP_RUNS)
+        return RunRecord.open(meta, base=base, keep_runs=KEEP_RUNS)
     except RecordError as exc:
-        raise ScenarioError(f"--out: {exc}") from None
+        where = f"--out {out}" if out is not None else str(base)
+        raise ScenarioError(f"{where}: not a writable directory for a new run ({exc})") from None
 
 
 def write_outputs(result: Result, record: RunRecord, plot: bool = False) -> list[FsPath]:
