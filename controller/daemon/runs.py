@@ -31,13 +31,11 @@ from controller.config import ServiceConfig, format_validation_error
 from controller.daemon.protocol import RunRequest
 from controller.sdnotify import Notifier
 from controller.service.budget import BudgetSource, ReservoirBudget, budget_source
-from controller.service.core import RunCore
+from controller.service.core import RunCore, max_rows, service_core
 from controller.service.loop import ControlLoop
-from controller.service.motion import Motion, MotionError, build_motion, restart
+from controller.service.motion import Motion, MotionError, build_motion
 from controller.service.record import RecordError, RunRecord, service_run_mcap, versions
 from controller.service.summary import complete
-from controller.service.tick import service_tick
-from controller.trace import TraceSchema
 
 logger = logging.getLogger("ebplan.daemon")
 
@@ -130,17 +128,7 @@ async def prepare_run(
             )
     else:
         budget = budget_source(cfg.budget)
-    dt = cfg.lifted.dt_s
-    columns = TraceSchema(joints=motion.joints).columns
-    rows = 1 if out_base is not None else int(cfg.loops.max_duration_s / dt) + 10  # a record maps its own
-    planner = motion.planner
-    tick = service_tick(cfg, planner, budget, np.full((rows, len(columns)), np.nan))
-    core = RunCore(
-        tick,
-        joint_path=motion.joint_path,
-        restart=lambda units: restart(planner, cfg, units),
-        start_check=cfg.guard.start_check,
-    )
+    core = service_core(cfg, motion, budget, recorded=out_base is not None)
     units = core.planner_units_now(time.monotonic())
     try:
         await asyncio.to_thread(core.restart, units)
@@ -183,9 +171,8 @@ def _open_record(run: DaemonRun, out_base: Path, number: int) -> None:
     except RecordError as exc:
         raise ValueError(str(exc)) from None
     tick = run.core.tick
-    max_rows = int(cfg.loops.max_duration_s / cfg.lifted.dt_s) + 10
     try:
-        trace = record.stream_trace(tick.schema.columns, max_rows, lambda: tick.rows, cfg.loops.trace_flush_s)
+        trace = record.stream_trace(tick.schema.columns, max_rows(cfg), lambda: tick.rows, cfg.loops.trace_flush_s)
     except RecordError as exc:
         record.close()
         raise ValueError(str(exc)) from None

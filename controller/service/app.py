@@ -40,15 +40,14 @@ from controller.config import ServiceConfig
 from controller.logs import set_context as set_log_context
 from controller.sdnotify import Notifier
 from controller.service.budget import ReservoirBudget, budget_source
-from controller.service.core import RunCore
+from controller.service.core import max_rows, service_core
 from controller.service.guard import StartVerdict
 from controller.service.loop import ControlLoop
-from controller.service.motion import Motion, MotionError, build_motion, restart
+from controller.service.motion import Motion, MotionError, build_motion
 from controller.service.protocols import DriveSet, DriveSetFactory, TelemetrySink
 from controller.service.record import RecordError, RunRecord, service_run_mcap
 from controller.service.results import ExitCode, RunResult
 from controller.service.summary import complete
-from controller.service.tick import service_tick
 from controller.trace import TraceSchema
 
 logger = logging.getLogger("ebplan.service")
@@ -118,18 +117,10 @@ class ControllerService:
             raise ConfigRefusedError(str(exc)) from None
         self.planner = self.motion.planner
         self.budget = budget_source(cfg.budget)
-        schema = TraceSchema(joints=self.motion.joints)
-        self.columns = schema.columns
-        self.max_ticks = int(cfg.loops.max_duration_s / self.dt) + 10
-        # with an output directory the run's file mapping replaces this at start (use_trace)
-        rows = 1 if (out_dir is not None or out_base is not None) else self.max_ticks
-        self.tick = service_tick(cfg, self.planner, self.budget, np.full((rows, len(self.columns)), np.nan))
-        self.core = RunCore(
-            self.tick,
-            joint_path=self.motion.joint_path,
-            restart=lambda budget: restart(self.planner, cfg, budget),
-            start_check=cfg.guard.start_check,
-        )
+        self.columns = TraceSchema(joints=self.motion.joints).columns
+        self.max_ticks = max_rows(cfg)
+        self.core = service_core(cfg, self.motion, self.budget, recorded=out_dir is not None or out_base is not None)
+        self.tick = self.core.tick
         self.loop = ControlLoop(cfg, self.core, self.notifier, self._stop_requested)
         # the planner's plan at the configured budget was made with the motion (build_motion); a
         # battery's budget is known once its first reading comes (_await_reservoir checks it then)

@@ -36,8 +36,11 @@ from controller.service.record import versions
 from controller.service.results import timing_summary
 from controller.service.summary import BudgetChange, finite
 from controller.service.tick import ControlTick
+from controller.trace import TraceSchema
 
 if TYPE_CHECKING:
+    from controller.config import ServiceConfig
+    from controller.service.motion import Motion
     from controller.service.record import RunRecord
 
 F64 = npt.NDArray[np.float64]
@@ -211,3 +214,28 @@ class RunCore:
             out["reservoir_readings"] = getattr(budget, "readings", 0)
         strict: dict[str, Any] = finite(out)
         return strict
+
+
+def max_rows(cfg: ServiceConfig) -> int:
+    """The trace rows a run on the drives may record (``loops.max_duration_s`` at ``lifted.dt_s``)."""
+    return int(cfg.loops.max_duration_s / cfg.lifted.dt_s) + 10
+
+
+def service_core(cfg: ServiceConfig, motion: Motion, budget: BudgetSource, *, recorded: bool) -> RunCore:
+    """The run core of a run on the drives (``ebplan run``'s, a run of the daemon): the service tick
+    (:func:`~controller.service.tick.service_tick`) on the motion's planner, restarted through
+    :func:`~controller.service.motion.restart`, the start check on its joint path. ``recorded``:
+    the trace is the run record's mapping (:meth:`ControlTick.use_trace` at start; a placeholder
+    row until then), else held in memory."""
+    from controller.service.motion import restart
+    from controller.service.tick import service_tick
+
+    planner = motion.planner
+    columns = TraceSchema(joints=motion.joints).columns
+    trace = np.full((1 if recorded else max_rows(cfg), len(columns)), np.nan)
+    return RunCore(
+        service_tick(cfg, planner, budget, trace),
+        joint_path=motion.joint_path,
+        restart=lambda units: restart(planner, cfg, units),
+        start_check=cfg.guard.start_check,
+    )
