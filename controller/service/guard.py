@@ -11,7 +11,8 @@ tick, before a command leaves:
   its change per tick within the acceleration limits;
 - the path speed ``ṡ`` changes by at most ``guard.path_speed_step_max`` per tick;
 - the measured joints stay within the position limits and the tracking error
-  ``max |q_d − q|`` within ``guard.tracking_error_rad``.
+  ``max |q_d − q|`` within ``guard.tracking_error_rad`` (checked on the drives' answer to the
+  tick's command, :meth:`controller.service.tick.ControlTick.settle`: it stops the next one).
 
 A NaN anywhere trips it too. The stop at the end of the path (the planner's FINISHED: ``ṡ`` and
 the feed-forward drop to 0 at ``s = 1``) is exempt from the two change-per-tick bounds: a stop
