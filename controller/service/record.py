@@ -94,10 +94,13 @@ class RunRecord:
         cls, meta: dict[str, Any], *, base: Path | None = None, path: Path | None = None, keep_runs: int = 0
     ) -> RunRecord:
         """A new run directory in ``base`` (retention ``keep_runs``), or ``path`` itself; RecordError."""
-        if (base is None) == (path is None):
-            raise ValueError("give base or path, not both")
         try:
-            run_dir = open_run_dir(base, keep_runs, meta) if base is not None else claim_dir(path, meta)  # type: ignore[arg-type]
+            if base is not None and path is None:
+                run_dir = open_run_dir(base, keep_runs, meta)
+            elif path is not None and base is None:
+                run_dir = claim_dir(path, meta)
+            else:
+                raise ValueError("give base or path, not both")
         except RunDirError as exc:
             raise RecordError(f"output directory: {exc}") from None
         return cls(run_dir)
