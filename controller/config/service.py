@@ -384,6 +384,73 @@ class LoopsConfig(Frozen):
     )
 
 
+class Ros2TopicsConfig(Frozen):
+    """The ROS 2 topic names (ROS's rules: ``/x`` absolute, ``x`` under ``namespace``, ``~/x`` under
+    the node)."""
+
+    joint_states: str = Field(default="joint_states", description="sensor_msgs/msg/JointState: the joints")
+    tf: str = Field(default="/tf", description="tf2_msgs/msg/TFMessage: the URDF's link chain")
+    robot_description: str = Field(
+        default="robot_description", description="std_msgs/msg/String: the URDF (transient local)"
+    )
+    controller_state: str = Field(
+        default="~/controller_state",
+        description="control_msgs/msg/JointTrajectoryControllerState: setpoints, errors, speed scaling",
+    )
+
+
+class Ros2Config(Frozen):
+    """ROS 2 over Zenoh (rmw_zenoh's format, Jazzy): the telemetry also as ROS topics."""
+
+    enabled: bool = Field(
+        default=False,
+        description="also publish the joints, TF, the URDF and the controller state as ROS 2 topics "
+        "(rmw_zenoh; ros2 topic list shows them)",
+    )
+    domain_id: int = Field(
+        default=0,
+        ge=0,
+        le=232,
+        description="ROS_DOMAIN_ID: 0..232 (ROS 2's range; 0..101 keeps DDS peers off Linux's ephemeral ports)",
+    )
+    namespace: str = Field(default="/", description="the node's namespace ('/' for none, or /a/b)")
+    node: str = Field(default="ebplan", description="the node's name")
+    topics: Ros2TopicsConfig = Ros2TopicsConfig()
+    record_runs: bool = Field(
+        default=False,
+        description="every run's record also holds a rosbag2 directory (rosbag2/: ros2 bag play, Foxglove)",
+    )
+
+    @field_validator("namespace")
+    @classmethod
+    def _namespace(cls, v: str) -> str:
+        from controller.ros2.graph import check_namespace
+
+        return check_namespace(v)
+
+    @field_validator("node")
+    @classmethod
+    def _node(cls, v: str) -> str:
+        from controller.ros2.graph import check_node_name
+
+        return check_node_name(v)
+
+    @model_validator(mode="after")
+    def _topics(self) -> Ros2Config:
+        from controller.ros2.graph import RosNameError, resolve_topic
+
+        seen: dict[str, str] = {}
+        for role in Ros2TopicsConfig.model_fields:
+            try:
+                full = resolve_topic(getattr(self.topics, role), self.namespace, self.node)
+            except RosNameError as exc:
+                raise ValueError(f"topics.{role}: {exc}") from None
+            if full in seen:
+                raise ValueError(f"topics.{role} and topics.{seen[full]} are both {full}: one topic per stream")
+            seen[full] = role
+        return self
+
+
 class TelemetryConfig(Frozen):
     """Zenoh telemetry: keys under ``<prefix>/<robot_id>``; session peer mode, scouting off."""
 
@@ -406,6 +473,7 @@ class TelemetryConfig(Frozen):
     zenoh: dict[str, Any] = Field(
         default_factory=dict, description="Zenoh config fragment merged last (TLS, usrpwd, ACL)"
     )
+    ros2: Ros2Config = Ros2Config()
 
     @field_validator("prefix")
     @classmethod
@@ -433,6 +501,12 @@ class TelemetryConfig(Frozen):
         if len(set(v)) != len(v):
             raise ValueError(f"an endpoint is listed twice: {v}")
         return v
+
+    @model_validator(mode="after")
+    def _ros2(self) -> TelemetryConfig:
+        if self.ros2.enabled and not self.enabled:
+            raise ValueError("ros2.enabled: the ROS 2 topics go out on the telemetry's Zenoh session (enabled = true)")
+        return self
 
     @property
     def key_prefix(self) -> str:
