@@ -20,6 +20,13 @@ of capacity 1 keeps the newest sample and drops the older ones in Rust, and a lo
 takes it every ``poll_s`` (10 ms), parses it and hands it on — a flood costs no Python per
 sample, at most one JSON parse per ``poll_s``.
 
+ROS 2. With a ROS 2 source (:class:`controller.ros2.node.Ros2Node`, ``telemetry.ros2.enabled``)
+the same publisher thread also encodes every joints and planner sample as ROS 2 messages and puts
+them in rmw_zenoh's format (its keys, its 33-byte attachment), with the node's and each
+publisher's liveliness tokens declared on the session: ROS 2 nodes on rmw_zenoh, ``ros2 topic
+list`` and ``ros2 topic echo`` see the robot. ``/robot_description`` is an advanced publisher with a
+cache of one (what rmw_zenoh does for transient-local QoS), re-published every few seconds.
+
 Sessions are opened in peer mode (or client/router) with multicast and gossip scouting off
 and explicit endpoints; by default the session listens on ``tcp/127.0.0.1:7447`` only.
 Security settings (TLS, user/password, ACL) pass through as a Zenoh config fragment.
@@ -44,7 +51,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 import zenoh.ext
@@ -188,6 +195,77 @@ def _strict_json(data: dict[str, object]) -> str:
         return json.dumps(_finite(data), allow_nan=False)
 
 
+class Ros2Source(Protocol):
+    """What the publisher thread also publishes as ROS 2 topics (:class:`controller.ros2.node.Ros2Node`):
+    ``topics`` have ``key`` and ``qos`` (``depth``, ``transient_local``)."""
+
+    @property
+    def topics(self) -> Sequence[Any]: ...
+
+    @property
+    def relatch_s(self) -> float: ...
+
+    def bind(self, zid: str) -> list[str]: ...
+
+    def encode(self, stream: str, fields: Mapping[str, Any], ns: int) -> Sequence[tuple[Any, bytes, bytes]]: ...
+
+    def latched(self, ns: int) -> Sequence[tuple[Any, bytes, bytes]]: ...
+
+
+class _Ros2Publishers:
+    """A :class:`Ros2Source`'s publishers and liveliness tokens on the telemetry session."""
+
+    def __init__(self, session: zenoh.Session, source: Ros2Source) -> None:
+        self.source = source
+        self.errors = 0  #: puts refused and samples that could not be encoded
+        self._pubs: dict[str, zenoh.Publisher | zenoh.ext.AdvancedPublisher] = {}
+        for topic in source.topics:
+            if topic.qos.transient_local:  # rmw_zenoh: a cache late subscribers query, and detection
+                self._pubs[topic.key] = zenoh.ext.declare_advanced_publisher(
+                    session,
+                    topic.key,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    cache=zenoh.ext.CacheConfig(max_samples=topic.qos.depth),
+                    publisher_detection=True,
+                    sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=0.5),
+                )
+            else:
+                self._pubs[topic.key] = session.declare_publisher(
+                    topic.key, congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE
+                )
+        self._tokens = [session.liveliness().declare_token(t) for t in source.bind(str(session.info.zid()))]
+        self._latched_at = -math.inf
+
+    def put(self, items: Sequence[tuple[Any, bytes, bytes]]) -> None:
+        for topic, payload, attachment in items:
+            try:
+                self._pubs[topic.key].put(payload, attachment=attachment)
+            except zenoh.ZError as exc:
+                self.errors += 1
+                logger.debug("ROS 2 put on %s failed: %s", topic.key, exc)
+
+    def sample(self, stream: str, fields: Mapping[str, Any]) -> None:
+        try:
+            items = self.source.encode(stream, fields, time.time_ns())
+        except Exception:  # a bug in the encoding must not end the telemetry thread
+            self.errors += 1
+            if self.errors == 1:
+                logger.exception("ROS 2: a %s sample could not be encoded", stream)
+            return
+        self.put(items)
+
+    def relatch(self) -> None:
+        now = time.monotonic()
+        if now - self._latched_at >= self.source.relatch_s:
+            self._latched_at = now
+            self.put(self.source.latched(time.time_ns()))
+
+    def close(self) -> None:
+        for token in self._tokens:
+            with contextlib.suppress(zenoh.ZError):
+                token.undeclare()  # type: ignore[no-untyped-call]
+
+
 class Telemetry:
     """Non-blocking telemetry publisher.
 
@@ -199,6 +277,7 @@ class Telemetry:
         poll_s: period of the thread that drains the latest-value subscriptions.
         history: per stream (planner, joints, status), the samples its publisher keeps for
             subscribers that arrive late (0: a plain publisher, no cache).
+        ros2: also publish these ROS 2 topics (``telemetry.ros2``), from the publisher thread.
     """
 
     def __init__(
@@ -209,8 +288,11 @@ class Telemetry:
         capacity: int = 1024,
         poll_s: float = 0.01,
         history: tuple[int, int, int] = (0, 0, 0),
+        ros2: Ros2Source | None = None,
     ) -> None:
         self.settings = settings
+        self.ros2 = ros2
+        self._ros2: _Ros2Publishers | None = None
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
         self._queue: collections.deque[tuple[int, tuple[object, ...]]] = collections.deque()
@@ -271,6 +353,8 @@ class Telemetry:
                     )
             self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
             self._queryable = self._session.declare_queryable(f"{self.prefix}/config", self._on_query)
+            if self.ros2 is not None:
+                self._ros2 = _Ros2Publishers(self._session, self.ros2)
         except zenoh.ZError as exc:
             self.stop()
             raise TelemetryError(f"telemetry: cannot declare the keys under {self.prefix!r}: {exc}") from exc
@@ -292,6 +376,8 @@ class Telemetry:
                 self._served.clear()
                 if self._token is not None:
                     self._token.undeclare()  # type: ignore[no-untyped-call]
+                if self._ros2 is not None:
+                    self._ros2.close()
                 self._session.close()  # type: ignore[no-untyped-call]
             except zenoh.ZError as exc:  # closing twice or a dead transport: nothing to lose
                 logger.debug("zenoh close: %s", exc)
@@ -412,6 +498,8 @@ class Telemetry:
             self._wake.wait(0.005)
             self._wake.clear()
             self._drain()
+            if self._ros2 is not None:
+                self._ros2.relatch()
             if self._stop.is_set():
                 self._drain()
                 return
@@ -420,13 +508,16 @@ class Telemetry:
         q = self._queue
         while q:
             stream, values = q.popleft()
-            payload = _strict_json({k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)})
+            fields = {k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)}
+            payload = _strict_json(fields)
             try:
                 self._publishers[stream].put(payload)
                 self.published += 1
             except zenoh.ZError as exc:
                 self.put_errors += 1
                 logger.debug("telemetry put failed: %s", exc)
+            if self._ros2 is not None:
+                self._ros2.sample(STREAMS[stream], fields)
 
 
 class PendingQuery:

@@ -354,6 +354,7 @@ class Daemon:
         self.motions = motions
 
     def _start_telemetry(self, stack: contextlib.AsyncExitStack) -> None:
+        from controller.ros2.node import ros2_node
         from controller.telemetry import Telemetry, TelemetryError, ZenohSettings, history_samples
 
         tcfg = self.cfg.telemetry
@@ -365,6 +366,7 @@ class Daemon:
             self.cfg.model_dump_json(),
             capacity=tcfg.capacity,
             history=history_samples(tcfg.history_s, self.cfg.lifted.dt_s, tcfg.decimation),
+            ros2=ros2_node(self.cfg),
         )
         stack.callback(telemetry.stop)
         try:

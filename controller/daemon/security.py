@@ -16,7 +16,10 @@ wildcard form falls to the default, ``deny``. The daemon checks the exact key on
 
 Every user of the file may watch: subscribe (``**`` and the advanced publishers' ``@adv``
 caches), query liveliness, ``<prefix>/state`` and ``<prefix>/config``; the daemon's own messages
-flow out to everyone. On top of that:
+flow out to everyone. With ``telemetry.ros2.enabled`` that includes the ROS 2 graph: the node's
+and publishers' liveliness tokens under ``@ros2_lv`` (a verbatim chunk: ``**`` does not span it,
+so without its own rule ``ros2 topic list`` would see nothing) and the queries of
+``/robot_description``'s cache (``<domain>/**/@adv/**``). On top of that:
 
 - ``commands.operators`` may query ``<prefix>/cmd/<name>`` (the commands);
 - ``commands.budget_publishers`` may put on ``<prefix>/<budget.reservoir_key>`` (the battery
@@ -51,8 +54,8 @@ ALL_MESSAGES = (
     "liveliness_query",
 )
 #: ``**`` never spans a verbatim chunk (``@adv``, the advanced publishers' cache and liveliness
-#: keys): those are named on their own
-EVERY_KEY = ("**", "**/@adv/**", "@adv/**")
+#: keys; ``@ros2_lv``, rmw_zenoh's graph tokens): those are named on their own
+EVERY_KEY = ("**", "**/@adv/**", "@adv/**", "@ros2_lv/**")
 
 
 def read_users(path: Path) -> list[str]:
@@ -79,14 +82,23 @@ def _allow(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dic
 
 
 def access_control(
-    prefix: str, budget_key: str, users: list[str], operators: list[str], publishers: list[str]
+    prefix: str,
+    budget_key: str,
+    users: list[str],
+    operators: list[str],
+    publishers: list[str],
+    ros2_domain: int | None = None,
 ) -> dict[str, Any]:
-    """The allow-list ACL (Zenoh's ``access_control`` section) of the module docstring."""
+    """The allow-list ACL (Zenoh's ``access_control`` section) of the module docstring;
+    ``ros2_domain``: the ROS 2 domain the daemon publishes in (None: no ROS 2 topics)."""
     watching = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+    readable = [f"{prefix}/state", f"{prefix}/config", f"{prefix}/**/@adv/**"]
+    if ros2_domain is not None:  # /robot_description's cache (transient local, rmw_zenoh's way)
+        readable.append(f"{ros2_domain}/**/@adv/**")
     rules = [
         _allow("to-peers", "egress", list(ALL_MESSAGES), list(EVERY_KEY)),
         _allow("watch", "ingress", watching, list(EVERY_KEY)),
-        _allow("read", "ingress", ["query"], [f"{prefix}/state", f"{prefix}/config", f"{prefix}/**/@adv/**"]),
+        _allow("read", "ingress", ["query"], readable),
         _allow("command", "ingress", ["query"], [f"{prefix}/cmd/*"]),
         _allow("budget", "ingress", ["put"], [f"{prefix}/{budget_key}"]),
     ]
@@ -145,6 +157,11 @@ def command_security(cfg: ServiceConfig) -> dict[str, Any]:
     return {
         "transport": {"auth": {"usrpwd": {"dictionary_file": str(path)}}},
         "access_control": access_control(
-            cfg.telemetry.key_prefix, cfg.budget.reservoir_key, users, list(c.operators), list(c.budget_publishers)
+            cfg.telemetry.key_prefix,
+            cfg.budget.reservoir_key,
+            users,
+            list(c.operators),
+            list(c.budget_publishers),
+            cfg.telemetry.ros2.domain_id if cfg.telemetry.ros2.enabled else None,
         ),
     }

@@ -65,6 +65,7 @@ class Ros2Node:
     node: graph.Node
     topics_by_role: Mapping[str, str]
     translator: Ros2Translator
+    relatch_s: float = RELATCH_S
     topics: list[Ros2Topic] = field(init=False)
     node_token: str = field(init=False, default="")
     _lock: threading.Lock = field(init=False, default_factory=threading.Lock)

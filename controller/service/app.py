@@ -414,6 +414,7 @@ class ControllerService:
         tcfg = self.cfg.telemetry
         if not tcfg.enabled:
             return None
+        from controller.ros2.node import ros2_node
         from controller.telemetry import Telemetry, TelemetryError, ZenohSettings, history_samples
 
         self.notifier.status("starting telemetry")
@@ -426,6 +427,7 @@ class ControllerService:
             self.cfg.model_dump_json(),
             capacity=tcfg.capacity,
             history=history_samples(tcfg.history_s, self.dt, tcfg.decimation),
+            ros2=ros2_node(self.cfg),
         )
         stack.callback(telemetry.stop)  # stop() also undoes a start() that failed halfway
         try:

@@ -16,6 +16,7 @@ from controller.config import ServiceConfig
 from controller.config.planner import build_planner
 from controller.planner import OptimalPlanner, PathPlanner, ShortBudgetError, TabulatedPath
 from controller.robot import RobotModel, builtin, dynamic_tables, joint_path_from_task, load_urdf
+from controller.ros2.robot import joint_names_problem
 
 logger = logging.getLogger("ebplan.service")
 
@@ -101,6 +102,9 @@ def robot_and_joint_path(cfg: ServiceConfig) -> tuple[RobotModel, TabulatedPath]
     """The robot model and the tabulated joint path of a configuration (IK for task paths; no
     planner tables: what a viewer needs to draw the end effector). Raises MotionError."""
     robot = load_urdf(cfg.robot.urdf) if cfg.robot.urdf else builtin(cfg.robot.model)
+    problem = joint_names_problem([str(name) for name in list(robot.pin_model.names)[1:]])
+    if problem is not None:  # the telemetry, the trace labels and the ROS 2 topics name every joint
+        raise MotionError(f"robot.{'urdf' if cfg.robot.urdf else 'model'}: {problem}")
     n = len(cfg.drives.axes)
     if robot.nq != n:
         raise MotionError(f"drives.axes: {n} axes configured but robot {robot.name!r} has {robot.nq} joints")

@@ -301,3 +301,39 @@ def test_a_queryable_answers_its_exact_key_only_and_a_wildcard_put_is_no_reading
     finally:
         peer.close()  # type: ignore[no-untyped-call]
         tele.stop()
+
+
+def test_the_ros2_encoding_runs_in_the_publisher_thread_never_in_offer() -> None:
+    """offer() (the control tick's side) only queues; the ROS 2 source encodes in the telemetry
+    thread, and its topics and tokens are declared on the session."""
+    from controller.config import load_service_config
+    from controller.ros2.node import ros2_node
+
+    node = ros2_node(load_service_config(None, ["telemetry.ros2.enabled=true"]))
+    assert node is not None
+    threads: list[str] = []
+    encode = node.encode
+
+    def spy(stream: str, fields: Any, ns: int) -> Any:
+        threads.append(threading.current_thread().name)
+        return encode(stream, fields, ns)
+
+    node.encode = spy  # type: ignore[method-assign]
+    port = free_port()
+    tele = Telemetry(ZenohSettings(listen=(f"tcp/127.0.0.1:{port}",)), "ebplan/r2", "{}", ros2=node)
+    tele.start()
+    client = zenoh.open(session_config(ZenohSettings(listen=(), connect=(f"tcp/127.0.0.1:{port}",))))
+    got: list[str] = []
+    sub = client.declare_subscriber("0/**", lambda s: got.append(str(s.key_expr)))
+    try:
+        assert wait_for(lambda: len(list(client.liveliness().get("@ros2_lv/0/**", timeout=0.3))) == 5)
+        for k in range(10):
+            tele.offer(JOINTS, (k * 0.02, [0.0] * 4, [0.0] * 4, [0.1] * 4, [0.0] * 4))
+        assert wait_for(lambda: sum(k.startswith("0/joint_states/") for k in got) == 10)
+        assert set(threads) == {"ebplan-telemetry"}  # never the caller of offer() (MainThread)
+        assert sum(k.startswith("0/tf/") for k in got) == 10
+        assert tele.dropped == 0
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+        client.close()  # type: ignore[no-untyped-call]
+        tele.stop()
