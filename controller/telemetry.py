@@ -47,10 +47,12 @@ import contextlib
 import json
 import logging
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import zenoh
@@ -112,10 +114,111 @@ class ZenohSettings:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
 
-def tool_settings(connect: Sequence[str], mode: str = "peer") -> ZenohSettings:
+def tool_settings(connect: Sequence[str], mode: str = "peer", login: Mapping[str, Any] | None = None) -> ZenohSettings:
     """The session of a tool that watches a service: connects (retried every
-    :data:`CONNECT_RETRY_MS`), listens nowhere."""
-    return ZenohSettings(mode=mode, listen=(), connect=tuple(connect))
+    :data:`CONNECT_RETRY_MS`), listens nowhere; ``login``: :func:`login_fragment`'s."""
+    return ZenohSettings(mode=mode, listen=(), connect=tuple(connect), extra=dict(login or {}))
+
+
+# ---- logging in: one credentials file format for every tool ---------------------------------
+
+
+def login_fragment(path: str | None) -> dict[str, Any]:
+    """The Zenoh fragment that logs in with the ``user:password`` line of the file ``path`` (``{}``
+    without one): ``--credentials FILE`` / ``$EBPLAN_CREDENTIALS`` of ``ebplan ctl``, ``monitor``,
+    ``record`` and ``view``. Raises TelemetryError naming the file."""
+    if not path:
+        return {}
+    try:
+        line = Path(path).read_text(encoding="utf-8").strip().splitlines()[0]
+    except (OSError, IndexError, UnicodeDecodeError) as exc:
+        raise TelemetryError(f"--credentials {path}: cannot read user:password ({exc})") from None
+    user, sep, password = line.partition(":")
+    if not sep or not user or not password:
+        raise TelemetryError(f"--credentials {path}: expected one line user:password")
+    return {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+
+
+def login_user(settings: ZenohSettings) -> str | None:
+    """The user a session logs in as, or None."""
+    usrpwd = settings.extra.get("transport", {}).get("auth", {}).get("usrpwd", {})
+    user = usrpwd.get("user") if isinstance(usrpwd, Mapping) else None
+    return str(user) if user else None
+
+
+def _listening(endpoint: str, timeout_s: float = 0.5) -> bool:
+    """Whether something accepts a TCP connection at a ``tcp/`` or ``tls/`` endpoint (True for any
+    other kind: nothing to probe)."""
+    proto, _, address = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        return True
+    host, _, port = address.split("#")[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class Unreached:
+    """Why a tool saw nothing: ``kind`` is ``nothing`` (nobody listens), ``login`` (the link was
+    refused) or ``prefix`` (linked, but no such service); ``str()`` is the sentence."""
+
+    kind: str
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def unreachable_reason(
+    settings: ZenohSettings, session: zenoh.Session | None, prefix: str, what: str = "service"
+) -> Unreached:
+    """Why a session saw nothing of ``prefix``, told apart from what the link shows:
+
+    - ``no <what> at <endpoint>: nothing listens there``;
+    - ``login refused for user X at <endpoint>``: something listens but took no Zenoh link (Zenoh
+      closes a link whose user/password it refuses);
+    - ``<endpoint> takes no link without a login``: the same, without credentials;
+    - ``linked to …, but no <what> under <prefix>``: the link is up, the service is not (another
+      ``--prefix``, or it has ended).
+    """
+    endpoints = ", ".join(settings.connect) or "any peer"
+
+    def linked() -> bool:
+        try:
+            return session is not None and bool(list(session.info.peers_zid()) or list(session.info.routers_zid()))
+        except zenoh.ZError:
+            return False
+
+    in_prefix = Unreached(
+        "prefix", f"linked to {endpoints}, but no {what} under {prefix} (another --prefix, or it has ended)"
+    )
+    if linked():
+        return in_prefix
+    listening = [ep for ep in settings.connect if _listening(ep)]
+    if not listening:
+        return Unreached("nothing", f"no {what} at {endpoints}: nothing listens there")
+    # a listener that has just come up: the session retries every CONNECT_RETRY_MS, so a link it
+    # takes comes within a few retries; only one it never takes is a refusal
+    deadline = time.monotonic() + 10 * CONNECT_RETRY_MS / 1000.0
+    while session is not None and time.monotonic() < deadline:
+        if linked():
+            return in_prefix
+        time.sleep(CONNECT_RETRY_MS / 1000.0)
+    user = login_user(settings)
+    if user is not None:
+        return Unreached(
+            "login",
+            f"login refused for user {user!r} at {listening[0]}: it listens but took no link "
+            f"(a user or password its commands.users_file does not have)",
+        )
+    return Unreached(
+        "login",
+        f"{listening[0]} takes no link without a login: --credentials FILE (one line user:password) "
+        "or $EBPLAN_CREDENTIALS",
+    )
 
 
 def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
@@ -560,7 +663,12 @@ class CommandClient:
 
     def __init__(self, settings: ZenohSettings, prefix: str) -> None:
         self.prefix = prefix.rstrip("/")
+        self.settings = settings
         self.session = open_session(settings)
+
+    def why_not(self) -> str:
+        """Why the daemon was not seen (:func:`unreachable_reason`)."""
+        return str(unreachable_reason(self.settings, self.session, self.prefix, "daemon"))
 
     def wait_for_daemon(self, timeout_s: float) -> bool:
         """Until the daemon's liveliness token ``<prefix>/alive`` is seen (the link is up and the
@@ -644,6 +752,17 @@ def subscribe(
             session.close()  # type: ignore[no-untyped-call]
             raise TelemetryError(f"telemetry: cannot subscribe to {root}/**: {exc}") from exc
     return session, session.declare_subscriber(f"{root}/**", callback)
+
+
+def watch_alive(session: zenoh.Session, prefix: str, on_change: Callable[[bool], None]) -> zenoh.Subscriber[None]:
+    """Follows the service's liveliness token ``<prefix>/alive``: ``on_change(True)`` when it is
+    (or already was) there, ``on_change(False)`` when it goes away (the service shut down, or its
+    process died: Zenoh drops the token with the session)."""
+
+    def callback(sample: zenoh.Sample) -> None:
+        on_change(sample.kind == zenoh.SampleKind.PUT)
+
+    return session.liveliness().declare_subscriber(f"{prefix.rstrip('/')}/alive", callback, history=True)
 
 
 def query_config(settings: ZenohSettings | zenoh.Session, prefix: str, timeout_s: float = 2.0) -> dict[str, Any] | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Any
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
@@ -55,7 +56,8 @@ class _NotAScenario(argparse.Action):
 
 
 def telemetry(p: argparse.ArgumentParser, waits: bool = True) -> None:
-    """Where the service is: ``--connect``, ``--prefix``, ``--mode``; how long: ``--duration``, ``--wait``."""
+    """Where the service is: ``--connect``, ``--prefix``, ``--mode``, ``--credentials``; how long:
+    ``--duration``, ``--wait``."""
     p.add_argument(
         "--connect",
         action="append",
@@ -68,6 +70,12 @@ def telemetry(p: argparse.ArgumentParser, waits: bool = True) -> None:
         help=f"the service's key prefix <telemetry.prefix>/<telemetry.robot_id> (default {DEFAULT_PREFIX})",
     )
     p.add_argument("--mode", default="peer", choices=["peer", "client"], help="Zenoh session mode (default peer)")
+    p.add_argument(
+        "--credentials",
+        default=os.environ.get("EBPLAN_CREDENTIALS"),
+        metavar="FILE",
+        help="log in with the user:password line of FILE (default $EBPLAN_CREDENTIALS; ebplan ctl's format)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
     if waits:
         p.add_argument(
@@ -81,3 +89,11 @@ def telemetry(p: argparse.ArgumentParser, waits: bool = True) -> None:
 
 def connect_of(args: argparse.Namespace) -> list[str]:
     return list(args.connect or [DEFAULT_CONNECT])
+
+
+def settings_of(args: argparse.Namespace) -> Any:
+    """The tool's Zenoh session (:func:`controller.telemetry.tool_settings`, logged in with
+    ``--credentials``); raises TelemetryError naming an unreadable credentials file."""
+    from controller.telemetry import login_fragment, tool_settings
+
+    return tool_settings(connect_of(args), args.mode, login_fragment(args.credentials))

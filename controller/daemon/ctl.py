@@ -120,17 +120,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def credentials(path: str | None) -> dict[str, Any]:
-    """The Zenoh fragment that logs in with the ``user:password`` of ``path`` ({} without one)."""
-    if not path:
-        return {}
+    """The Zenoh fragment that logs in with the ``user:password`` of ``path`` ({} without one; the
+    one format of every tool: :func:`controller.telemetry.login_fragment`)."""
+    from controller.telemetry import TelemetryError, login_fragment
+
     try:
-        line = Path(path).read_text(encoding="utf-8").strip().splitlines()[0]
-    except (OSError, IndexError, UnicodeDecodeError) as exc:
-        raise CtlError(f"--credentials {path}: cannot read user:password ({exc})", 2) from None
-    user, sep, password = line.partition(":")
-    if not sep or not user or not password:
-        raise CtlError(f"--credentials {path}: expected one line user:password", 2)
-    return {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+        return login_fragment(path)
+    except TelemetryError as exc:
+        raise CtlError(str(exc), 2) from None
 
 
 class Ctl:
@@ -152,11 +149,7 @@ class Ctl:
         self._renewed = 0.0
         if not self.client.wait_for_daemon(args.connect_timeout):
             self.client.close()
-            raise CtlError(
-                f"no daemon at {args.prefix} via {', '.join(connect)} within {args.connect_timeout:g} s "
-                "(not running, another --prefix, or the login was refused: --credentials)",
-                3,
-            )
+            raise CtlError(f"{self.client.why_not()} (waited {args.connect_timeout:g} s)", 3)
 
     def close(self) -> None:
         self.client.close()

@@ -22,6 +22,7 @@ HEADER = b"\x00\x01\x00\x00"
 _I32 = struct.Struct("<i")
 _U32 = struct.Struct("<I")
 _F64 = struct.Struct("<d")
+_TIME = struct.Struct("<iI")
 
 
 class CdrWriter:
@@ -33,9 +34,9 @@ class CdrWriter:
         self.buf = bytearray(HEADER)
 
     def _align(self, size: int) -> None:
-        pad = -(len(self.buf) - len(HEADER)) % size
+        pad = -(len(self.buf) - 4) % size  # counted from after the 4-byte header
         if pad:
-            self.buf += b"\x00" * pad
+            self.buf += bytes(pad)
 
     def int32(self, value: int) -> None:
         self._align(4)
@@ -61,6 +62,12 @@ class CdrWriter:
         for text in items:
             self.string(text)
 
+    def float64_fields(self, values: Sequence[float]) -> None:
+        """Consecutive float64 fields (a struct of them, e.g. a Vector3 and a Quaternion): aligned
+        once, no count."""
+        self._align(8)
+        self.buf += struct.pack(f"<{len(values)}d", *values)
+
     def float64s(self, values: Sequence[float]) -> None:
         """``float64[]`` (an empty sequence is a count of 0 and no padding)."""
         self.uint32(len(values))
@@ -70,9 +77,8 @@ class CdrWriter:
 
     def time(self, ns: int) -> None:
         """``builtin_interfaces/Time`` (and ``Duration``) from nanoseconds: int32 sec, uint32 nanosec."""
-        sec, nanosec = divmod(ns, 1_000_000_000)
-        self.int32(sec)
-        self.uint32(nanosec)
+        self._align(4)
+        self.buf += _TIME.pack(*divmod(ns, 1_000_000_000))
 
     def bytes(self) -> bytes:
         return bytes(self.buf)

@@ -167,10 +167,7 @@ def tf_message(ns: int, transforms: Sequence[Transform]) -> bytes:
     for parent, child, translation, rotation in transforms:
         _header(w, ns, parent)
         w.string(child)
-        for x in translation:
-            w.float64(x)
-        for x in rotation:
-            w.float64(x)
+        w.float64_fields((*translation, *rotation))
     return w.bytes()
 
 

@@ -89,6 +89,8 @@ class RobotDescription:
         names = [link.name for link in self._links]
         if len(set(names)) != len(names) or any(not n for n in names):
             raise DescriptionError(f"{key}: link names must be non-empty and unique (they are the TF frames)")
+        self._plan = [self._step(link) for link in self._links]
+        self._general = any(kind == "general" for kind, _ in self._plan)
 
     @classmethod
     def of(cls, robot: Any) -> RobotDescription:
@@ -125,27 +127,49 @@ class RobotDescription:
             raise DescriptionError(f"{self.key}: the URDF has no link")
         return links
 
+    def _step(self, link: _Link) -> tuple[str, Any]:
+        """How :meth:`transforms` gets a link relative to its parent, cheapest first: ``const`` (both
+        on the same joint: a fixed offset, computed once), ``joint`` (the child's joint moves
+        relative to the parent's: parent⁻¹ · liMi · child), ``general`` (through the world placements)."""
+        frames = self._model.frames
+        child = frames[link.frame]
+        if link.parent_frame is None:
+            return "const", _xyzquat(child.placement)
+        parent = frames[link.parent_frame]
+        if parent.parentJoint == child.parentJoint:
+            return "const", _xyzquat(parent.placement.inverse() * child.placement)
+        if int(self._model.parents[child.parentJoint]) == int(parent.parentJoint):
+            return "joint", (parent.placement.inverse(), int(child.parentJoint), child.placement)
+        return "general", None
+
     def transforms(self, q: Sequence[float]) -> list[Transform] | None:
         """Every link relative to its parent at joint positions ``q`` [rad] (translation [m],
         unit quaternion x, y, z, w); None when ``q`` is not ``nq`` finite numbers (TF refuses NaN)."""
         if len(q) != self.nq or not all(isinstance(x, float | int) and math.isfinite(x) for x in q):
             return None
-        pin.framesForwardKinematics(self._model, self._data, np.asarray(q, dtype=np.float64))
-        placements = self._data.oMf
+        qq = np.asarray(q, dtype=np.float64)
+        if self._general:
+            pin.framesForwardKinematics(self._model, self._data, qq)
+        else:  # the joints' placements only (~3x cheaper than every frame's)
+            pin.forwardKinematics(self._model, self._data, qq)
         out: list[Transform] = []
-        for link in self._links:
-            rel = (
-                placements[link.frame]
-                if link.parent_frame is None
-                else placements[link.parent_frame].actInv(placements[link.frame])
-            )
-            quat = pin.Quaternion(rel.rotation)
-            quat.normalize()
-            t = rel.translation
-            out.append(
-                (link.parent, link.name, (float(t[0]), float(t[1]), float(t[2])), (quat.x, quat.y, quat.z, quat.w))
-            )
+        for link, (kind, how) in zip(self._links, self._plan, strict=True):
+            if kind == "const":
+                t, r = how
+            elif kind == "joint":
+                before, joint, after = how
+                t, r = _xyzquat(before * self._data.liMi[joint] * after)
+            else:
+                placements = self._data.oMf
+                t, r = _xyzquat(placements[link.parent_frame].actInv(placements[link.frame]))
+            out.append((link.parent, link.name, t, r))
         return out
+
+
+def _xyzquat(placement: Any) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """(translation, unit quaternion x, y, z, w) of a Pinocchio SE3."""
+    v = pin.SE3ToXYZQUAT(placement)
+    return (float(v[0]), float(v[1]), float(v[2])), (float(v[3]), float(v[4]), float(v[5]), float(v[6]))
 
 
 def _robot_name(urdf: str) -> str:

@@ -9,13 +9,14 @@ Foxglove layout (``controller/views/layout.json``) fits every robot and every fi
 | ``/joints`` | ``ebplan.joints/v2`` | q, q̇, currents, commands, setpoints, tracking error |
 | ``/status`` | ``ebplan.status/v1`` | the service's state |
 | ``/log`` | ``foxglove.Log`` | one line per state change (start, path finished, stopping + reason) |
-| ``/joint_states`` | ``foxglove.JointStates`` | the joints as Foxglove's standard message (``q1`` … ``qn``) |
+| ``/joint_states`` | ``foxglove.JointStates`` | the joints as Foxglove's standard message, named as in the URDF |
 | ``/task_path`` | ``foxglove.SceneUpdate`` | the end-effector's reference path and the path travelled [m] |
 | ``/ee_pose`` | ``foxglove.PoseInFrame`` | the end-effector pose in ``world`` [m] |
-| ``/tf`` | ``foxglove.FrameTransforms`` | ``world → ee`` |
+| ``/tf`` | ``foxglove.FrameTransforms`` | the URDF's whole link chain, ``world → base_link → … → ee`` |
+| ``/robot_description`` | ``std_msgs/msg/String`` (CDR) | the URDF (Foxglove's 3D panel draws the arm) |
 
-The last three need the robot's forward kinematics (:class:`TaskView`): without one (a robot the
-tool cannot build) they are left out. :class:`Translator` turns the telemetry samples (the
+The last four need the robot's model (:class:`TaskView`): without one (a robot the tool cannot
+build) they are left out, and the joints are named ``q1`` … ``qn``. :class:`Translator` turns the telemetry samples (the
 service's streams, or rows of a trace turned into the same payloads) into these messages; the
 recorder, the live view and the run's own MCAP file all use it, so they carry the same channels.
 """
@@ -43,7 +44,10 @@ TOPICS: dict[str, str] = {
     "/task_path": "foxglove.SceneUpdate",
     "/ee_pose": "foxglove.PoseInFrame",
     "/tf": "foxglove.FrameTransforms",
+    "/robot_description": "std_msgs/msg/String",
 }
+#: the topics that need the robot's model
+TASK_TOPICS = ("/task_path", "/ee_pose", "/tf", "/robot_description")
 #: the telemetry stream each of our topics comes from
 STREAM_TOPIC = {"planner": "/planner", "joints": "/joints", "status": "/status"}
 
@@ -89,10 +93,13 @@ class TaskView:
         placement: joint positions [rad] → the end effector's 4×4 homogeneous transform in the
             robot base [m] (:meth:`controller.robot.RobotModel.frame_placement`).
         reference_q: joint positions along the reference path, shape (k, n) [rad].
+        description: the robot's URDF, joint names and link chain
+            (:class:`controller.ros2.robot.RobotDescription`); None: ``/tf`` is ``world → ee``.
     """
 
     placement: Callable[[Sequence[float]], F64]
     reference_q: F64
+    description: Any = None
     reference: list[dict[str, float]] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -111,13 +118,44 @@ class TaskView:
             "orientation": _quaternion(m[:3, :3]),
         }
 
+    @property
+    def joint_names(self) -> list[str] | None:
+        return None if self.description is None else list(self.description.joint_names)
+
+    def transforms(self, ns: int, q: Sequence[float], pose: dict[str, Any]) -> list[dict[str, Any]]:
+        """``foxglove.FrameTransform``s of the whole link chain (``world → ee`` without a description)."""
+        chain = None if self.description is None else self.description.transforms(q)
+        if chain is None:
+            return [
+                {
+                    "timestamp": stamp(ns),
+                    "parent_frame_id": "world",
+                    "child_frame_id": "ee",
+                    "translation": pose["position"],
+                    "rotation": pose["orientation"],
+                }
+            ]
+        return [
+            {
+                "timestamp": stamp(ns),
+                "parent_frame_id": parent,
+                "child_frame_id": child,
+                "translation": dict(zip("xyz", t, strict=True)),
+                "rotation": dict(zip("xyzw", r, strict=True)),
+            }
+            for parent, child, t, r in chain
+        ]
+
     @classmethod
-    def of(cls, robot: Any, joint_path: Any) -> TaskView:
-        """From a :class:`controller.robot.RobotModel` and a tabulated joint path."""
+    def of(cls, robot: Any, joint_path: Any, description: Any = None) -> TaskView:
+        """From a :class:`controller.robot.RobotModel`, a tabulated joint path and optionally the
+        robot's :class:`controller.ros2.robot.RobotDescription`."""
         s = np.linspace(0.0, 1.0, REFERENCE_POINTS)
         q = np.asarray(joint_path.values(s, order=0)[0], dtype=np.float64)
         return cls(
-            placement=lambda qq: np.asarray(robot.frame_placement(np.asarray(qq, dtype=np.float64))), reference_q=q
+            placement=lambda qq: np.asarray(robot.frame_placement(np.asarray(qq, dtype=np.float64))),
+            reference_q=q,
+            description=description,
         )
 
 
@@ -170,16 +208,18 @@ def log_message(ns: int, level: int, text: str, name: str) -> dict[str, Any]:
     return {"timestamp": stamp(ns), "level": level, "message": text, "name": name, "file": "", "line": 0}
 
 
-def joint_states(ns: int, joints: dict[str, Any]) -> dict[str, Any] | None:
-    """``foxglove.JointStates`` of a joints payload (names ``q1`` … ``qn``; effort left out: the
-    drives measure current, not torque)."""
+def joint_states(ns: int, joints: dict[str, Any], names: Sequence[str] | None = None) -> dict[str, Any] | None:
+    """``foxglove.JointStates`` of a joints payload (``names``: the URDF's, else ``q1`` … ``qn``;
+    effort left out: the drives measure current, not torque)."""
     q = joints.get("q")
     if not isinstance(q, list):
         return None
     qd = joints.get("qd") if isinstance(joints.get("qd"), list) else None
+    if names is None or len(names) != len(q):
+        names = [f"q{i + 1}" for i in range(len(q))]
     out = []
     for i, x in enumerate(q):
-        j: dict[str, Any] = {"name": f"q{i + 1}"}
+        j: dict[str, Any] = {"name": names[i]}
         if isinstance(x, float | int) and math.isfinite(x):
             j["position"] = float(x)
         if qd is not None and i < len(qd) and isinstance(qd[i], float | int) and math.isfinite(qd[i]):
@@ -220,14 +260,23 @@ class Translator:
     @property
     def topics(self) -> dict[str, str]:
         """The topics this translator writes, with their schema names."""
-        skip = () if self.task is not None else ("/task_path", "/ee_pose", "/tf")
+        if self.task is None:
+            skip: tuple[str, ...] = TASK_TOPICS
+        else:
+            skip = () if self.task.description is not None else ("/robot_description",)
         return {k: v for k, v in TOPICS.items() if k not in skip}
 
     def start(self, ns: int) -> list[tuple[str, dict[str, Any]]]:
-        """What goes out before the first sample: the reference path."""
+        """What goes out before the first sample: the reference path and the URDF."""
         if self.task is None:
             return []
-        return [("/task_path", scene(ns, self.task.reference, []))]
+        return [("/task_path", scene(ns, self.task.reference, [])), *self.description(ns)]
+
+    def description(self, ns: int) -> list[tuple[str, dict[str, Any]]]:
+        """The URDF on ``/robot_description`` (a live view re-sends it: nothing is latched)."""
+        if self.task is None or self.task.description is None:
+            return []
+        return [("/robot_description", {"data": self.task.description.urdf})]
 
     def log(self, ns: int, level: int, text: str) -> list[tuple[str, dict[str, Any]]]:
         """A ``/log`` line of the tool's own (e.g. "recording started")."""
@@ -245,10 +294,12 @@ class Translator:
         out: list[tuple[str, dict[str, Any]]] = [(topic, msg)]
         if stream == "joints":
             t = float(msg["t"])
+            if t < self._last_derived_t:  # a new run (or the daemon's clock after one): start again
+                self._last_derived_t = self._last_scene_t = -math.inf
             if t - self._last_derived_t < self.derived_period_s * (1.0 - 1e-9):
                 return out
             self._last_derived_t = t
-            js = joint_states(ns, msg)
+            js = joint_states(ns, msg, None if self.task is None else self.task.joint_names)
             if js is not None:
                 out.append(("/joint_states", js))
             if self.task is not None and isinstance(msg.get("q"), list):
@@ -282,20 +333,7 @@ class Translator:
         pose = task.pose(msg["q"])
         out: list[tuple[str, dict[str, Any]]] = [
             ("/ee_pose", {"timestamp": stamp(ns), "frame_id": "world", "pose": pose}),
-            (
-                "/tf",
-                {
-                    "transforms": [
-                        {
-                            "timestamp": stamp(ns),
-                            "parent_frame_id": "world",
-                            "child_frame_id": "ee",
-                            "translation": pose["position"],
-                            "rotation": pose["orientation"],
-                        }
-                    ]
-                },
-            ),
+            ("/tf", {"transforms": task.transforms(ns, msg["q"], pose)}),
         ]
         self._joints_seen += 1
         if self._joints_seen % self._stride == 0:

@@ -3,7 +3,8 @@
 Import it in Foxglove with *Layouts → Import from file*; it fits the live view (``ebplan view``),
 recordings (``ebplan record``) and every run's ``run.mcap``, which share their topics. Panels:
 budget and predicted energy, v, joints against their setpoints (one colour per joint; the
-setpoint is the lighter line), tracking error, currents, velocity commands, the task path in 3D,
+setpoint is the lighter line), tracking error, currents, velocity commands, the task path and the arm
+(URDF on its TF chain) in 3D,
 the status log and the raw status. ``python -m controller.views.layout --joints N`` prints the
 layout for an N-joint robot; a test holds the committed file to :func:`build` and checks that
 every message path resolves to a number in the channels' schemas.
@@ -91,8 +92,8 @@ def build(joints: int = 4) -> dict[str, Any]:
             "Velocity commands", [_series(f"/joints.command[{i}]", f"u{i + 1}", COLORS[i % 8]) for i in js], "rad/s"
         ),
         "3D!path": {
-            "foxglovePanelTitle": "Task path",
-            "lichtblickPanelTitle": "Task path",
+            "foxglovePanelTitle": "Task path and arm",
+            "lichtblickPanelTitle": "Task path and arm",
             "followTf": "world",
             "followMode": "follow-none",
             "scene": {},
@@ -102,6 +103,7 @@ def build(joints: int = 4) -> dict[str, Any]:
                 "/task_path": {"visible": True},
                 "/ee_pose": {"visible": True, "type": "axis", "axisScale": 0.05},
                 "/tf": {"visible": True},
+                "/robot_description": {"visible": True},  # the URDF: the arm drawn on /tf's chain
             },
             "cameraState": {
                 "distance": 1.5,

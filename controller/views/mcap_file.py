@@ -106,12 +106,20 @@ class McapWriter:
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
+        ros2 = schema_name in schemas.ROS2_NAMES
         sid = self._schemas.get(schema_name)
         if sid is None:
-            data = json.dumps(schemas.schema(schema_name)).encode()
-            sid = self._writer.register_schema(name=schema_name, encoding="jsonschema", data=data)
+            if ros2:
+                sid = self._writer.register_schema(
+                    name=schema_name, encoding="ros2msg", data=schemas.ros2_schema(schema_name)
+                )
+            else:
+                data = json.dumps(schemas.schema(schema_name)).encode()
+                sid = self._writer.register_schema(name=schema_name, encoding="jsonschema", data=data)
             self._schemas[schema_name] = sid
-        cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid, metadata=metadata)
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding="cdr" if ros2 else "json", schema_id=sid, metadata=metadata
+        )
         self._channels[topic] = cid
         return cid
 
@@ -123,9 +131,12 @@ class McapWriter:
         log_time_ns: int,
         publish_time_ns: int | None = None,
     ) -> None:
-        """One message (strict JSON); ``publish_time`` defaults to ``log_time`` (PlotJuggler plots
-        against it)."""
-        data = schemas.encode(message)
+        """One message (strict JSON; CDR on a ROS 2 channel); ``publish_time`` defaults to
+        ``log_time`` (PlotJuggler plots against it)."""
+        if schema_name in schemas.ROS2_NAMES:
+            data = schemas.encode_ros2(schema_name, message)
+        else:
+            data = schemas.encode(message)
         with self._lock:
             if self.closed:
                 return
@@ -176,12 +187,32 @@ class Message:
     data: dict[str, Any]
 
 
+def cdr_string(data: bytes) -> str:
+    """The text of a CDR ``std_msgs/msg/String`` (ValueError if it is not one)."""
+    if len(data) < 9 or data[:4] != b"\x00\x01\x00\x00":
+        raise ValueError("not a little-endian CDR message")
+    n = int.from_bytes(data[4:8], "little")
+    if n < 1 or len(data) < 8 + n or data[8 + n - 1] != 0:
+        raise ValueError("not a CDR string")
+    return data[8 : 8 + n - 1].decode("utf-8")
+
+
+def _decode(schema: Schema | None, channel: Channel, data: bytes) -> dict[str, Any]:
+    if channel.message_encoding == "cdr" and schema is not None and schema.name == "std_msgs/msg/String":
+        return {"data": cdr_string(data)}
+    value: dict[str, Any] = json.loads(data)
+    return value
+
+
 def messages(path: Path, topics: list[str] | None = None) -> Iterator[Message]:
-    """The messages of a finished file in log-time order (mcap's seeking reader, CRCs checked)."""
+    """The messages of a finished file in log-time order (mcap's seeking reader, CRCs checked);
+    a ROS 2 ``std_msgs/msg/String`` as ``{"data": text}``."""
     with open(path, "rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
         for schema, channel, msg in reader.iter_messages(topics=topics, log_time_order=True):
-            yield Message(channel.topic, schema.name if schema else "", msg.log_time, json.loads(msg.data))
+            yield Message(
+                channel.topic, schema.name if schema else "", msg.log_time, _decode(schema, channel, msg.data)
+            )
 
 
 def read_metadata(path: Path) -> dict[str, dict[str, str]]:
@@ -231,7 +262,8 @@ class CheckReport:
 
 def check(path: Path) -> CheckReport:
     """Reads ``path`` with mcap's seeking reader (indexes, CRCs) and validates every message
-    against its channel's JSON Schema (``jsonschema``; the schema's ``$schema`` picks the draft)."""
+    against its channel's JSON Schema (``jsonschema``; the schema's ``$schema`` picks the draft);
+    a ROS 2 channel's CDR messages are decoded."""
     import jsonschema
 
     report = CheckReport(path)
@@ -244,6 +276,13 @@ def check(path: Path) -> CheckReport:
             report.per_topic[channel.topic] = report.per_topic.get(channel.topic, 0) + 1
             first = msg.log_time if first is None else first
             last = msg.log_time
+            if schema is not None and schema.encoding == "ros2msg" and channel.message_encoding == "cdr":
+                report.schemas[channel.topic] = schema.name
+                try:
+                    _decode(schema, channel, msg.data)
+                except (ValueError, UnicodeDecodeError) as exc:
+                    _problem(report, f"{channel.topic} #{msg.sequence}: {exc}")
+                continue
             if schema is None or schema.encoding != "jsonschema" or channel.message_encoding != "json":
                 _problem(report, f"{channel.topic}: not a JSON channel with a JSON Schema")
                 continue

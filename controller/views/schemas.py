@@ -13,6 +13,10 @@ message against it.
 * ``foxglove.*``: Foxglove's own schemas (vendored in ``foxglove/``, MIT, see its NOTICE),
   recognised by name: ``foxglove.Log``, ``foxglove.JointStates``, ``foxglove.SceneUpdate``,
   ``foxglove.PoseInFrame``, ``foxglove.FrameTransforms``.
+* ROS 2 types (:data:`ROS2_NAMES`: ``std_msgs/msg/String``, the ``/robot_description`` URDF):
+  CDR messages with a ``ros2msg`` schema (:mod:`controller.ros2.messages`), the form Foxglove's
+  3D panel takes a URDF from; the channel's messages are built as ``{"data": text}`` and
+  :func:`encode_ros2` serialises them.
 """
 
 from __future__ import annotations
@@ -127,8 +131,28 @@ def foxglove(name: str) -> dict[str, Any]:
 
 
 def schema(name: str) -> dict[str, Any]:
-    """Any schema this project writes, by name."""
+    """Any JSON Schema this project writes, by name."""
     return EBPLAN[name] if name in EBPLAN else foxglove(name)
+
+
+#: channels that carry a ROS 2 type, CDR-encoded, instead of JSON
+ROS2_NAMES = ("std_msgs/msg/String",)
+
+
+def ros2_schema(name: str) -> bytes:
+    """The ``ros2msg`` schema text of a ROS 2 channel type."""
+    from controller.ros2.messages import schema_text
+
+    return schema_text(name).encode()
+
+
+def encode_ros2(name: str, message: dict[str, Any]) -> bytes:
+    """The CDR bytes of a ROS 2 channel's message (``std_msgs/msg/String``: ``{"data": text}``)."""
+    from controller.ros2 import messages
+
+    if name != messages.STRING:
+        raise ValueError(f"no CDR encoding for {name}")
+    return messages.string(str(message["data"]))
 
 
 def all_schemas() -> dict[str, dict[str, Any]]:

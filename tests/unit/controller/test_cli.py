@@ -110,7 +110,8 @@ def test_completion_knows_the_commands_options_and_scenarios(capsys: pytest.Capt
     assert '"fmu") words="build plant cosim"' in script
     assert "rr-planar" in script
     assert "--history" not in script
-    assert '"record") words=""; opts="--help --connect --prefix --mode --duration --wait --out"' in script
+    record = '"record") words=""; opts="--help --connect --prefix --mode --credentials --duration --wait --out --ros2"'
+    assert record in script
     bash = subprocess.run(["bash", "-n"], input=script, text=True, capture_output=True, check=False)
     assert bash.returncode == 0, bash.stderr
 

@@ -158,6 +158,26 @@ def test_the_tf_chain_is_the_control_models_forward_kinematics(tetis: RobotDescr
     assert tetis.joint_names == tuple(builtin("tetis").pin_model.names[1:])
 
 
+def test_the_cheap_chain_equals_the_one_through_world_placements(tetis: RobotDescription) -> None:
+    """The fixed offsets computed once and the joints' relative placements give what every frame's
+    world placement gives."""
+    q = [0.7, -0.2, 1.1, 0.4]
+    fast = tetis.transforms(q)
+    general = RobotDescription(tetis.urdf)
+    general._plan = [
+        step if link.parent_frame is None else ("general", None)
+        for link, step in zip(general._links, general._plan, strict=True)
+    ]
+    general._general = True
+    slow = general.transforms(q)
+    assert fast is not None
+    assert slow is not None
+    assert [t[:2] for t in fast] == [t[:2] for t in slow]
+    for a, b in zip(fast, slow, strict=True):
+        assert a[2] == pytest.approx(b[2], abs=1e-12)
+        assert a[3] == pytest.approx(b[3], abs=1e-12) or a[3] == pytest.approx([-x for x in b[3]], abs=1e-12)
+
+
 def test_tf_refuses_nan_and_wrong_lengths(tetis: RobotDescription) -> None:
     assert tetis.transforms([0.0, 0.0, math.nan, 0.0]) is None
     assert tetis.transforms([0.0, 0.0]) is None
