@@ -20,8 +20,9 @@ longer or shorter than planned. ``speed_scaling_factor`` is the ratio of the dur
 first prediction planned to the duration the latest prediction plans, ``T₀ / (t_k + m_k·Δt)``
 (``m_k``: the prediction's ticks to the end, the planner stream's ``horizon``, taken at the
 sample where a new prediction arrived): 1 while the plan holds, 0.8 after a budget cut stretched
-the rest of the path by 25 %, above 1 after a raise. It is 1 until the first prediction, and a
-new run (the run time going back) starts again from its own first prediction.
+the rest of the path by 25 %, above 1 after a raise. It is NaN until the first prediction (a run's
+trace holds no horizon: its bag has NaN throughout), and a new run (the run time going back)
+starts again from its own first prediction.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ class SpeedScaling:
     """The speed scaling factor of the module docstring, followed from the planner samples."""
 
     dt_s: float
-    factor: float = 1.0
+    factor: float = math.nan
     _planned0: float | None = None
     _horizon: Any = None
     _t: float = -math.inf
@@ -70,7 +71,7 @@ class SpeedScaling:
         if not isinstance(t, int | float) or not math.isfinite(t):
             return
         if t < self._t - 1e-9:  # a new run: its own first prediction is the plan
-            self._planned0, self._horizon, self.factor = None, None, 1.0
+            self._planned0, self._horizon, self.factor = None, None, math.nan
         self._t = float(t)
         if not isinstance(m, int | float) or m <= 0 or m == self._horizon:
             return

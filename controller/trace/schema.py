@@ -101,6 +101,18 @@ class TraceSchema:
         """Index of the per-joint column ``template`` (e.g. ``"q{i}_d"``) for 0-based joint ``i``."""
         return self.index(template.format(i=i + 1))
 
+    def labels(self, joint_names: Sequence[str] | None = None) -> dict[str, str]:
+        """Every column's label with its unit, the joints named as the robot model names them (the
+        column names stay ``q1 …`` for the readers that select by name): ``q1`` → ``joint1:
+        measured joint position [rad]``; without names (or the wrong number) ``joint 1: …``."""
+        names = list(joint_names) if joint_names is not None and len(joint_names) == self.joints else None
+        out = {c.name: f"{c.meaning} [{c.unit}]" for c in CORE}
+        for i in range(1, self.joints + 1):
+            who = names[i - 1] if names else f"joint {i}"
+            out.update({c.named(i): f"{who}: {c.meaning} [{c.unit}]" for c in JOINT})
+        out.update({c.named(i): f"task {i}: {c.meaning} [{c.unit}]" for i in range(1, self.task + 1) for c in TASK})
+        return out
+
     def units(self) -> dict[str, str]:
         """Unit of every column."""
         out = {c.name: c.unit for c in CORE}

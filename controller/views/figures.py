@@ -15,7 +15,9 @@ JSON-lines recording — and drawn the same way (matplotlib, Agg):
 * ``task_path.png``: only for traces with task columns: the path in the task plane against the
   reference, and the task coordinates over time, lengths and angles on separate axes.
 
-Joints are numbered from 1, as in the trace and the thesis. A file with nothing to draw is a
+Joints are numbered from 1, as in the trace and the thesis, and named in the legends as the robot
+model names them (the run's ``ebplan.joints`` metadata, or the robot of its config: the URDF's
+joint names; ``q1 …`` when neither is known). A file with nothing to draw is a
 :class:`FigureError` naming it, never a traceback.
 """
 
@@ -55,6 +57,12 @@ class RunData:
     disturbances: list[tuple[float, str]] = field(default_factory=list)
     #: planner.timing of the run: "thesis" (v is the pace) or "optimal" (v is the energy price)
     timing: str = "thesis"
+    #: the robot model's joint names (empty: unknown, the legends say q1 …)
+    joint_names: list[str] = field(default_factory=list)
+
+    def joint_label(self, i: int) -> str:
+        """Joint ``i`` (1-based) as the robot names it, else ``q{i}``."""
+        return self.joint_names[i - 1] if len(self.joint_names) == self.joints else f"q{i}"
 
     @property
     def joints(self) -> int:
@@ -103,6 +111,21 @@ def _run_config(path: Path) -> dict[str, Any]:
     return config if isinstance(config, dict) else {}
 
 
+def joint_names_of(config: dict[str, Any]) -> list[str]:
+    """The joint names of the robot a run's config describes (``robot.urdf`` or the built-in
+    ``robot.model``: the URDF's), or [] when it names none."""
+    from controller.config import RobotConfig
+    from controller.ros2.robot import RobotDescription
+
+    robot = config.get("robot") if isinstance(config.get("robot"), dict) else None
+    if robot is None:
+        return []
+    try:
+        return list(RobotDescription.of(RobotConfig.model_validate(robot)).joint_names)
+    except ValueError:  # pydantic's ValidationError and DescriptionError are ValueErrors
+        return []
+
+
 def _timing(summary: dict[str, Any], config: dict[str, Any]) -> str:
     timing = summary.get("timing") or config.get("planner", {}).get("timing")
     if timing is None and isinstance(summary.get("optimal"), dict):  # sim summaries
@@ -135,6 +158,7 @@ def _from_csv(path: Path) -> RunData:
         energy_unit=str(unit),
         task_units=[str(u) for u in summary.get("task_units", [])],
         timing=_timing(summary, config),
+        joint_names=joint_names_of(config),
     )
     run.disturbances = budget_drops(run)
     return run
@@ -207,13 +231,19 @@ def _from_mcap(path: Path) -> RunData:
     title = run_meta.get("run_id") or path.stem
     config = _config_attachment(path)
     unit = "J" if config.get("planner", {}).get("energy_model") == "dynamic" else "planner unit"
-    return from_samples(
+    run = from_samples(
         planner,
         joints,
         f"{title} ({run_meta.get('kind', 'recording')})",
         energy_unit=units.get("budget", unit),
         timing=_timing({}, config),
     )
+    try:
+        names = json.loads(meta.get("ebplan.joints", {}).get("names", "[]"))
+    except ValueError:
+        names = []
+    run.joint_names = [str(n) for n in names] if isinstance(names, list) and names else joint_names_of(config)
+    return run
 
 
 def _config_attachment(path: Path) -> dict[str, Any]:
@@ -388,12 +418,12 @@ def _joints_figure(plt: Any, run: RunData, t: F64, out_dir: Path) -> Path | None
             qi, qi_d = q[i - 1], q_d[i - 1]
             if kind == "position":
                 if qi is not None:
-                    ax.plot(t, DEG * qi, color=c, lw=1.2, label=f"q{i}")
+                    ax.plot(t, DEG * qi, color=c, lw=1.2, label=run.joint_label(i))
                 if qi_d is not None:
                     ax.plot(t, DEG * qi_d, color=c, lw=1.0, ls="--")
             elif kind == "error":
                 if qi is not None and qi_d is not None:
-                    ax.plot(t, DEG * (qi_d - qi), color=c, lw=1.0, label=f"e{i}")
+                    ax.plot(t, DEG * (qi_d - qi), color=c, lw=1.0, label=run.joint_label(i))
             elif kind == "velocity":
                 meas, ref = run.get(f"qd{i}"), run.get(f"qd{i}_d")
                 if meas is not None:

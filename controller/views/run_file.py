@@ -14,6 +14,7 @@ Log times are the run's wall clock: ``started_at_ns`` + ``t``.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -28,8 +29,11 @@ from controller.views.channels import TOPICS, TaskView, Translator
 from controller.views.mcap_file import McapWriter, ebplan_version, versions
 
 F64 = npt.NDArray[np.float64]
+logger = logging.getLogger("ebplan.run_file")
 
 RUN_MCAP = "run.mcap"
+#: the run's rosbag2 directory (``telemetry.ros2.record_runs``)
+RUN_BAG = "rosbag2"
 RUN_SCENE_PERIOD_S = 5.0
 RUN_DERIVED_PERIOD_S = 0.02
 
@@ -131,6 +135,11 @@ def write_run_mcap(
             },
         )
         w.metadata("ebplan.versions", versions())
+        names = None if task is None else task.joint_names
+        schema = TraceSchema.of(columns)
+        if names is not None:
+            w.metadata("ebplan.joints", {"names": names})
+        w.metadata("ebplan.columns", schema.labels(names))
         w.metadata(
             "ebplan.units",
             {
@@ -182,6 +191,51 @@ def write_run_mcap(
         return w.messages
 
 
+def _description(cfg: Any) -> Any:
+    """The robot's :class:`controller.ros2.robot.RobotDescription`, or None (logged)."""
+    from controller.ros2.robot import DescriptionError, RobotDescription
+
+    try:
+        return RobotDescription.of(cfg.robot)
+    except DescriptionError as exc:
+        logger.warning("run record without the URDF: %s", exc)
+        return None
+
+
+def write_run_bag(
+    directory: Path,
+    cfg: Any,
+    columns: Sequence[str],
+    rows: F64,
+    started_at_ns: int,
+    run_id: str = "",
+) -> int:
+    """A rosbag2 directory of a run from its trace (``telemetry.ros2.record_runs``; the run record
+    writer calls it): the ROS 2 topics of :mod:`controller.ros2.translate`, named as
+    ``telemetry.ros2`` names them, at the control rate, stamped ``started_at_ns + t``. The trace
+    has no planner horizon, so ``speed_scaling_factor`` is NaN there. Returns the messages written;
+    raises OSError or DescriptionError (a ValueError)."""
+    from controller.ros2.node import QOS, resolved_topics
+    from controller.ros2.robot import RobotDescription
+    from controller.ros2.rosbag2 import Rosbag2Writer
+    from controller.ros2.translate import ROBOT_DESCRIPTION, ROLES, Ros2Translator, effort_scale
+
+    translator = Ros2Translator(RobotDescription.of(cfg.robot), cfg.lifted.dt_s, effort_scale(cfg))
+    names = resolved_topics(cfg.telemetry.ros2)
+    custom = {"ebplan.run_id": run_id, "ebplan.robot_id": cfg.telemetry.robot_id}
+    with Rosbag2Writer(directory, library=f"ebplan {ebplan_version()}", custom_data=custom) as bag:
+        for role, name in names.items():
+            bag.topic(name, ROLES[role], QOS[role])
+        bag.write(names[ROBOT_DESCRIPTION], translator.robot_description(), started_at_ns)
+        planner, joints = trace_payloads(columns, rows)
+        for p, j in zip(planner, joints, strict=True):
+            ns = started_at_ns + round(p["t"] * 1e9) if p["t"] == p["t"] else started_at_ns
+            for stream, payload in (("planner", p), ("joints", j)):
+                for role, data in translator.sample(stream, payload, ns):
+                    bag.write(names[role], data, ns)
+        return bag.messages
+
+
 def config_text(path: str | None) -> str | None:
     """The text of a config file, or None (no file, or unreadable: the effective config is there)."""
     if not path:
@@ -228,10 +282,14 @@ def write_service_run_mcap(
 ) -> int:
     """``out/run.mcap`` of a service run (``ebplan run`` or a run of the daemon): the trace as
     recording channels, the effective config (``cfg``, a ServiceConfig), versions, the run id and
-    the summary inside, with the run's start, path end and outcome on ``/log``. Raises OSError or
-    ValueError (the caller logs it: ``trace.csv`` is the record)."""
+    the summary inside, with the run's start, path end and outcome on ``/log``, the robot's URDF
+    and link chain; with ``telemetry.ros2.record_runs`` also ``out/rosbag2/`` (:func:`write_run_bag`).
+    Raises OSError or ValueError (the caller logs it: ``trace.csv`` is the record)."""
     from controller.views.channels import INFO, WARNING
 
+    description = _description(cfg)
+    if task is not None and task.description is None:
+        task.description = description  # the URDF and the link chain: /robot_description, /tf
     info = RunInfo(
         run_id=out.name,
         kind="service",
@@ -249,4 +307,7 @@ def write_service_run_mcap(
     if t_path_end is not None:
         log.append((t_path_end, INFO, "path finished"))
     log.append((end_t, INFO if completed else WARNING, f"{'completed' if completed else 'NOT completed'}: {reason}"))
-    return write_run_mcap(out / RUN_MCAP, columns, trace, info, task, summary=summary, log=log)
+    written = write_run_mcap(out / RUN_MCAP, columns, trace, info, task, summary=summary, log=log)
+    if cfg.telemetry.ros2.record_runs:  # after run.mcap: a bag that fails costs nothing else
+        write_run_bag(out / RUN_BAG, cfg, columns, trace, started_at_ns, out.name)
+    return written

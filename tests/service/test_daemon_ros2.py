@@ -186,3 +186,26 @@ def test_a_raw_zenoh_peer_decodes_every_ros2_topic_of_the_daemon_with_rosbags(tm
     assert seen["%robot_description"][2] == ":1:,1:,:,:,,"  # transient local, depth 1
     assert seen["%ebplan%controller_state"][1] == store.hash_rihs01(TYPES[TOPICS["ebplan/controller_state"]])
     print(json.dumps({k: len(v) for k, v in by_key.items()}))  # noqa: T201 - the counts (-s)
+
+
+@pytest.mark.parametrize("command", ["run", "serve"])
+def test_a_robot_with_an_unnamed_joint_is_refused_at_start_naming_the_key(tmp_path: Path, command: str) -> None:
+    """The joints are named in /joint_states, /tf and the trace labels: a URDF joint without a
+    name is a configuration error (exit 2, one line naming robot.urdf), before anything starts."""
+    import subprocess
+    import sys
+
+    from controller.robot.builtin import builtin_spec
+    from controller.robot.urdf_export import dh_to_urdf
+    from tests.support.processes import ROOT, free_port
+
+    urdf = tmp_path / "tetis-noname.urdf"
+    urdf.write_text(dh_to_urdf(builtin_spec("tetis")).replace('name="joint3"', 'name=""'))
+    args = [sys.executable, "-m", "controller.cli", command, "--set", f'robot.urdf="{urdf}"']
+    args += ["--set", f'telemetry.listen=["tcp/127.0.0.1:{free_port()}"]', "--set", "telemetry.ros2.enabled=true"]
+    if command == "serve":
+        args += ["--set", 'commands.auth="none"', "--out", str(tmp_path / "runs")]
+    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "robot.urdf: joint 3 has no name" in proc.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in proc.stderr

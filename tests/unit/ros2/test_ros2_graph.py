@@ -3,6 +3,7 @@ the speed scaling; the ``telemetry.ros2`` config refusing bad input with the key
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -64,7 +65,7 @@ def test_the_attachment_is_what_zenoh_ext_serialises() -> None:
 def test_speed_scaling_is_planned_over_replanned_duration() -> None:
     s = SpeedScaling(dt_s=0.02)
     s.planner({"t": 0.0, "horizon": 0})
-    assert s.factor == 1.0  # no prediction yet
+    assert math.isnan(s.factor)  # no prediction yet
     s.planner({"t": 0.0, "horizon": 500})  # 10 s planned
     assert s.factor == 1.0
     s.planner({"t": 1.0, "horizon": 450})  # on plan: 1 + 9 = 10 s

@@ -143,3 +143,27 @@ def test_the_figures_joint_colours_are_the_layouts() -> None:
 
     assert figures.COLORS == layout.COLORS
     assert channels.TOPICS["/joints"] == "ebplan.joints/v2"
+
+
+def test_the_figures_name_the_joints_as_the_robot_model_does(tmp_path: Path) -> None:
+    """A trace beside a run.json whose config names the robot: the legends say the URDF's joint
+    names; a run.mcap carries them as metadata; without a robot, q1 …"""
+    columns, rows = _trace()
+    path = _csv(tmp_path, columns, rows)
+    (tmp_path / "run.json").write_text(json.dumps({"config": {"robot": {"model": "rr-planar"}}}))
+    run = load(path)
+    assert run.joint_names == ["joint1", "joint2"]
+    assert [run.joint_label(i) for i in (1, 2)] == ["joint1", "joint2"]
+    (tmp_path / "run.json").unlink()
+    assert load(path).joint_label(2) == "q2"
+    mcap = tmp_path / "run.mcap"
+    write_run_mcap(mcap, columns, rows, RunInfo("r1", "sim", "x", json.dumps({"robot": {"model": "rr-planar"}})))
+    assert load(mcap).joint_names == ["joint1", "joint2"]  # from its config attachment
+
+
+def test_the_trace_labels_name_the_joints_and_keep_the_column_names() -> None:
+    labels = TraceSchema(2).labels(["shoulder", "elbow"])
+    assert list(labels) == TraceSchema(2).columns  # the names stay q1 …
+    assert labels["q1"] == "shoulder: measured joint position [rad]"
+    assert labels["i2"] == "elbow: motor current [A]"
+    assert TraceSchema(2).labels()["q2_d"] == "joint 2: joint position setpoint [rad]"
