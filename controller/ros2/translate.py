@@ -22,7 +22,8 @@ first prediction planned to the duration the latest prediction plans, ``T₀ / (
 sample where a new prediction arrived): 1 while the plan holds, 0.8 after a budget cut stretched
 the rest of the path by 25 %, above 1 after a raise. It is NaN until the first prediction (a run's
 trace holds no horizon: its bag has NaN throughout), and a new run (the run time going back)
-starts again from its own first prediction.
+starts again from its own first prediction — the first *change* of the horizon, since a run's
+first ticks still carry the previous run's last one.
 """
 
 from __future__ import annotations
@@ -70,8 +71,11 @@ class SpeedScaling:
         t, m = fields.get("t"), fields.get("horizon")
         if not isinstance(t, int | float) or not math.isfinite(t):
             return
-        if t < self._t - 1e-9:  # a new run: its own first prediction is the plan
-            self._planned0, self._horizon, self.factor = None, None, math.nan
+        if t < self._t - 1e-9 or self._t == -math.inf:  # a new run (or the first sample seen)
+            self._planned0, self.factor = None, math.nan
+            # a run's first ticks still carry the previous run's last prediction (the daemon's
+            # planner keeps it until its first re-plan): only a change is this run's
+            self._horizon = m if t <= 2.0 * self.dt_s else None
         self._t = float(t)
         if not isinstance(m, int | float) or m <= 0 or m == self._horizon:
             return

@@ -164,7 +164,10 @@ def test_a_raw_zenoh_peer_decodes_every_ros2_topic_of_the_daemon_with_rosbags(tm
     states = decoded["ebplan/controller_state"]
     assert len(states) > 20  # while the path ran
     assert all(list(m.joint_names) == ["joint1", "joint2", "joint3", "joint4"] for m in states)
-    assert all(math.isfinite(m.speed_scaling_factor) and m.speed_scaling_factor > 0 for m in states)
+    factors = [m.speed_scaling_factor for m in states]
+    first = next(k for k, f in enumerate(factors) if math.isfinite(f))
+    assert first <= 15  # NaN only until the run's first re-plan (planner.predict_every = 10 ticks)
+    assert all(math.isfinite(f) and 0.5 < f < 2.0 for f in factors[first:]), factors
     for m in states:
         assert m.error.positions == pytest.approx(m.reference.positions - m.feedback.positions)
     description = decoded["robot_description"][0].data

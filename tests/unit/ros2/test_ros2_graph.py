@@ -74,8 +74,12 @@ def test_speed_scaling_is_planned_over_replanned_duration() -> None:
     assert s.factor == pytest.approx(1.0)
     s.planner({"t": 2.0, "horizon": 550})  # a budget cut: 2 + 11 = 13 s
     assert s.factor == pytest.approx(10.0 / 13.0)
-    s.planner({"t": 0.0, "horizon": 400})  # a new run starts from its own plan
+    s.planner({"t": 0.0, "horizon": 550})  # a new run: the previous run's last prediction, stale
+    assert math.isnan(s.factor)
+    s.planner({"t": 0.2, "horizon": 400})  # its own first prediction: 0.2 + 8 s
     assert s.factor == 1.0
+    s.planner({"t": 4.2, "horizon": 200})  # on plan
+    assert s.factor == pytest.approx(1.0)
 
 
 def test_the_node_of_the_demo_publishes_its_four_topics() -> None:
