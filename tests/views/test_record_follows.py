@@ -104,6 +104,7 @@ def test_a_refused_login_is_named_as_such_by_every_tool(tmp_path: Path, service:
         (("monitor", "--wait", "2", "--connect", f"tcp/127.0.0.1:{free_port()}"), "nothing listens there"),
     ]
     procs = [(tool(*args) if "--connect" in args else tool(*args, "--connect", endpoint), want) for args, want in cases]
+    view = tool("view", "--port", "0", "--connect", endpoint, "--credentials", str(wrong))
     ctl = subprocess.run(
         [sys.executable, "-m", "controller.cli", "ctl", "--connect", endpoint, "--credentials", str(wrong),
          "--connect-timeout", "2", "status"],
@@ -115,6 +116,9 @@ def test_a_refused_login_is_named_as_such_by_every_tool(tmp_path: Path, service:
         assert want in err.splitlines()[-1], err
     assert ctl.returncode == 3
     assert "login refused for user 'viewer'" in ctl.stderr
+    _, err = view.communicate(timeout=60)  # view waits for a service that may come, not for a refusal
+    assert view.returncode == 1, err
+    assert "ebplan view: login refused for user 'viewer'" in err
     assert not (tmp_path / "r.mcap").exists()  # nothing seen: no file left behind
 
 
