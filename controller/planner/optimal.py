@@ -403,6 +403,9 @@ class OptimalPlanner:
         Raises :class:`ShortBudgetError` under policy refuse when the budget is short, and
         :class:`PlannerParameterError` for a non-finite or negative budget."""
         _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
+        # the output block too: its prediction part is written only at a re-plan, so the last
+        # run's would show until the first one (ebt_reset clears the planner and the follower)
+        ctypes.memset(ctypes.byref(self._output), 0, ctypes.sizeof(self._output))
         rc = self._lib.ebt_reset(
             ctypes.byref(self._raw),
             ctypes.byref(self._pl),

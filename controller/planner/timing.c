@@ -180,6 +180,41 @@ int32_t ebt_check_params(const ebp_params *p) {
     return 0;
 }
 
+/* Clears every run-time part of the planner (the iterate, its duals, the Newton and search
+ * state, the prices, the node s of a partial first segment, the last result), keeping what
+ * ebt_init sampled from the parameter block: after it, a plan does not depend on what ran
+ * before (ebt_reset; issue 23: a second closed loop on the same planner ended differently). */
+static void planner_clear(ebt_planner *pl) {
+    const size_t seg = (size_t)pl->N * pl->n, node = (size_t)pl->N + 1;
+    double *const seg_state[] = {pl->y, pl->zt0, pl->zt1, pl->za0, pl->za1, pl->tau, pl->hh, pl->dtl, pl->dta};
+    double *const node_state[] = {pl->b, pl->zv, pl->dg, pl->od, pl->r1, pl->gw, pl->ge, pl->u, pl->v, pl->db, pl->bt};
+    size_t q;
+    int32_t k;
+    for (q = 0; q < sizeof(seg_state) / sizeof(seg_state[0]); ++q) memset(seg_state[q], 0, seg * sizeof(double));
+    for (q = 0; q < sizeof(node_state) / sizeof(node_state[0]); ++q) memset(node_state[q], 0, node * sizeof(double));
+    for (k = 0; k <= pl->N; ++k) pl->s[k] = k * pl->h;
+    pl->ks = 0;
+    pl->ke = pl->N;
+    pl->ke_target = pl->N;
+    pl->have_plan = 0;
+    pl->start_relaxed = 0;
+    pl->phase = PH_NONE;
+    pl->job_fast = pl->job_inner = pl->job_k = pl->job_tries = pl->job_flags = pl->job_its = 0;
+    pl->s_start = 0.0;
+    pl->lam = pl->lam_ok = pl->lam_fin = 0.0;
+    pl->budget0 = 0.0;
+    pl->job_cap = pl->job_lam_cap = pl->job_lo = pl->job_hi = 0.0;
+    pl->job_l1 = pl->job_w1 = pl->job_l2 = pl->job_w2 = pl->job_least = 0.0;
+    memset(pl->eps, 0, sizeof(pl->eps));
+#define CLEAR_FIRST(name) memset(pl->f_##name, 0, sizeof(pl->f_##name))
+    CLEAR_FIRST(al); CLEAR_FIRST(be); CLEAR_FIRST(ga); CLEAR_FIRST(nu); CLEAR_FIRST(fp); CLEAR_FIRST(fpp);
+    CLEAR_FIRST(wa); CLEAR_FIRST(wl); CLEAR_FIRST(lal); CLEAR_FIRST(lbe); CLEAR_FIRST(lga); CLEAR_FIRST(lnu);
+    CLEAR_FIRST(tm); CLEAR_FIRST(am);
+#undef CLEAR_FIRST
+    memset(&pl->ns, 0, sizeof(pl->ns));
+    memset(&pl->result, 0, sizeof(pl->result));
+}
+
 int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t work_len) {
     int32_t k, i, n, N;
     double *w;
@@ -249,8 +284,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
         }
         pl->bv[k] = bmax;
     }
-    pl->have_plan = 0;
-    pl->phase = 0;
+    planner_clear(pl);
     return 0;
 }
 
@@ -1426,6 +1460,33 @@ int64_t ebt_follower_doubles(const ebp_params *p) {
     return 8 * (int64_t)(p->opt.nodes + 2);
 }
 
+/* Clears the follower's plan copy and path state: at rest at s = 0, nothing loaded. */
+static void follower_clear(const ebp_params *p, ebt_follower *f) {
+    const size_t cap = (size_t)f->cap;
+    double *const views[] = {f->s, f->b, f->sm, f->am, f->bk, f->step, f->cum, f->kc};
+    size_t q;
+    for (q = 0; q < sizeof(views) / sizeof(views[0]); ++q) memset(views[q], 0, cap * sizeof(double));
+    f->tick = 0;
+    f->count = 0;
+    f->seg = 0;
+    f->finished = 0;
+    f->loaded = 0;
+    f->mode = p->opt.follower;
+    f->have_safe = 0;
+    f->plan_flags = 0;
+    f->lam = 0.0;
+    f->energy_plan = 0.0;
+    f->time_plan = 0.0;
+    f->s_end = 0.0;
+    f->s_cur = 0.0;
+    f->sd_cur = 0.0;
+    f->sdd_cur = 0.0;
+    f->t_rest = -1.0;
+    f->sddd = 0.0;
+    memset(f->q_safe, 0, sizeof(f->q_safe));
+    memset(f->tau, 0, sizeof(f->tau));
+}
+
 int32_t ebt_follower_init(const ebp_params *p, ebt_follower *f, double *work, int64_t work_len) {
     const int64_t need = ebt_follower_doubles(p);
     if (!f || !need || !(p->dt > 0.0)) return EBT_ERR_PARAMS;
@@ -1830,23 +1891,9 @@ int32_t ebt_reset(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double 
     const int32_t cold = p->opt.cold_iter > 0 ? p->opt.cold_iter : 4000;
     int32_t rc;
     pl->params = p;
-    pl->phase = PH_NONE;
-    pl->have_plan = 0;
-    pl->lam = pl->lam_ok = pl->lam_fin = 0.0;
-    pl->ke_target = pl->N;
+    planner_clear(pl);
     pl->budget0 = budget;
-    f->loaded = 0;
-    f->finished = 0;
-    f->count = 0;
-    f->s_cur = 0.0;
-    f->sd_cur = 0.0;
-    f->sdd_cur = 0.0;
-    f->tick = 0;
-    f->t_rest = -1.0;
-    f->have_safe = 0;
-    f->plan_flags = 0;
-    f->lam = 0.0;
-    f->mode = p->opt.follower;
+    follower_clear(p, f);
     rc = ebt_plan(p, pl, 0.0, 0.0, budget, EBT_PLAN_COLD, cold, res);
     if (rc == EBT_IN_PROGRESS) {
         /* out of iterations: the last iterate (strictly within the limits) is the plan */

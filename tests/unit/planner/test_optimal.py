@@ -198,3 +198,34 @@ def test_a_budget_drop_below_the_braking_energy_finishes_and_reports_the_overspe
     assert planner.out.sd == 0.0
     assert planner.last_plan.flags & TimingFlags.SHORT
     assert budget == pytest.approx(-0.3 * 0.25, rel=0.05)
+
+
+def closed_loop_trace(planner: OptimalPlanner, budget: float, drop_at_s: float | None = None) -> np.ndarray:
+    """Resets ``planner`` to ``budget`` and runs it to rest on its own meter (30 % of the remaining
+    budget removed at ``drop_at_s``): every tick's status, path state, energy, setpoint and flags."""
+    planner.reset(budget)
+    rows = []
+    for _ in range(10_000):
+        status = planner.step(max(budget, 0.0))
+        o = planner.out
+        rows.append((status, o.s, o.sd, o.sdd, o.energy_tick, o.v, *o.q, *o.qd, *o.qdd, o.raw.flags, o.raw.pred.J))
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        budget -= o.energy_tick
+        if drop_at_s is not None and o.s >= drop_at_s:
+            budget *= 0.7
+            drop_at_s = None
+    return np.array(rows)
+
+
+def test_a_reset_is_a_reset_runs_a_b_a_give_the_same_a() -> None:
+    # issue 23: the node s of a re-plan's partial first segment survived reset, so a second run on
+    # the same planner followed a grid shifted at one node (budget left -0.0001 % -> -0.072 %)
+    planner = line_planner(0.2, nodes=200)
+    first = closed_loop_trace(planner, 0.2)
+    closed_loop_trace(planner, 0.5, drop_at_s=0.43)  # B: another budget and a drop mid-path
+    again = closed_loop_trace(planner, 0.2)
+    fresh = closed_loop_trace(line_planner(0.2, nodes=200), 0.2)
+    assert first.shape == again.shape == fresh.shape
+    assert np.array_equal(first, again)  # bit for bit, not approximately
+    assert np.array_equal(first, fresh)
