@@ -23,15 +23,8 @@ static double sgn(double x) { return (x > 0.0) - (x < 0.0); }
 /* ------------------------------------------------------------------------------------------ */
 /* Cubic Hermite interpolation on the uniform s grid.                                          */
 
-typedef struct {
-    int32_t g;          /* left node */
-    double h;           /* node spacing */
-    double b00, b10, b01, b11; /* value basis (b10, b11 already scaled by h) */
-    double d00, d10, d01, d11; /* d/ds basis (d00, d01 already divided by h) */
-} hermite_basis;
-
-static void basis_at(const ebp_params *p, double s, hermite_basis *b, int with_slope) {
-    const int32_t last = p->grid_n - 1;
+void ebp_hermite_basis_at(int32_t grid_n, double s, ebp_hermite_basis *b, int32_t with_slope) {
+    const int32_t last = grid_n - 1;
     const double h = 1.0 / (double)last, inv_h = (double)last;
     double u;
     int32_t g;
@@ -56,19 +49,28 @@ static void basis_at(const ebp_params *p, double s, hermite_basis *b, int with_s
     }
 }
 
-/* Value and s-derivative of column k (with derivative column k+1) of a [G][ncol][n] table. */
-static void hermite(const double *table, int32_t ncol, int32_t n, const hermite_basis *b,
-                    int32_t k, int32_t i, double *val, double *dval) {
+static void basis_at(const ebp_params *p, double s, ebp_hermite_basis *b, int with_slope) {
+    ebp_hermite_basis_at(p->grid_n, s, b, with_slope);
+}
+
+double ebp_hermite(const double *table, int32_t ncol, int32_t n, const ebp_hermite_basis *b, int32_t k, int32_t i,
+                   double *dval) {
     const double *r0 = table + ((size_t)b->g * ncol) * n;
     const double *r1 = r0 + (size_t)ncol * n;
     const double y0 = r0[k * n + i], y1 = r1[k * n + i];
     const double dy0 = r0[(k + 1) * n + i], dy1 = r1[(k + 1) * n + i];
-    *val = b->b00 * y0 + b->b10 * dy0 + b->b01 * y1 + b->b11 * dy1;
     if (dval) *dval = b->d00 * y0 + b->d10 * dy0 + b->d01 * y1 + b->d11 * dy1;
+    return b->b00 * y0 + b->b10 * dy0 + b->b01 * y1 + b->b11 * dy1;
+}
+
+/* Value and s-derivative of column k (with derivative column k+1) of a [G][ncol][n] table. */
+static void hermite(const double *table, int32_t ncol, int32_t n, const ebp_hermite_basis *b,
+                    int32_t k, int32_t i, double *val, double *dval) {
+    *val = ebp_hermite(table, ncol, n, b, k, i, dval);
 }
 
 void ebp_path_eval(const ebp_params *p, double s, double *f, double *fp, double *fpp) {
-    hermite_basis b;
+    ebp_hermite_basis b;
     int32_t i;
     basis_at(p, s, &b, 0);
     for (i = 0; i < p->dim; ++i) {
@@ -76,6 +78,36 @@ void ebp_path_eval(const ebp_params *p, double s, double *f, double *fp, double 
         hermite(p->path, EBP_PATH_COLUMNS, p->dim, &b, 1, i, &fp[i], NULL);
         hermite(p->path, EBP_PATH_COLUMNS, p->dim, &b, 2, i, &fpp[i], NULL);
     }
+}
+
+void ebp_path_setpoint(const ebp_params *p, double s, double sd, double sdd, ebp_output *out) {
+    double fp[EBP_MAX_DIM], fpp[EBP_MAX_DIM];
+    int32_t i;
+    ebp_path_eval(p, s, out->q, fp, fpp);
+    for (i = 0; i < p->dim; ++i) {
+        out->qd[i] = fp[i] * sd;
+        out->qdd[i] = fpp[i] * sd * sd + fp[i] * sdd;
+    }
+}
+
+int32_t ebp_safe_setpoint(const ebp_params *p, const double *q_safe, int32_t have_safe, double s_path, double s_out,
+                          double v, int32_t status, ebp_output *out) {
+    int32_t i;
+    if (have_safe) {
+        for (i = 0; i < p->dim; ++i) out->q[i] = q_safe[i];
+    } else {
+        /* no good setpoint yet: where the path state says the robot is */
+        double fp[EBP_MAX_DIM], fpp[EBP_MAX_DIM];
+        ebp_path_eval(p, s_path, out->q, fp, fpp);
+    }
+    for (i = 0; i < p->dim; ++i) { out->qd[i] = 0.0; out->qdd[i] = 0.0; }
+    out->s = s_out;
+    out->sd = 0.0;
+    out->sdd = 0.0;
+    out->v = isfinite(v) ? v : 0.0;
+    out->energy_tick = 0.0;
+    out->status = status;
+    return status;
 }
 
 /* ------------------------------------------------------------------------------------------ */
@@ -86,7 +118,7 @@ static double sample_term(const ebp_params *p, const double z[3], const double *
     const int32_t n = p->dim;
     const int want = dg != NULL;
     const double sv = want ? gam[0] : 0.0, sdv = want ? gam[1] : 0.0, sddv = want ? gam[2] : 0.0;
-    hermite_basis b;
+    ebp_hermite_basis b;
     double E = 0.0, dE = 0.0;
     int32_t i;
     basis_at(p, s, &b, want || p->energy_model == EBP_ENERGY_DYNAMIC);
@@ -476,26 +508,13 @@ int32_t ebp_reset(const ebp_params *p, ebp_state *st, const double z[3], double 
     return 0;
 }
 
-/* Error exit: hold the last good position at rest. */
+/* Error exit: hold the last good position at rest (or the start or end of the path, which the
+ * robot is at, before any good setpoint). */
 static int32_t safe_output(const ebp_params *p, const ebp_state *st, ebp_output *out,
                            int32_t status) {
-    int32_t i;
-    if (!st->have_safe) {
-        /* no good setpoint yet: the start (or end) of the path, which the robot is at */
-        double fp[EBP_MAX_DIM], fpp[EBP_MAX_DIM];
-        const double s = (isfinite(st->z[0]) && st->z[0] >= 1.0) ? 1.0 : 0.0;
-        ebp_path_eval(p, s, out->q, fp, fpp);
-    } else {
-        for (i = 0; i < p->dim; ++i) out->q[i] = st->q_safe[i];
-    }
-    for (i = 0; i < p->dim; ++i) { out->qd[i] = 0.0; out->qdd[i] = 0.0; }
-    out->s = isfinite(st->z[0]) ? st->z[0] : 0.0;
-    out->sd = 0.0;
-    out->sdd = 0.0;
-    out->v = isfinite(st->v) ? st->v : 0.0;
-    out->energy_tick = 0.0;
-    out->status = status;
-    return status;
+    const double s_path = (isfinite(st->z[0]) && st->z[0] >= 1.0) ? 1.0 : 0.0;
+    return ebp_safe_setpoint(p, st->q_safe, st->have_safe, s_path, isfinite(st->z[0]) ? st->z[0] : 0.0, st->v,
+                             status, out);
 }
 
 int32_t ebp_step(const ebp_params *p, ebp_state *st, double budget, ebp_output *out) {
@@ -525,17 +544,10 @@ int32_t ebp_step(const ebp_params *p, ebp_state *st, double budget, ebp_output *
     }
 
     /* Setpoint from z_k (eq. 2.18 / 2.22, 4.4). */
-    {
-        const double s = st->z[0] < 0.0 ? 0.0 : st->z[0], sd = st->z[1], sdd = st->z[2];
-        ebp_path_eval(p, s, out->q, fp, fpp);
-        for (i = 0; i < n; ++i) {
-            out->qd[i] = fp[i] * sd;
-            out->qdd[i] = fpp[i] * sd * sd + fp[i] * sdd;
-        }
-        out->s = st->z[0];
-        out->sd = sd;
-        out->sdd = sdd;
-    }
+    ebp_path_setpoint(p, st->z[0] < 0.0 ? 0.0 : st->z[0], st->z[1], st->z[2], out);
+    out->s = st->z[0];
+    out->sd = st->z[1];
+    out->sdd = st->z[2];
     out->energy_tick = ebp_tick_energy(p, st->z);
 
     /* A prediction every predict_every ticks updates v (Algorithm 1 line 2-7, Remark 7). */

@@ -55,6 +55,33 @@ void ebp_path_eval(const ebp_params *p, double s, double *f, double *fp, double 
 /* Energy (planner units) of one tick at lifted state z, as the prediction counts it. */
 double ebp_tick_energy(const ebp_params *p, const double z[3]);
 
+/* ---- shared with the optimal timing (timing.c): one evaluation of the tables, one safe setpoint */
+
+/* Cubic Hermite basis at s (clamped to [0, 1]; NaN maps to 0) on the uniform grid of grid_n
+ * nodes; with_slope: also the basis of d/ds. */
+typedef struct {
+    int32_t g;                 /* left node */
+    double h;                  /* node spacing */
+    double b00, b10, b01, b11; /* value basis (b10, b11 already scaled by h) */
+    double d00, d10, d01, d11; /* d/ds basis (d00, d01 already divided by h) */
+} ebp_hermite_basis;
+
+void ebp_hermite_basis_at(int32_t grid_n, double s, ebp_hermite_basis *b, int32_t with_slope);
+
+/* Value (and, if dval and the basis has it, s-derivative) of column k, entry i, of a
+ * [G][ncol][n] table whose column k+1 is the s-derivative of column k. */
+double ebp_hermite(const double *table, int32_t ncol, int32_t n, const ebp_hermite_basis *b, int32_t k, int32_t i,
+                   double *dval);
+
+/* The setpoint of path state (s, sd, sdd): q = f(s), qd = f' sd, qdd = f'' sd^2 + f' sdd (out->q,
+ * qd, qdd only). */
+void ebp_path_setpoint(const ebp_params *p, double s, double sd, double sdd, ebp_output *out);
+
+/* The safe setpoint of an error exit: at rest at q_safe (the last good position) or, without
+ * one, at f(s_path); out->s = s_out, out->v = v (0 if not finite), energy 0, the status. */
+int32_t ebp_safe_setpoint(const ebp_params *p, const double *q_safe, int32_t have_safe, double s_path, double s_out,
+                          double v, int32_t status, ebp_output *out);
+
 #ifdef __cplusplus
 }
 #endif

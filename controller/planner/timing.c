@@ -30,6 +30,8 @@
  */
 #include "timing.h"
 
+#include "kernel.h" /* the shared table evaluation and safe setpoint */
+
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -61,26 +63,12 @@ static int is_lim(double x) { return x > 0.0 && isfinite(x); }
 enum { PH_NONE = 0, PH_FAST = 1, PH_SEARCH = 2, PH_SHORT_CHECK = 3, PH_PACE = 4, PH_STOP_SEARCH = 5, PH_HOLD = 6 };
 
 /* ------------------------------------------------------------------ table sampling */
-/* Cubic Hermite on the uniform table grid: column k (value) with column k+1 (d/ds). */
-static double herm(const double *table, int32_t ncol, int32_t n, int32_t G, double s, int32_t k,
-                   int32_t i) {
-    const int32_t last = G - 1;
-    const double hh = 1.0 / (double)last;
-    double u, t, t2, t3;
-    int32_t g;
-    const double *r0, *r1;
-    if (!(s > 0.0)) s = 0.0;
-    if (s > 1.0) s = 1.0;
-    u = s * (double)last;
-    g = (int32_t)u;
-    if (g > last - 1) g = last - 1;
-    t = u - (double)g;
-    t2 = t * t;
-    t3 = t2 * t;
-    r0 = table + ((size_t)g * ncol) * n;
-    r1 = r0 + (size_t)ncol * n;
-    return (2 * t3 - 3 * t2 + 1) * r0[k * n + i] + (t3 - 2 * t2 + t) * hh * r0[(k + 1) * n + i]
-           + (-2 * t3 + 3 * t2) * r1[k * n + i] + (t3 - t2) * hh * r1[(k + 1) * n + i];
+/* The path and dynamic tables are evaluated by kernel.c's cubic Hermite code (one
+ * implementation for both timings, the FMU compiles the same files). */
+static double path_slope(const ebp_params *p, double s, int32_t i) {
+    ebp_hermite_basis hb;
+    ebp_hermite_basis_at(p->grid_n, s, &hb, 0);
+    return ebp_hermite(p->path, EBP_PATH_COLUMNS, p->dim, &hb, 1, i, NULL);
 }
 
 typedef struct {
@@ -88,14 +76,16 @@ typedef struct {
 } sample_t;
 
 static void sample(const ebp_params *p, double s, int32_t i, sample_t *o) {
-    const int32_t n = p->dim, G = p->grid_n;
-    o->fp = herm(p->path, 4, n, G, s, 1, i);
-    o->fpp = herm(p->path, 4, n, G, s, 2, i);
+    const int32_t n = p->dim;
+    ebp_hermite_basis hb;
+    ebp_hermite_basis_at(p->grid_n, s, &hb, 0);
+    o->fp = ebp_hermite(p->path, EBP_PATH_COLUMNS, n, &hb, 1, i, NULL);
+    o->fpp = ebp_hermite(p->path, EBP_PATH_COLUMNS, n, &hb, 2, i, NULL);
     if (p->dyn) {
-        o->m = herm(p->dyn, 8, n, G, s, 0, i);
-        o->c = herm(p->dyn, 8, n, G, s, 2, i);
-        o->g = herm(p->dyn, 8, n, G, s, 4, i);
-        o->nu = herm(p->dyn, 8, n, G, s, 6, i);
+        o->m = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 0, i, NULL);
+        o->c = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 2, i, NULL);
+        o->g = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 4, i, NULL);
+        o->nu = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 6, i, NULL);
     } else {
         o->m = o->c = o->g = o->nu = 0.0;
     }
@@ -274,7 +264,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
         pl->s[k] = k * pl->h;
         for (i = 0; i < n; ++i) {
             if (is_lim(p->opt.vel_max[i])) {
-                const double fpv = fabs(herm(p->path, 4, n, p->grid_n, pl->s[k], 1, i));
+                const double fpv = fabs(path_slope(p, pl->s[k], i));
                 if (fpv > 0) {
                     const double vm = (1.0 - p->opt.kin_margin) * p->opt.vel_max[i];
                     const double bb = (vm / fpv) * (vm / fpv);
@@ -791,12 +781,13 @@ static void relax_start(ebt_planner *pl) {
 /* Restores s[] of the grid nodes (the start slot may have been overwritten). */
 static void reset_node_s(ebt_planner *pl, int32_t k) { pl->s[k] = k * pl->h; }
 
-/* Largest b_{k} such that segment k is strictly within `frac` of its limits given b_{k+1}
- * (backward pass), and the smallest/largest b_{k+1} given b_k (forward pass): the limits are
- * linear in (b_k, b_{k+1}) for friction-free torque, so each bound is one division. Friction
- * is ignored here (the Newton iteration checks it exactly). */
-static void seg_bounds_next(const ebt_planner *pl, int32_t k, double bk, double frac, double *lo,
-                            double *hi) {
+/* The range of one end value of segment k that keeps the segment strictly within `frac` of its
+ * limits, given the other end value: of b_{k+1} given b_k (forward, the forward pass) or of b_k
+ * given b_{k+1} (the backward pass). The limits are linear in (b_k, b_{k+1}) for friction-free
+ * torque, so each bound is one division. Friction is ignored here (the Newton iteration checks
+ * it exactly). */
+static void seg_bounds(const ebt_planner *pl, int32_t k, double known, int forward, double frac, double *lo,
+                       double *hi) {
     seg_t sg;
     int32_t i;
     const ebp_params *p = P(pl);
@@ -819,52 +810,15 @@ static void seg_bounds_next(const ebt_planner *pl, int32_t k, double bk, double 
             lim[nc++] = frac * sg.am[i];
         }
         for (q = 0; q < nc; ++q) {
-            /* -lim <= cl bk + cr x + cg <= lim */
-            const double base = cl[q] * bk + cg[q];
-            if (cr[q] > 0) {
-                const double u = (lim[q] - base) / cr[q], l = (-lim[q] - base) / cr[q];
+            /* -lim <= c_known known + c x + cg <= lim */
+            const double ck = forward ? cl[q] : cr[q], c = forward ? cr[q] : cl[q];
+            const double base = ck * known + cg[q];
+            if (c > 0) {
+                const double u = (lim[q] - base) / c, l = (-lim[q] - base) / c;
                 if (u < *hi) *hi = u;
                 if (l > *lo) *lo = l;
-            } else if (cr[q] < 0) {
-                const double u = (-lim[q] - base) / cr[q], l = (lim[q] - base) / cr[q];
-                if (u < *hi) *hi = u;
-                if (l > *lo) *lo = l;
-            }
-        }
-    }
-}
-
-static void seg_bounds_prev(const ebt_planner *pl, int32_t k, double bk1, double frac, double *lo,
-                            double *hi) {
-    seg_t sg;
-    int32_t i;
-    const ebp_params *p = P(pl);
-    seg_get(pl, k, &sg);
-    *lo = 0.0;
-    *hi = INFINITY;
-    for (i = 0; i < pl->n; ++i) {
-        double cl[2], cr[2], cg[2], lim[2];
-        int32_t q, nc = 0;
-        if (pl->has_tlim && is_lim(p->opt.tau_max[i])) {
-            cl[nc] = pl->lim_same ? sg.al[i] : sg.lal[i];
-            cr[nc] = pl->lim_same ? sg.be[i] : sg.lbe[i];
-            cg[nc] = pl->lim_same ? sg.ga[i] : sg.lga[i];
-            lim[nc++] = frac * sg.tm[i];
-        }
-        if (pl->has_alim && is_lim(p->opt.acc_max[i])) {
-            cl[nc] = -sg.fp[i] / (2 * sg.ds) + 0.5 * sg.fpp[i];
-            cr[nc] = sg.fp[i] / (2 * sg.ds) + 0.5 * sg.fpp[i];
-            cg[nc] = 0.0;
-            lim[nc++] = frac * sg.am[i];
-        }
-        for (q = 0; q < nc; ++q) {
-            const double base = cr[q] * bk1 + cg[q];
-            if (cl[q] > 0) {
-                const double u = (lim[q] - base) / cl[q], l = (-lim[q] - base) / cl[q];
-                if (u < *hi) *hi = u;
-                if (l > *lo) *lo = l;
-            } else if (cl[q] < 0) {
-                const double u = (-lim[q] - base) / cl[q], l = (lim[q] - base) / cl[q];
+            } else if (c < 0) {
+                const double u = (-lim[q] - base) / c, l = (lim[q] - base) / c;
                 if (u < *hi) *hi = u;
                 if (l > *lo) *lo = l;
             }
@@ -881,7 +835,7 @@ static int32_t initial_profile(ebt_planner *pl, double b0, double bc) {
     b[ks] = b0;
     for (k = ks; k < ke; ++k) {
         double lo, hi, x = bc;
-        seg_bounds_next(pl, k, b[k], 0.6, &lo, &hi);
+        seg_bounds(pl, k, b[k], 1, 0.6, &lo, &hi);
         if (pl->bv[k + 1] < INFINITY && 0.6 * pl->bv[k + 1] < hi) hi = 0.6 * pl->bv[k + 1];
         if (x > hi) x = hi;
         if (x < lo) x = lo;
@@ -890,7 +844,7 @@ static int32_t initial_profile(ebt_planner *pl, double b0, double bc) {
     b[ke] = 0.0;
     for (k = ke - 1; k > ks; --k) {
         double lo, hi;
-        seg_bounds_prev(pl, k, b[k + 1], 0.6, &lo, &hi);
+        seg_bounds(pl, k, b[k + 1], 0, 0.6, &lo, &hi);
         if (b[k] < 1e-3 * bc) b[k] = 1e-3 * bc;
         if (b[k] > hi) b[k] = hi;
     }
@@ -1547,7 +1501,7 @@ static int splice_join(const ebt_planner *pl, ebt_follower *f, int32_t j0, int32
         const double ds = f->s[j] - f->s[j - 1], h = pl->s[k + 1] - pl->s[k];
         double lo, hi;
         if (!(ds > 0.0) || !(h > 0.0)) return -1;
-        seg_bounds_next(pl, k, bprev, 0.99, &lo, &hi);
+        seg_bounds(pl, k, bprev, 1, 0.99, &lo, &hi);
         if (!(lo <= hi)) return -1; /* no b within the limits from here: not this plan */
         /* bounds on b_j - b_{j-1} = 2 a ds: the segment's acceleration range at this length */
         lo = bprev + (lo - bprev) * ds / h;
@@ -1847,34 +1801,10 @@ static double follower_jerk(ebt_follower *f) {
 }
 
 /* ------------------------------------------------------------------ the control tick */
-static void path_setpoint(const ebp_params *p, double s, double sd, double sdd, ebp_output *out) {
-    int32_t i;
-    for (i = 0; i < p->dim; ++i) {
-        const double fv = herm(p->path, 4, p->dim, p->grid_n, s, 0, i);
-        const double fp = herm(p->path, 4, p->dim, p->grid_n, s, 1, i);
-        const double fpp = herm(p->path, 4, p->dim, p->grid_n, s, 2, i);
-        out->q[i] = fv;
-        out->qd[i] = fp * sd;
-        out->qdd[i] = fpp * sd * sd + fp * sdd;
-    }
-}
-
+/* Error exit: hold the last good position at rest (kernel.c's safe setpoint). */
 static int32_t safe_out(const ebp_params *p, ebt_follower *f, ebp_output *out, int32_t status) {
-    int32_t i;
     const double s = isfinite(f->s_cur) ? (f->s_cur < 0.0 ? 0.0 : (f->s_cur > 1.0 ? 1.0 : f->s_cur)) : 0.0;
-    if (f->have_safe) {
-        for (i = 0; i < p->dim; ++i) out->q[i] = f->q_safe[i];
-    } else {
-        path_setpoint(p, s, 0.0, 0.0, out);
-    }
-    for (i = 0; i < p->dim; ++i) { out->qd[i] = 0.0; out->qdd[i] = 0.0; }
-    out->s = s;
-    out->sd = 0.0;
-    out->sdd = 0.0;
-    out->v = isfinite(f->lam) ? f->lam : 0.0;
-    out->energy_tick = 0.0;
-    out->status = status;
-    return status;
+    return ebp_safe_setpoint(p, f->q_safe, f->have_safe, s, s, f->lam, status, out);
 }
 
 static void result_to_prediction(const ebp_params *p, const ebt_result *res, ebp_output *out) {
@@ -1917,7 +1847,7 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
         return safe_out(p, f, out, EBP_ERR_INVALID_STATE);
     if (f->finished) {
         /* at rest at the end of the plan: hold it */
-        path_setpoint(p, f->s_end, 0.0, 0.0, out);
+        ebp_path_setpoint(p, f->s_end, 0.0, 0.0, out);
         for (i = 0; i < p->dim; ++i) f->q_safe[i] = out->q[i];
         f->have_safe = 1;
         out->s = f->s_end;
@@ -1935,7 +1865,7 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
     out->s = f->s_cur;
     out->sd = f->sd_cur;
     out->sdd = f->sdd_cur;
-    path_setpoint(p, f->s_cur, f->sd_cur, f->sdd_cur, out);
+    ebp_path_setpoint(p, f->s_cur, f->sd_cur, f->sdd_cur, out);
     ebt_power(p, f->s_cur, f->sd_cur, f->sdd_cur, f->tau);
     /* a re-plan every predict_every ticks, resumed at every tick while unfinished (anytime) */
     if (f->s_cur < 1.0 - 1.5 * pl->h && pl->phase != PH_HOLD
