@@ -8,6 +8,9 @@ A plant is any callable ``plant(dt_s, motor_rpm) -> (q_rad, qd_rad_s, current_a)
 - returns the joint positions [rad], joint velocities [rad/s] and motor currents [A] per axis,
   which the drives report as 0x6064 (qc), 0x606C/0x2028 (rpm) and 0x6078/0x2027 (mA).
 
+A plant that saturates also has ``limit_current(current_a)``: the set calls it before each step
+with the drives' output current limits 0x6410:02 [A] (:mod:`sim.plants.velocity_robot`).
+
 :class:`FirstOrderVelocityPlant` needs nothing from :mod:`sim` beyond numpy, so the drive tests
 run standalone; a robot plant from :mod:`sim.plants` attaches through the same callable.
 """
@@ -53,6 +56,13 @@ class MountedPlant:
         """The joint positions of the plant inside [rad] (where the robot really is), if it tells."""
         q = getattr(self.plant, "q", None)
         return None if q is None else np.asarray(q, dtype=np.float64)
+
+    def limit_current(self, current_a: F64) -> None:
+        """The drives' output current limits [A] to the plant inside, if it saturates (magnitudes:
+        the mounting's sign does not change them)."""
+        limit = getattr(self.plant, "limit_current", None)
+        if limit is not None:
+            limit(current_a)
 
     def __call__(self, dt_s: float, motor_rpm: F64) -> tuple[F64, F64, F64]:
         """The joint plant under ``sign · motor_rpm``; its values back in motor coordinates."""

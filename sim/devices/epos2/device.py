@@ -26,6 +26,12 @@ The drive lives in a :class:`DriveHost` (:class:`~sim.devices.epos2.drive_set.Si
 lock, its canopen network and its best-effort send. Fidelity gaps: no EMCY 0x8210 on a wrong
 RPDO length, no current loop (0x605E = 0 ends the demand at once, the plant still decelerates
 with its own lag), no node guarding, no bus-off (inject the EMCY instead).
+
+Current limit: the output current limit 0x6410:02 (the model's default, or what the host wrote)
+is :attr:`SimEpos2.output_current_limit_a`; the set hands it to a plant that saturates
+(``limit_current``, :mod:`sim.plants.velocity_robot`), so the motor current never exceeds it.
+Not modelled: the I²t reduction to the continuous current 0x6410:01 over the winding's thermal
+time constant 0x6410:05.
 """
 
 from __future__ import annotations
@@ -121,6 +127,8 @@ class SimEpos2:
             (od.SENSOR_POLARITY, cfg.sensor_polarity),
         ):
             self.store_setting(entry, value)
+        #: 0x6410:02, the output (peak) current limit [A]: the motor current never exceeds it
+        self.output_current_limit_a = self._get(od.MOTOR_OUTPUT_CURRENT) / 1000.0
         self.state = State.NOT_READY_TO_SWITCH_ON  #: CiA 402 state
         self.controlword = 0
         self.error_code = 0
@@ -166,6 +174,7 @@ class SimEpos2:
         self.acc = g(od.PROFILE_ACCELERATION)
         self.dec = g(od.PROFILE_DECELERATION)
         self.qs_dec = g(od.QUICK_STOP_DECELERATION)
+        self.output_current_limit_a = g(od.MOTOR_OUTPUT_CURRENT) / 1000.0
         self._set_consumer(g(od.CONSUMER_HEARTBEAT_1))
 
     def _get(self, e: od.Entry) -> int:
@@ -179,6 +188,8 @@ class SimEpos2:
             data = entry.encode(value)
             self.node.data_store.setdefault(entry.index, {})[entry.subindex] = data
             self._saved.setdefault(entry.index, {})[entry.subindex] = data
+            if entry == od.MOTOR_OUTPUT_CURRENT:
+                self.output_current_limit_a = value / 1000.0
 
     def setting(self, entry: od.Entry) -> int:
         """The value the drive holds for ``entry`` (live values included)."""
@@ -263,6 +274,8 @@ class SimEpos2:
             self.dec = value
         elif index == od.QUICK_STOP_DECELERATION.index:
             self.qs_dec = value
+        elif (index, subindex) == (od.MOTOR_OUTPUT_CURRENT.index, od.MOTOR_OUTPUT_CURRENT.subindex):
+            self.output_current_limit_a = value / 1000.0
         elif (index, subindex) == (0x1010, 1):
             self._saved = copy.deepcopy(self.node.data_store)
         elif (index, subindex) == (0x1011, 1):

@@ -3,7 +3,8 @@
 NMT and SYNC frames are dispatched to every drive of the set; physics runs in one thread every
 ``step_s``: each drive's profile generator and heartbeat consumer advance, a plant
 (:mod:`sim.devices.plant`) turns the velocity demands into joint positions, velocities and
-currents, and each drive reports them (:mod:`sim.devices.epos2.device`). Malformed frames (wrong
+currents (a plant with ``limit_current(current_a)`` is first given the drives' output current
+limits 0x6410:02), and each drive reports them (:mod:`sim.devices.epos2.device`). Malformed frames (wrong
 PDO length) are ignored and counted. Fault injection: any EMCY code
 (:meth:`SimEpos2Set.inject_fault`), frozen or silenced feedback
 (:meth:`SimEpos2Set.freeze_feedback`); the fault reaction does not depend on the EMCY going out
@@ -57,6 +58,7 @@ class SimEpos2Set:
         self.step_s = step_s
         self._plant: PlantCallback = plant or FirstOrderVelocityPlant([a.gear_ratio for a in axes])
         self._demand = np.zeros(len(axes))
+        self._current_limit = np.zeros(len(axes))  # the drives' 0x6410:02 [A], for a plant that saturates
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.errors: list[BaseException] = []  #: exceptions caught in the physics thread
@@ -191,6 +193,10 @@ class SimEpos2Set:
                     for k, d in enumerate(self.drives):
                         d.step(now, dt)
                         self._demand[k] = d.demand_rpm
+                        self._current_limit[k] = d.output_current_limit_a
+                    limit_current = getattr(self._plant, "limit_current", None)
+                    if limit_current is not None:  # a plant that saturates at the drives' current limit
+                        limit_current(self._current_limit)
                     q, qd, cur = self._plant(dt, self._demand)
                     for k, d in enumerate(self.drives):
                         d.feed(dt, float(q[k]), float(qd[k]), float(cur[k]))
