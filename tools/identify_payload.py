@@ -9,6 +9,8 @@ harness: the estimate goes nowhere (the planner keeps its nominal model; the run
 later). Printed: the estimate (mass, centre of mass, the inertia the motion identifies) every
 ``--every-s`` seconds beside the truth, its status, the final error, and the planner's dynamic
 tables rebuilt from the identified model against the true model's (the nominal model's for scale).
+``--fault nan|torque-scale|stall --fault-at-s T`` corrupts the measurements from T on (bad input:
+refused or frozen with the reason, the last good estimate kept).
 
 Each tick's sample is what a controller can form from its measurements: the mid-tick state (the
 mean of the tick's two measured states), the tick's mean acceleration ``(q̇₁ − q̇₀)/Δt`` and the
@@ -88,13 +90,33 @@ def table_error(model: RobotModel, true_model: RobotModel, cfg: Any) -> float:
     return float(np.max(np.abs(got - ref)) / np.max(np.abs(ref)))
 
 
+#: bad measurements from ``--fault-at-s`` on: a NaN torque reading, torques 1.5× (a wrong torque
+#: constant), joint 1 stalled (its encoder still, its motor pushing as the law asks)
+FAULTS = ("nan", "torque-scale", "stall")
+
+
+def _faulty(fault: str, q: F64, qd: F64, qdd: F64, tau: F64, held: F64) -> tuple[F64, F64, F64, F64]:
+    """The sample as ``fault`` corrupts it (copies)."""
+    q, qd, qdd, tau = q.copy(), qd.copy(), qdd.copy(), tau.copy()
+    if fault == "nan":
+        tau[0] = math.nan
+    elif fault == "torque-scale":
+        tau *= 1.5
+    elif fault == "stall":
+        q[0], qd[0], qdd[0] = held[0], 0.0, 0.0
+    return q, qd, qdd, tau
+
+
 def identify(
     scenario: str,
     variant: str | None = "optimal",
     overrides: Sequence[str] = (),
     params: IdentificationParams | None = None,
+    fault: str | None = None,
+    fault_at_s: float = math.inf,
 ) -> Track:
-    """Runs ``scenario`` (its ``variant``) with the identifier fed every tick (module doc)."""
+    """Runs ``scenario`` (its ``variant``) with the identifier fed every tick (module doc); with
+    ``fault``, the measurements are corrupted from ``fault_at_s`` on (:data:`FAULTS`)."""
     from controller.robot import builtin
     from sim.scenarios.config import load_scenario
     from sim.scenarios.runner import build_plant_model, run_scenario, scenario_limits
@@ -102,12 +124,23 @@ def identify(
     cfg = load_scenario(scenario, list(overrides), variant=variant)
     nominal, true_model = builtin(cfg.plant.robot), build_plant_model(cfg)
     ident = PayloadIdentifier(nominal, params)
-    track = Track(cfg.name + "".join(f", {o}" for o in overrides), _truth(nominal, true_model))
+    label = (
+        cfg.name
+        + "".join(f", {o}" for o in overrides)
+        + (f", fault {fault} from t = {fault_at_s:g} s" if fault else "")
+    )
+    track = Track(label, _truth(nominal, true_model))
     every = cfg.planner.predict_every
     ticks = [0]
 
+    held: list[F64] = []
+
     def on_tick(plant: Any, q0: F64, qd0: F64, tick: Any) -> None:
-        ident.observe(0.5 * (q0 + plant.q), 0.5 * (qd0 + plant.qd), tick.qdd_mean, tick.torque_mean)
+        sample = (0.5 * (q0 + plant.q), 0.5 * (qd0 + plant.qd), tick.qdd_mean, tick.torque_mean)
+        if fault is not None and plant.t >= fault_at_s:
+            held.append(held[0] if held else sample[0].copy())
+            sample = _faulty(fault, *sample, held[0])
+        ident.observe(*sample)
         ticks[0] += 1
         if ticks[0] % every == 0:
             track.times.append(float(plant.t))
@@ -156,9 +189,9 @@ def report(track: Track, every_s: float) -> str:
             f"centre of mass {float(np.linalg.norm(last.com_m - t.com_m)) * 1000:.3g} mm, "
             f"I_zz {last.inertia_zz - t.inertia_zz:+.4g} kg·m²",
         ]
-    refused = [r for r in track.reports if r.status < 0]
+    refused = [r for r in track.reports if r.status < 0 or r.refused_samples]
     lines += [
-        f"updates: {len(track.reports)}, refused: {len(refused)}"
+        f"updates: {len(track.reports)}, refused (or with samples refused): {len(refused)}"
         + (f" (first: {refused[0].reason})" if refused else ""),
         f"dynamic tables (m, c, g rows) vs the true model's, max error / max value: nominal model "
         f"{100 * track.table_errors['nominal']:.3f} %, identified model {100 * track.table_errors['identified']:.4f} %",
@@ -198,8 +231,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--scenario", action="append", choices=sorted({c for c, _, _ in CASES}), help="only these")
     ap.add_argument("--every-s", type=float, default=1.0, help="a table row every this many seconds")
     ap.add_argument("--plot", default=None, metavar="FILE", help="also draw the mass over time (PNG)")
+    ap.add_argument("--fault", choices=FAULTS, default=None, help="corrupt the measurements (bad input)")
+    ap.add_argument("--fault-at-s", type=float, default=1.0, help="from this time on [s]")
     args = ap.parse_args(argv)
-    tracks = [identify(s, v, o) for s, v, o in CASES if not args.scenario or s in args.scenario]
+    tracks = [
+        identify(s, v, o, fault=args.fault, fault_at_s=args.fault_at_s)
+        for s, v, o in CASES
+        if not args.scenario or s in args.scenario
+    ]
     for tr in tracks:
         sys.stdout.write(report(tr, args.every_s) + "\n")
     if args.plot:
