@@ -76,7 +76,9 @@ def _truth(nominal: RobotModel, true_model: RobotModel) -> PayloadEstimate:
     j = int(frame.parentJoint)
     pi = pt.inertias[j].toDynamicParameters() - pm.inertias[j].toDynamicParameters()
     body = pin.SE3(frame.placement).actInv(pin.Inertia.FromDynamicParameters(pi))
-    return PayloadEstimate(float(body.mass), np.array(body.lever), np.array(body.inertia), pi)
+    inertia = np.array(body.inertia)
+    inertia[np.abs(inertia) < 1e-12] = 0.0  # a point mass: round-off of the frame change
+    return PayloadEstimate(float(body.mass), np.array(body.lever), inertia, pi)
 
 
 def table_error(model: RobotModel, true_model: RobotModel, cfg: Any) -> float:

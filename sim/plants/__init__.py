@@ -3,6 +3,7 @@
 * :class:`JointPlant` + :class:`ComputedTorquePD` (``sim.plants.joint``)
 * :class:`KinematicPlant` + :class:`KinematicController` (``sim.plants.kinematic``)
 * budget meters (``sim.plants.meters``)
+* the actuators' torque limits, which every plant saturates at (``sim.plants.actuators``)
 """
 
 from sim.plants.joint import ComputedTorquePD, JointPlant, TickResult
