@@ -406,6 +406,9 @@ class OptimalPlanner:
         :class:`PlannerParameterError` for a non-finite or negative budget."""
         _require(math.isfinite(budget) and budget >= 0.0, "budget", f"must be finite and >= 0, got {budget}")
         self._start_budget = math.nan
+        # the output block too: its prediction part is written only at a re-plan, so the last
+        # run's would show until the first one (ebt_reset clears the planner and the follower)
+        ctypes.memset(ctypes.byref(self._output), 0, ctypes.sizeof(self._output))
         rc = self._lib.ebt_reset(
             ctypes.byref(self._raw),
             ctypes.byref(self._pl),
