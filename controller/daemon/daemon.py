@@ -237,6 +237,7 @@ class Daemon:
         self.leases.default_ttl_s, self.leases.max_ttl_s = cfg.commands.lease_s, cfg.commands.lease_max_s
 
     def _start_telemetry(self, stack: contextlib.AsyncExitStack) -> None:
+        from controller.ros2.node import ros2_node
         from controller.telemetry import Telemetry, TelemetryError, ZenohSettings, history_samples
 
         tcfg = self.cfg.telemetry
@@ -248,16 +249,18 @@ class Daemon:
             self.cfg.model_dump_json(),
             capacity=tcfg.capacity,
             history=history_samples(tcfg.history_s, self.cfg.lifted.dt_s, tcfg.decimation),
+            ros2=ros2_node(self.cfg),
         )
         stack.callback(telemetry.stop)
         try:
-            telemetry.start()
+            telemetry.start(announce=False)
             # one queryable per command, each on its exact key (a wildcard query gets nothing:
             # Telemetry.serve); what a peer may query is then what the access control allows
             for command in Command:
                 telemetry.serve(f"{tcfg.key_prefix}/cmd/{command}", self.commands.on_query)
             telemetry.serve(f"{tcfg.key_prefix}/state", self.commands.on_query)
             telemetry.subscribe_json(f"{tcfg.key_prefix}/{self.cfg.budget.reservoir_key}", self.reservoir.on_reservoir)
+            telemetry.announce()  # <prefix>/alive once every command is served
         except TelemetryError as exc:
             raise DaemonError(str(exc), 3) from None
         self.telemetry = telemetry
