@@ -68,6 +68,19 @@ def variables_source(planner: Timing, guid: str, model_name: str) -> str:
     )
 
 
+def planner_sources() -> dict[str, bytes]:
+    """The planner FMU's own C sources by file name (the FMI plumbing's are added by write_fmu)."""
+    return {**kernel_sources(), MODEL.name: MODEL.read_bytes(), KEYS_HEADER.name: KEYS_HEADER.read_bytes()}
+
+
+def planner_guid(model_name: str, res: dict[str, bytes]) -> str:
+    """The GUID of a planner FMU: a digest of its model name, every C source it is compiled from
+    (this install's) and its resources, so the same planner built by the same ebplan gets the same
+    GUID and anything else another (``fmu/check.py`` compares an FMU with a scenario by it)."""
+    named = {**common_sources(), **planner_sources()}
+    return guid_of(iter([model_name.encode(), *(named[k] for k in sorted(named)), *(res[k] for k in sorted(res))]))
+
+
 def build_fmu(
     planner: Timing,
     out_path: str | os.PathLike[str],
@@ -89,9 +102,8 @@ def build_fmu(
     if not math.isfinite(budget0):
         raise FmuBuildError(f"budget0 must be finite, got {budget0}")
     res = resources(planner, budget0)
-    sources = {**kernel_sources(), MODEL.name: MODEL.read_bytes(), KEYS_HEADER.name: KEYS_HEADER.read_bytes()}
-    named = {**common_sources(), **sources}
-    guid = guid_of(iter([model_name.encode(), *(named[k] for k in sorted(named)), *(res[k] for k in sorted(res))]))
+    sources = planner_sources()
+    guid = planner_guid(model_name, res)
     xml = model_description(planner, model_name, guid, budget0, description)
     sources["fmu_variables.h"] = variables_source(planner, guid, model_name).encode()
     return write_fmu(Path(out_path), model_name, xml, sources, res)
@@ -112,5 +124,7 @@ __all__ = [
     "model_description",
     "params_text",
     "planner_for",
+    "planner_guid",
+    "planner_sources",
     "variables_source",
 ]

@@ -101,22 +101,97 @@ def _plant(args: argparse.Namespace) -> int:
 
 
 def _cosim(args: argparse.Namespace) -> int:
-    from .cosim import run_cosim
+    """Checks the FMU against the scenario (fmu/check.py), then co-simulates within the bounds."""
+    import math
+
+    from controller.extras import require
+    from controller.progress import Progress
+
+    require("fmpy.fmi2", "ebplan fmu cosim")  # one clear line without the fmu extra, before any work
+    from .check import FmuCheckError, check_planner_fmu
+    from .cosim import FmuError, run_cosim
+    from .scenarios import run_time_limit_s
+
+    def fail(message: str, code: int = 2) -> int:
+        sys.stderr.write(f"ebplan fmu cosim: {message}\n")
+        return code
 
     try:
-        _, meter, _ = _resolve(args, args.scenario)
-    except FmuBuildError as exc:
-        sys.stderr.write(f"ebplan fmu cosim: {exc}\n")
-        return 2
+        planner, meter, _ = _resolve(args, args.scenario, _overrides(args))
+        max_time_s = run_time_limit_s(args.scenario, args.variant, tuple(args.set or ()))
+        check = check_planner_fmu(args.fmu, planner)
+    except (FmuBuildError, FmuCheckError) as exc:
+        return fail(str(exc))
+    if not check.matches:
+        named = check.described_scenario
+        said = f" (its description names scenario {named})" if named and named != args.scenario else ""
+        shown = "; ".join(check.differences[:6])
+        more = f"; and {len(check.differences) - 6} more" if len(check.differences) > 6 else ""
+        return fail(
+            f"{args.fmu}{said} does not hold the planner of scenario {args.scenario} with these options: "
+            f"{shown}{more}. "
+            f"Build it with `ebplan fmu build {args.scenario} ...` and the same options (--variant, --set, "
+            "--v0, --update, --mu, --energy-sum, --armijo) given here"
+        )
+    built = (
+        f"GUID {check.guid}"
+        if check.same_build
+        else f"its parameters and tables; compiled from other sources than this ebplan's, GUID {check.guid}, "
+        f"here {check.expected_guid}"
+    )
+    sys.stderr.write(f"fmu cosim: {args.fmu} holds the planner of scenario {args.scenario} ({built})\n")
 
     def log(status: int, category: str, message: str) -> None:
         sys.stderr.write(f"[{category}] {message}\n")
 
     if args.budget is not None:
         meter = replace(meter, budget0=args.budget)
-    summary = run_cosim(args.fmu, meter, out_dir=args.out, log=log, plant_path=args.plant)
+    dt = float(planner.kernel_block().float_param("dt"))
+    max_ticks = math.ceil(max_time_s / dt)
+    max_wall_s = max_time_s if args.max_wall_s is None else args.max_wall_s
+    sys.stderr.write(
+        f"fmu cosim: at most {max_ticks} ticks (run.max_time_s = {max_time_s:g} s of simulated time) "
+        f"and {max_wall_s:g} s of wall time (--max-wall-s)\n"
+    )
+    try:
+        summary = run_cosim(
+            args.fmu,
+            meter,
+            out_dir=args.out,
+            log=log,
+            plant_path=args.plant,
+            max_ticks=max_ticks,
+            max_wall_s=max_wall_s,
+            progress=Progress(sys.stderr),
+        )
+    except FmuError as exc:
+        return fail(str(exc))
     sys.stdout.write(json.dumps(asdict(summary), indent=2) + "\n")
+    t_end = summary.duration_s
+    if summary.ended_by == "max_ticks":
+        return fail(f"not finished at run.max_time_s = {max_time_s:g} s of simulated time ({summary.ticks} ticks)", 1)
+    if summary.ended_by == "wall_time":
+        return fail(
+            f"not finished within --max-wall-s {max_wall_s:g} s of wall time (at t = {t_end:g} s of simulated time)", 1
+        )
     return 0 if summary.status_code >= 0 else 1
+
+
+def _build_overrides(p: argparse.ArgumentParser, what: str = "") -> None:
+    """``--v0 --update --mu --energy-sum --armijo``: the built-in FMU scenarios' planner options."""
+    tail = f"; {what}" if what else ""
+    p.add_argument("--v0", type=float, help=f"initial v (parameter v0's start value; built-in FMU scenarios{tail})")
+    p.add_argument("--update", choices=["fixed-gain", "newton"], help=f"the update of v (built-in FMU scenarios{tail})")
+    p.add_argument("--mu", type=float, help=f"step gain (built-in FMU scenarios{tail})")
+    p.add_argument(
+        "--energy-sum", choices=["per-sample", "integral"], help=f"energy sum (built-in FMU scenarios{tail})"
+    )
+    p.add_argument(
+        "--armijo",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"Armijo backtracking (built-in FMU scenarios{tail})",
+    )
 
 
 def add_parsers(subparsers: Any) -> None:
@@ -141,16 +216,7 @@ def add_parsers(subparsers: Any) -> None:
     )
     b.add_argument("-o", "--output", default="planner.fmu", help="the .fmu to write (default planner.fmu)")
     b.add_argument("--model-name", default="EbplanPlanner", help="modelIdentifier (a C identifier)")
-    b.add_argument("--v0", type=float, help="initial v (parameter v0's start value; built-in FMU scenarios)")
-    b.add_argument("--update", choices=["fixed-gain", "newton"], help="the update of v (built-in FMU scenarios)")
-    b.add_argument("--mu", type=float, help="step gain (built-in FMU scenarios)")
-    b.add_argument("--energy-sum", choices=["per-sample", "integral"], help="energy sum (built-in FMU scenarios)")
-    b.add_argument(
-        "--armijo",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="Armijo backtracking (built-in FMU scenarios)",
-    )
+    _build_overrides(b)
     b.add_argument(
         "--validate",
         action=argparse.BooleanOptionalAction,
@@ -174,7 +240,10 @@ def add_parsers(subparsers: Any) -> None:
         "cosim",
         help="co-simulate a planner FMU against the scenario's budget meter (FMPy)",
         description="Co-simulate a planner FMU (FMPy) against the scenario's budget meter, or "
-        "against a plant FMU; writes trace.csv, summary.json and run.mcap.",
+        "against a plant FMU; writes trace.csv, summary.json and run.mcap. The FMU is first compared "
+        "with the planner `ebplan fmu build` makes of the scenario and these options (parameters and "
+        "tables): a mismatch is refused (exit 2) naming what differs. The run ends at the path end, "
+        "at the scenario's run.max_time_s of simulated time, or at --max-wall-s (exit 1 for either bound).",
     )
     common.scenario(c, "the scenario whose budget meter is used")
     c.add_argument("--fmu", required=True, metavar="FILE", help="the planner FMU (ebplan fmu build)")
@@ -185,4 +254,12 @@ def add_parsers(subparsers: Any) -> None:
         "--plant", metavar="FILE", help="a plant FMU (ebplan fmu plant): the budget meter becomes the plant's energy"
     )
     c.add_argument("--budget", type=float, help="initial budget (default: the scenario's)")
+    c.add_argument(
+        "--max-wall-s",
+        type=float,
+        metavar="S",
+        help="end the co-simulation after this much wall time [s] (default: the scenario's run.max_time_s, "
+        "which also bounds the simulated time)",
+    )
+    _build_overrides(c, "the FMU was built with (the check compares it with the scenario's planner)")
     c.set_defaults(func=_cosim)

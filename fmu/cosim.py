@@ -5,6 +5,11 @@ energy model: each step the master sets ``budget``, calls ``doStep(t, dt)``, rea
 and subtracts the ``energy_tick`` output from the budget (with the thesis's one-time drop of the
 remainder, 20 % at s = 0.3 for rr-planar) — the loop of ``sim.thesis.rr_planar_planner``.
 
+Every run is bounded twice: by ``max_ticks`` (``ebplan fmu cosim``: the scenario's
+``run.max_time_s`` of simulated time, as ``ebplan sim``) and by ``max_wall_s`` of wall time, so a
+planner that never reaches the path end (a budget it crawls on, an FMU of another scenario) ends
+with its trace and says which bound ended it (``CosimSummary.ended_by``).
+
 Writes ``trace.csv`` (one row per control tick) and ``summary.json``.
 """
 
@@ -15,6 +20,7 @@ import json
 import math
 import shutil
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -24,8 +30,9 @@ from typing import Any, Self
 import numpy as np
 
 from controller.planner import StepStatus
+from controller.progress import Progress
 from controller.trace import TraceSchema
-from sim.openloop import BudgetDrop, OpenLoopTick, run_open_loop
+from sim.openloop import BudgetDrop, OpenLoopTick, is_end, run_open_loop
 
 from .build import MeterSpec
 
@@ -270,6 +277,18 @@ class CosimSummary:
     budget_initial: float
     budget_left: float
     energy_used: float
+    #: what ended the run: "planner" (FINISHED, STOPPED or an error status), "max_ticks" (the
+    #: simulated-time bound) or "wall_time" (the wall-time bound)
+    ended_by: str = "planner"
+    wall_s: float = 0.0  #: wall time of the stepping [s]
+
+
+class _WallTimeError(Exception):
+    """Raised from the tick callback to end the open loop at the wall-time bound."""
+
+
+#: ticks between two looks at the wall clock (and the progress line)
+_CLOCK_EVERY = 64
 
 
 def run_cosim(
@@ -280,8 +299,10 @@ def run_cosim(
     max_ticks: int | None = None,
     log: LogSink | None = None,
     plant_path: str | Path | None = None,
+    max_wall_s: float | None = None,
+    progress: Progress | None = None,
 ) -> CosimSummary:
-    """Runs the planner FMU against a budget meter until it finishes or fails.
+    """Runs the planner FMU against a budget meter until it finishes or fails, or a bound ends it.
 
     The trace has the columns of :mod:`controller.trace.schema` (the FMU's ``error`` output is
     ``energy_error``; what the co-simulation does not know, e.g. currents, is NaN).
@@ -296,9 +317,17 @@ def run_cosim(
     increment over that step (same drop rule). Build the planner with ``energy_sum = integral``
     so that the prediction and the meter count the same quantity (joules of the unit-mass model).
 
+    Bounds: ``max_ticks`` control ticks (None: 10 million) and ``max_wall_s`` seconds of wall
+    time (None: none); the summary's ``ended_by`` says which ended the run. ``progress`` (e.g.
+    ``controller.progress.Progress()`` on stderr) gets a line with t, s, v and the budget.
+
     Writes ``trace.csv`` and ``summary.json`` into ``out_dir`` if given.
     """
     rows: list[Sequence[float]] = []
+    wall0 = time.monotonic()
+    wall_limit = math.inf if max_wall_s is None else wall0 + max_wall_s
+    last: list[OpenLoopTick] = []  # the latest tick (a wall-time stop reads its budget)
+    v_at_drop: list[float] = []
     plant: Fmu2 | None = None
     with PlannerFmu(fmu_path, start_values=start_values, log=log, instance_name="planner") as fmu:
         try:
@@ -359,12 +388,31 @@ def run_cosim(
                 for i in range(n):
                     row += [q_meas[i], q_set[i], math.nan, q_set[n + i], math.nan, math.nan, math.nan]
                 rows.append(row)
+                if tick.dropped:
+                    v_at_drop.append(out[stepper.v_idx])
+                last[:] = [tick]
+                if tick.k % _CLOCK_EVERY == 0:
+                    now = time.monotonic()
+                    if progress is not None:
+                        progress.update(_progress_text(fmu.t, stepper, tick.budget, now - wall0, max_wall_s))
+                    if now > wall_limit:
+                        raise _WallTimeError
 
             drop = None if meter.drop_at_s is None else BudgetDrop(meter.drop_fraction, at_s=meter.drop_at_s)
             limit = max_ticks if max_ticks is not None else 10_000_000
-            run = run_open_loop(stepper, meter.budget0, drop, max_ticks=limit, meter=meter_fn, on_tick=on_tick)
-            status, budget, energy = run.status, run.budget_left, run.energy_used
-            v_before = run.v_before_drop if run.drop_tick else None
+            try:
+                run = run_open_loop(stepper, meter.budget0, drop, max_ticks=limit, meter=meter_fn, on_tick=on_tick)
+            except _WallTimeError:
+                tick = last[0]
+                status, budget, energy, ended_by = tick.status, tick.budget, tick.energy_used, "wall_time"
+                v_before = v_at_drop[0] if v_at_drop else None
+            else:
+                status, budget, energy = run.status, run.budget_left, run.energy_used
+                ended_by = "planner" if is_end(status) else "max_ticks"
+                v_before = run.v_before_drop if run.drop_tick else None
+            wall_s = time.monotonic() - wall0
+            if progress is not None:
+                progress.done(_progress_text(fmu.t, stepper, budget, wall_s, max_wall_s))
             header = TraceSchema(joints=n).columns
             summary = CosimSummary(
                 fmu=str(fmu_path),
@@ -381,6 +429,8 @@ def run_cosim(
                 budget_initial=meter.budget0,
                 budget_left=budget,
                 energy_used=energy,
+                ended_by=ended_by,
+                wall_s=wall_s,
             )
         finally:
             if plant is not None:
@@ -412,6 +462,16 @@ def run_cosim(
             summary=_jsonable(asdict(summary)),
         )
     return summary
+
+
+def _progress_text(t: float, stepper: _FmuStepper, budget: float, wall_s: float, max_wall_s: float | None) -> str:
+    bound = "" if max_wall_s is None else f" of {max_wall_s:g}"
+    if not stepper.values:
+        return f"fmu cosim: t = {t:.2f} s ({wall_s:.1f} s wall{bound})"
+    return (
+        f"fmu cosim: t = {t:.2f} s, s = {stepper.s:.4f}, v = {stepper.v:.5g}, budget {budget:.6g} "
+        f"({wall_s:.1f} s wall{bound})"
+    )
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:

@@ -94,3 +94,15 @@ def from_scenario_file(
         float(cfg.budget.initial), drop_at_s=at_s, drop_fraction=0.0 if drop is None else float(drop.drop_fraction)
     )
     return planner, meter, str(cfg.description)
+
+
+def run_time_limit_s(scenario: str, variant: str | None = None, overrides: tuple[str, ...] = ()) -> float:
+    """The scenario's ``run.max_time_s`` (simulated time): for a built-in FMU scenario its TOML
+    twin's (``sim/scenarios/rr-planar.toml``, ``one-joint.toml``)."""
+    from controller.config import ConfigError
+    from sim.scenarios.config import load_scenario
+
+    try:
+        return float(load_scenario(scenario, overrides, variant=variant).run.max_time_s)
+    except (ConfigError, OSError) as exc:
+        raise FmuBuildError(str(exc)) from exc
