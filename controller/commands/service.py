@@ -55,6 +55,31 @@ def _run(args: argparse.Namespace) -> int:
     return run_command(args.config, args.set or (), args.out, drive_factory, log_level=args.log_level)
 
 
+#: the reference run's planner: the thesis timing with v held at v0 (a fixed-gain step so small
+#: that v cannot move: v ← v − μ e with μ = 1e-300), whatever timing the configuration runs
+HELD_PACE = {"timing": "thesis", "update": "fixed-gain", "mu": 1e-300, "armijo": False}
+
+
+def held_pace(planner: Any) -> Any:
+    """A planner config (service or scenario) made the calibration's reference: the thesis
+    timing at ``v0`` held (Remark 5). The optimal timing has no pace to hold (its ``v`` is an
+    energy price and a large budget makes it the fastest motion the limits allow), so a
+    reference run of it would measure another motion than the one the ratio is quoted for."""
+    if planner.v0 is None:
+        raise ValueError("planner.v0 is not set: the reference run holds the thesis timing at v0 (--set planner.v0=V)")
+    return planner.model_copy(update=HELD_PACE)
+
+
+def _other_timing_note(planner: Any) -> str | None:
+    """What the ratio means for a configuration that runs another timing (None: the thesis's)."""
+    if planner.timing == "thesis":
+        return None
+    return (
+        f'note: the configuration runs planner.timing = "{planner.timing}", another motion than this reference; '
+        "the ratio holds for it as far as the model's error does not depend on the speed (Remark 5)"
+    )
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     if args.service or (args.config and not args.scenario):
         if args.scenario:
@@ -77,19 +102,29 @@ def _calibrate(args: argparse.Namespace) -> int:
         ref = cfg.model_copy(
             update={
                 "budget": cfg.budget.model_copy(update={"meter": "model", "calibrate": False, "disturbances": []}),
-                "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
+                "planner": held_pace(cfg.planner),
             }
         )
-    except ScenarioError as exc:
+    except (ScenarioError, ValueError) as exc:
         sys.stderr.write(f"ebplan calibrate: {exc}\n")
         return 2
-    totals = run_scenario(ref).summary["meter_totals"]
+    result = run_scenario(ref)
+    totals = result.summary["meter_totals"]
     model = totals["model"]
-    print(f"reference run of {cfg.name} at v = {cfg.planner.v0:g} (held), Remark 5 / eq. 3.22:")
+    print(
+        f"reference run of {cfg.name}: the thesis timing at v = {cfg.planner.v0:g} held "
+        f"(v at the end {result.summary.get('v_final', float('nan')):g}), Remark 5 / eq. 3.22:"
+    )
     print(f"{'meter':18} {'energy':>14} {'meter / model':>14}")
     for meter, value in totals.items():
         print(f"{meter:18} {value:>14.6g} {value / model:>14.6g}")
-    print("budget.measured_per_model = meter / model (eq. 3.22), the same key in scenarios and service configs")
+    print(
+        "budget.measured_per_model = meter / model (eq. 3.22) on this held-pace motion, "
+        "the same key in scenarios and service configs"
+    )
+    note = _other_timing_note(cfg.planner)
+    if note:
+        print(note)
     return 0
 
 
@@ -106,12 +141,15 @@ def _calibrate_service(args: argparse.Namespace) -> int:
     if problem is not None:
         sys.stderr.write(f"ebplan calibrate: {problem}\n")
         return 2
+    try:
+        planner = held_pace(cfg.planner)
+    except ValueError as exc:
+        sys.stderr.write(f"ebplan calibrate: {exc}\n")
+        return 2
     _quiet_libraries()
+    # budget 1e12: with v held it sets nothing, and the guard's start check passes at any budget
     ref = cfg.model_copy(
-        update={
-            "budget": cfg.budget.model_copy(update={"source": "currents", "initial": 1e12}),
-            "planner": cfg.planner.model_copy(update={"update": "fixed-gain", "mu": 1e-300, "armijo": False}),
-        }
+        update={"budget": cfg.budget.model_copy(update={"source": "currents", "initial": 1e12}), "planner": planner}
     )
     service = ControllerService(ref, drive_factory(ref))
     result = asyncio.run(service.run())
@@ -120,12 +158,19 @@ def _calibrate_service(args: argparse.Namespace) -> int:
         return 1
     measured = result.summary["meter_used"]
     model = result.summary["model_energy_used"]
+    unit = result.summary.get("budget_unit", "planner unit")
     print(
-        f"reference run at v = {ref.planner.v0:g} held: {result.summary['duration_s']:.2f} s, "
-        f"model energy {model:.6g}, eq. 5.1 estimate {measured:.6g} A·rad"
+        f"reference run: the thesis timing at v = {planner.v0:g} held (v at the end {result.summary['v_final']:g}): "
+        f"{result.summary['duration_s']:.2f} s, model energy {model:.6g} {unit}, eq. 5.1 estimate {measured:.6g} A·rad"
     )
-    print(f"budget.measured_per_model = {measured / model:.6g}  (A·rad per planner unit, eq. 3.22)")
-    return 0 if result.completed else 1
+    print(
+        f"budget.measured_per_model = {measured / model:.6g}  (A·rad per {unit}, eq. 3.22: what the drives' "
+        "currents meter per unit the planner predicts, on this held-pace motion)"
+    )
+    note = _other_timing_note(cfg.planner)
+    if note:
+        print(note)
+    return 0
 
 
 def register(sub: Any) -> None:
@@ -153,9 +198,10 @@ def register(sub: Any) -> None:
     cal = sub.add_parser(
         "calibrate",
         help="measure budget.measured_per_model (Remark 5) in a reference run",
-        description="A reference run at v0 held (Remark 5): prints budget.measured_per_model "
-        "(eq. 3.22, measured energy per planner unit), the key scenario and service "
-        "configs share. Give a scenario, or --service for the service config.",
+        description="A reference run of the thesis timing at planner.v0 held (Remark 5), whatever "
+        "planner.timing the configuration runs: prints budget.measured_per_model (eq. 3.22, measured "
+        "energy per planner unit), the key scenario and service configs share. Give a scenario, or "
+        "--service for the service config.",
     )
     cal.add_argument(
         "scenario",
