@@ -4,6 +4,9 @@
 #   DESTDIR=/tmp/root deploy/install.sh --no-systemctl  stage into a directory (tests, packaging)
 #   deploy/install.sh --wheel dist/ebplan-*.whl         install that wheel instead of building one
 #
+# Installs: /opt/ebplan/{venvs/<id>,current,README.md,*.sh}, /usr/local/bin/ebplan (a link to
+# current/bin/ebplan: `sudo ebplan ...` works), /etc/ebplan/{config.toml,users,operator.cred},
+# the unit, the can0 network file, and the sysusers/tmpfiles records.
 # The venv /opt/ebplan/venvs/<version>-<lock hash> (deploy/venv.sh; /opt/ebplan/current points at
 # it, the unit runs current/bin/python; deploy/upgrade.sh and deploy/rollback.sh move the link) is
 # built from PYTHON (default /usr/bin/python3, Debian's: needs the python3-venv package), which the
@@ -108,6 +111,23 @@ if [ ! -e "$users" ]; then
 fi
 install -m 0644 "$here/deploy/ebplan.service" "$DESTDIR/etc/systemd/system/ebplan.service"
 install -m 0644 "$here/deploy/80-can0.network" "$DESTDIR/etc/systemd/network/80-can0.network"
+
+# ---- `ebplan` on PATH: /usr/local/bin/ebplan -> /opt/ebplan/current/bin/ebplan ------------------
+# /usr/local/bin is on every login's PATH and on sudo's secure_path (Debian's sudoers), so
+# `sudo ebplan ctl ...` works; through `current`, upgrade.sh and rollback.sh move it too. A file
+# there that is not a link (a pip-installed script, say) is not ours: left alone, and said.
+bin_link=$DESTDIR/usr/local/bin/ebplan
+mkdir -p "$DESTDIR/usr/local/bin"
+if [ -L "$bin_link" ] || [ ! -e "$bin_link" ]; then
+  old_target=$(readlink "$bin_link" 2>/dev/null || true)
+  if [ "$old_target" != "$PREFIX/current/bin/ebplan" ]; then
+    ln -sfn "$PREFIX/current/bin/ebplan" "$bin_link.new" && mv -T "$bin_link.new" "$bin_link"
+    echo "linked /usr/local/bin/ebplan -> $PREFIX/current/bin/ebplan${old_target:+ (was -> $old_target)}"
+  fi
+else
+  echo "deploy/install.sh: note: /usr/local/bin/ebplan exists and is not a link; left alone:" \
+    "run $PREFIX/current/bin/ebplan, or remove it and install again" >&2
+fi
 
 if [ -z "$DESTDIR" ]; then  # the service user can run it: the interpreter, the venv, the package
   runuser -u ebplan -- "$PREFIX/current/bin/python" -P -c 'import controller.cli' ||

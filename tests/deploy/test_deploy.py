@@ -54,6 +54,21 @@ def test_unit_runs_the_venv_interpreter_not_a_script() -> None:
     assert args.out == "/var/lib/ebplan/runs"
 
 
+def test_the_docs_quote_the_units_command_line() -> None:
+    """Every `ExecStart=…` the docs quote is the unit's (``…`` stands for any part of it): the
+    unit runs ``-m controller.cli serve``, a quote of ``run`` there was wrong."""
+    unit = " ".join(exec_start())
+    quoted = [
+        (doc.name, " ".join(m.group(1).removeprefix("ExecStart=").split()))
+        for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+        for m in re.finditer(r"`(ExecStart=[^`]+)`", doc.read_text())  # `ExecStart=` alone names the key
+    ]
+    assert len(quoted) >= 2, quoted  # docs/service.md quotes it twice
+    for name, text in quoted:
+        pattern = ".*".join(re.escape(part) for part in text.split("…"))
+        assert re.fullmatch(pattern, unit), f"{name}: ExecStart={text} is not the unit's ExecStart={unit}"
+
+
 def test_unit_restarts_a_crash_but_not_a_configuration_error() -> None:
     """The daemon always starts idle (never moving), so a crash (4) or a kill restarts it; only a
     configuration error (2) does not."""
@@ -216,6 +231,48 @@ def test_sysusers_and_tmpfiles_record_the_user_and_the_config_owner() -> None:
     ]
 
 
+def install_with_a_stand_in(tmp_path: Path) -> subprocess.CompletedProcess[str]:
+    """install.sh staged with the stand-in interpreter of test_upgrade (what it does with the
+    files and links is the subject; a real venv is the slow test's)."""
+    from tests.deploy.test_upgrade import FAKE_PYTHON
+
+    fake = tmp_path / "python"
+    fake.write_text(FAKE_PYTHON)
+    fake.chmod(0o755)
+    wheel = tmp_path / "ebplan-0.1.0-py3-none-any.whl"
+    wheel.write_bytes(b"")
+    env = {k: v for k, v in os.environ.items() if k != "FAKE_PIP_FAIL"}
+    env.update(DESTDIR=str(tmp_path / "root"), PYTHON=str(fake))
+    return subprocess.run(
+        ["bash", str(DEPLOY / "install.sh"), "--no-systemctl", "--wheel", str(wheel)],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+    )
+
+
+def test_install_puts_ebplan_on_path_through_current(tmp_path: Path) -> None:
+    """`sudo ebplan ctl ...` (docs/commissioning.md, install.sh's own hint) needs `ebplan` on
+    sudo's secure_path: /usr/local/bin/ebplan -> /opt/ebplan/current/bin/ebplan, kept on a
+    re-install; a file there that is not a link is left alone and named."""
+    link = tmp_path / "root/usr/local/bin/ebplan"
+    first = install_with_a_stand_in(tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert os.readlink(link) == "/opt/ebplan/current/bin/ebplan"
+    assert "linked /usr/local/bin/ebplan -> /opt/ebplan/current/bin/ebplan" in first.stdout
+    again = install_with_a_stand_in(tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert os.readlink(link) == "/opt/ebplan/current/bin/ebplan"
+    assert "linked" not in again.stdout  # already ours: untouched
+    link.unlink()
+    link.write_text("#!/bin/sh\n# a pip-installed script\n")
+    theirs = install_with_a_stand_in(tmp_path)
+    assert theirs.returncode == 0, theirs.stderr
+    assert link.read_text() == "#!/bin/sh\n# a pip-installed script\n"
+    assert "/usr/local/bin/ebplan exists and is not a link; left alone" in theirs.stderr
+
+
 SYSTEM_PYTHON = "/usr/bin/python3"
 
 
@@ -251,6 +308,9 @@ def test_install_stages_into_a_destdir(tmp_path: Path) -> None:
     assert (root / "usr/lib/tmpfiles.d/ebplan.conf").read_text() == (DEPLOY / "ebplan.tmpfiles").read_text()
     assert (root / "usr/lib/sysusers.d/ebplan.conf").read_text() == (DEPLOY / "ebplan.sysusers").read_text()
     assert (root / "etc/systemd/system/ebplan.service").exists()
+    # `ebplan` on PATH: the link resolves into the staged venv (its target is the final path)
+    assert os.readlink(root / "usr/local/bin/ebplan") == "/opt/ebplan/current/bin/ebplan"
+    assert (venv / "bin/ebplan").is_file()
     smoke = subprocess.run(
         [
             str(venv / "bin/python"),
