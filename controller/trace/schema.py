@@ -124,7 +124,9 @@ class TraceSchema:
 
 
 def reference_table() -> str:
-    """The schema as a Markdown table (docs)."""
+    """The schema as a Markdown table (docs/service.md holds it; a ``|`` in a meaning escaped)."""
     lines = ["| column | unit | meaning |", "|---|---|---|"]
-    lines += [f"| `{c.name}` | {c.unit} | {c.meaning} |" for c in (*CORE, *JOINT, *TASK)]
+    for c in (*CORE, *JOINT, *TASK):
+        meaning = c.meaning.replace("|", "\\|")
+        lines.append(f"| `{c.name}` | {c.unit} | {meaning} |")
     return "\n".join(lines)
