@@ -957,6 +957,17 @@ class Daemon:
         now = time.monotonic()
         lease = self.leases.held(now)
         run = self.active
+        # The positions come with the drives' feedback, read each period while the axes are ticked
+        # (enabled: holding, moving, running). During a run the run's tick holds the latest (self.q
+        # is its start until the run ends); before the first enable there is none (NaN), and with
+        # the drives disabled self.q is the last reading.
+        q_now = self.q if run is None else run.tick.q
+        if not np.all(np.isfinite(q_now)):
+            q, q_note = None, "no position read since start-up: the drives report positions once enabled (enable)"
+        elif self.mode is Mode.NONE:
+            q, q_note = [float(x) for x in q_now], "the last position read: none is read while the drives are disabled"
+        else:
+            q, q_note = [float(x) for x in q_now], ""
         run_info = None
         if run is not None:
             out = run.motion.planner.out.raw
@@ -976,7 +987,8 @@ class Daemon:
             seq=self.seq,
             since_s=now - self._since,
             lease=None if lease is None else LeaseInfo(holder=lease.holder, expires_in_s=lease.remaining(now)),
-            q=[None if not math.isfinite(x) else float(x) for x in self.q],
+            q=q,
+            q_note=q_note,
             run=run_info,
             last_run=self.last_run,
             faults=list(self.faults),

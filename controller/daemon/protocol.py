@@ -129,7 +129,10 @@ class StateReply(_Model):
     seq: int = Field(description="transitions so far")
     since_s: float = Field(description="time in this state [s]")
     lease: LeaseInfo | None = None
-    q: list[float | None] = Field(default_factory=list, description="latest measured joints [rad]")
+    q: list[float] | None = Field(
+        default=None, description="latest measured joints [rad]; null: none read since start-up (q_note says why)"
+    )
+    q_note: str = Field(default="", description="why q is null, or that it was read before the drives were disabled")
     run: dict[str, Any] | None = Field(default=None, description="the run in progress")
     last_run: dict[str, Any] | None = Field(default=None, description="the last run's summary")
     faults: list[str] = Field(default_factory=list)

@@ -67,11 +67,17 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
         op.wait_state("idle", 30)
         assert all(s == "SWITCH_ON_DISABLED" for s in rig.drive_states())
         assert ctl(rig, "status").stdout.strip() == "idle"
+        booted = op.state()  # no position is read before the first enable: null, and why (was [null, …])
+        assert booted["q"] is None
+        assert booted["q_note"].startswith("no position read since start-up")
         # no lease, no command; then the lease
         assert "no lease" in op.refused("enable")["reason"]
         op.acquire()
         op.ok("enable")
-        assert op.state()["state"] == "ready"
+        ready = op.state()
+        assert ready["state"] == "ready"
+        assert len(ready["q"]) == 4
+        assert ready["q_note"] == ""
         assert all(s == "OPERATION_ENABLED" for s in rig.drive_states())
         op.ok("goto-start", path="short")
         op.wait_state("ready", 20)
@@ -81,7 +87,9 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
         refused = op.refused("goto-start", path="short")
         assert "not accepted in state running" in refused["reason"]
         assert not op.refused("enable")["accepted"]
+        at_start = op.state()["q"]
         wait_for(lambda: (op.state().get("run") or {}).get("s", 0) > 0.2, 10)
+        assert op.state()["q"] != at_start  # the run's measured joints, not its start (was the start)
         op.ok("budget", budget=0.25)
         op.ok("stop")
         op.wait_state("ready", 10)
@@ -110,7 +118,10 @@ def test_the_commanded_sequence_end_to_end(rig: DaemonRig) -> None:
         r3 = op.ok("run", path="short")["data"]
         op.wait_state("ready", 30)
         op.ok("disable")
-        assert op.state()["state"] == "idle"
+        disabled = op.state()
+        assert disabled["state"] == "idle"
+        assert len(disabled["q"]) == 4
+        assert disabled["q_note"].startswith("the last position read")
         assert wait_for(lambda: all(s == "SWITCH_ON_DISABLED" for s in rig.drive_states()), 5)
         assert wait_for(rig.at_rest, 5)
         time.sleep(0.3)  # the last status samples
