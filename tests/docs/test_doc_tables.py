@@ -125,6 +125,16 @@ def test_the_telemetry_table_has_the_streams_fields_and_states() -> None:
     assert {s.strip().strip("`") for s in run.group(1).split(",")} == _run_status_states()
 
 
+def test_the_state_reply_lists_the_models_fields() -> None:
+    from controller.daemon.protocol import StateReply
+
+    text = " ".join(SERVICE.read_text().split())
+    m = re.search(r"- state \(`<prefix>/state`.*?`state.schema.json`\): (.*?)\.\s+[A-Z]", text)
+    assert m
+    named = re.findall(r"`([a-z_]+)`", _outside_parentheses(m.group(1)))
+    assert named == [name for name in StateReply.model_fields if name != "schema_"]
+
+
 # ---- the configuration table's keys -----------------------------------------------------------
 
 
