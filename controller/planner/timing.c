@@ -30,6 +30,8 @@
  */
 #include "timing.h"
 
+#include "kernel.h" /* the shared table evaluation and safe setpoint */
+
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -61,26 +63,12 @@ static int is_lim(double x) { return x > 0.0 && isfinite(x); }
 enum { PH_NONE = 0, PH_FAST = 1, PH_SEARCH = 2, PH_SHORT_CHECK = 3, PH_PACE = 4, PH_STOP_SEARCH = 5, PH_HOLD = 6 };
 
 /* ------------------------------------------------------------------ table sampling */
-/* Cubic Hermite on the uniform table grid: column k (value) with column k+1 (d/ds). */
-static double herm(const double *table, int32_t ncol, int32_t n, int32_t G, double s, int32_t k,
-                   int32_t i) {
-    const int32_t last = G - 1;
-    const double hh = 1.0 / (double)last;
-    double u, t, t2, t3;
-    int32_t g;
-    const double *r0, *r1;
-    if (!(s > 0.0)) s = 0.0;
-    if (s > 1.0) s = 1.0;
-    u = s * (double)last;
-    g = (int32_t)u;
-    if (g > last - 1) g = last - 1;
-    t = u - (double)g;
-    t2 = t * t;
-    t3 = t2 * t;
-    r0 = table + ((size_t)g * ncol) * n;
-    r1 = r0 + (size_t)ncol * n;
-    return (2 * t3 - 3 * t2 + 1) * r0[k * n + i] + (t3 - 2 * t2 + t) * hh * r0[(k + 1) * n + i]
-           + (-2 * t3 + 3 * t2) * r1[k * n + i] + (t3 - t2) * hh * r1[(k + 1) * n + i];
+/* The path and dynamic tables are evaluated by kernel.c's cubic Hermite code (one
+ * implementation for both timings, the FMU compiles the same files). */
+static double path_slope(const ebp_params *p, double s, int32_t i) {
+    ebp_hermite_basis hb;
+    ebp_hermite_basis_at(p->grid_n, s, &hb, 0);
+    return ebp_hermite(p->path, EBP_PATH_COLUMNS, p->dim, &hb, 1, i, NULL);
 }
 
 typedef struct {
@@ -88,14 +76,16 @@ typedef struct {
 } sample_t;
 
 static void sample(const ebp_params *p, double s, int32_t i, sample_t *o) {
-    const int32_t n = p->dim, G = p->grid_n;
-    o->fp = herm(p->path, 4, n, G, s, 1, i);
-    o->fpp = herm(p->path, 4, n, G, s, 2, i);
+    const int32_t n = p->dim;
+    ebp_hermite_basis hb;
+    ebp_hermite_basis_at(p->grid_n, s, &hb, 0);
+    o->fp = ebp_hermite(p->path, EBP_PATH_COLUMNS, n, &hb, 1, i, NULL);
+    o->fpp = ebp_hermite(p->path, EBP_PATH_COLUMNS, n, &hb, 2, i, NULL);
     if (p->dyn) {
-        o->m = herm(p->dyn, 8, n, G, s, 0, i);
-        o->c = herm(p->dyn, 8, n, G, s, 2, i);
-        o->g = herm(p->dyn, 8, n, G, s, 4, i);
-        o->nu = herm(p->dyn, 8, n, G, s, 6, i);
+        o->m = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 0, i, NULL);
+        o->c = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 2, i, NULL);
+        o->g = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 4, i, NULL);
+        o->nu = ebp_hermite(p->dyn, EBP_DYN_ROWS, n, &hb, 6, i, NULL);
     } else {
         o->m = o->c = o->g = o->nu = 0.0;
     }
@@ -180,6 +170,41 @@ int32_t ebt_check_params(const ebp_params *p) {
     return 0;
 }
 
+/* Clears every run-time part of the planner (the iterate, its duals, the Newton and search
+ * state, the prices, the node s of a partial first segment, the last result), keeping what
+ * ebt_init sampled from the parameter block: after it, a plan does not depend on what ran
+ * before (ebt_reset; issue 23: a second closed loop on the same planner ended differently). */
+static void planner_clear(ebt_planner *pl) {
+    const size_t seg = (size_t)pl->N * pl->n, node = (size_t)pl->N + 1;
+    double *const seg_state[] = {pl->y, pl->zt0, pl->zt1, pl->za0, pl->za1, pl->tau, pl->hh, pl->dtl, pl->dta};
+    double *const node_state[] = {pl->b, pl->zv, pl->dg, pl->od, pl->r1, pl->gw, pl->ge, pl->u, pl->v, pl->db, pl->bt};
+    size_t q;
+    int32_t k;
+    for (q = 0; q < sizeof(seg_state) / sizeof(seg_state[0]); ++q) memset(seg_state[q], 0, seg * sizeof(double));
+    for (q = 0; q < sizeof(node_state) / sizeof(node_state[0]); ++q) memset(node_state[q], 0, node * sizeof(double));
+    for (k = 0; k <= pl->N; ++k) pl->s[k] = k * pl->h;
+    pl->ks = 0;
+    pl->ke = pl->N;
+    pl->ke_target = pl->N;
+    pl->have_plan = 0;
+    pl->start_relaxed = 0;
+    pl->phase = PH_NONE;
+    pl->job_fast = pl->job_inner = pl->job_k = pl->job_tries = pl->job_flags = pl->job_its = 0;
+    pl->s_start = 0.0;
+    pl->lam = pl->lam_ok = pl->lam_fin = 0.0;
+    pl->budget0 = 0.0;
+    pl->job_cap = pl->job_lam_cap = pl->job_lo = pl->job_hi = 0.0;
+    pl->job_l1 = pl->job_w1 = pl->job_l2 = pl->job_w2 = pl->job_least = 0.0;
+    memset(pl->eps, 0, sizeof(pl->eps));
+#define CLEAR_FIRST(name) memset(pl->f_##name, 0, sizeof(pl->f_##name))
+    CLEAR_FIRST(al); CLEAR_FIRST(be); CLEAR_FIRST(ga); CLEAR_FIRST(nu); CLEAR_FIRST(fp); CLEAR_FIRST(fpp);
+    CLEAR_FIRST(wa); CLEAR_FIRST(wl); CLEAR_FIRST(lal); CLEAR_FIRST(lbe); CLEAR_FIRST(lga); CLEAR_FIRST(lnu);
+    CLEAR_FIRST(tm); CLEAR_FIRST(am);
+#undef CLEAR_FIRST
+    memset(&pl->ns, 0, sizeof(pl->ns));
+    memset(&pl->result, 0, sizeof(pl->result));
+}
+
 int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t work_len) {
     int32_t k, i, n, N;
     double *w;
@@ -239,7 +264,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
         pl->s[k] = k * pl->h;
         for (i = 0; i < n; ++i) {
             if (is_lim(p->opt.vel_max[i])) {
-                const double fpv = fabs(herm(p->path, 4, n, p->grid_n, pl->s[k], 1, i));
+                const double fpv = fabs(path_slope(p, pl->s[k], i));
                 if (fpv > 0) {
                     const double vm = (1.0 - p->opt.kin_margin) * p->opt.vel_max[i];
                     const double bb = (vm / fpv) * (vm / fpv);
@@ -249,8 +274,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
         }
         pl->bv[k] = bmax;
     }
-    pl->have_plan = 0;
-    pl->phase = 0;
+    planner_clear(pl);
     return 0;
 }
 
@@ -757,12 +781,13 @@ static void relax_start(ebt_planner *pl) {
 /* Restores s[] of the grid nodes (the start slot may have been overwritten). */
 static void reset_node_s(ebt_planner *pl, int32_t k) { pl->s[k] = k * pl->h; }
 
-/* Largest b_{k} such that segment k is strictly within `frac` of its limits given b_{k+1}
- * (backward pass), and the smallest/largest b_{k+1} given b_k (forward pass): the limits are
- * linear in (b_k, b_{k+1}) for friction-free torque, so each bound is one division. Friction
- * is ignored here (the Newton iteration checks it exactly). */
-static void seg_bounds_next(const ebt_planner *pl, int32_t k, double bk, double frac, double *lo,
-                            double *hi) {
+/* The range of one end value of segment k that keeps the segment strictly within `frac` of its
+ * limits, given the other end value: of b_{k+1} given b_k (forward, the forward pass) or of b_k
+ * given b_{k+1} (the backward pass). The limits are linear in (b_k, b_{k+1}) for friction-free
+ * torque, so each bound is one division. Friction is ignored here (the Newton iteration checks
+ * it exactly). */
+static void seg_bounds(const ebt_planner *pl, int32_t k, double known, int forward, double frac, double *lo,
+                       double *hi) {
     seg_t sg;
     int32_t i;
     const ebp_params *p = P(pl);
@@ -785,52 +810,15 @@ static void seg_bounds_next(const ebt_planner *pl, int32_t k, double bk, double 
             lim[nc++] = frac * sg.am[i];
         }
         for (q = 0; q < nc; ++q) {
-            /* -lim <= cl bk + cr x + cg <= lim */
-            const double base = cl[q] * bk + cg[q];
-            if (cr[q] > 0) {
-                const double u = (lim[q] - base) / cr[q], l = (-lim[q] - base) / cr[q];
+            /* -lim <= c_known known + c x + cg <= lim */
+            const double ck = forward ? cl[q] : cr[q], c = forward ? cr[q] : cl[q];
+            const double base = ck * known + cg[q];
+            if (c > 0) {
+                const double u = (lim[q] - base) / c, l = (-lim[q] - base) / c;
                 if (u < *hi) *hi = u;
                 if (l > *lo) *lo = l;
-            } else if (cr[q] < 0) {
-                const double u = (-lim[q] - base) / cr[q], l = (lim[q] - base) / cr[q];
-                if (u < *hi) *hi = u;
-                if (l > *lo) *lo = l;
-            }
-        }
-    }
-}
-
-static void seg_bounds_prev(const ebt_planner *pl, int32_t k, double bk1, double frac, double *lo,
-                            double *hi) {
-    seg_t sg;
-    int32_t i;
-    const ebp_params *p = P(pl);
-    seg_get(pl, k, &sg);
-    *lo = 0.0;
-    *hi = INFINITY;
-    for (i = 0; i < pl->n; ++i) {
-        double cl[2], cr[2], cg[2], lim[2];
-        int32_t q, nc = 0;
-        if (pl->has_tlim && is_lim(p->opt.tau_max[i])) {
-            cl[nc] = pl->lim_same ? sg.al[i] : sg.lal[i];
-            cr[nc] = pl->lim_same ? sg.be[i] : sg.lbe[i];
-            cg[nc] = pl->lim_same ? sg.ga[i] : sg.lga[i];
-            lim[nc++] = frac * sg.tm[i];
-        }
-        if (pl->has_alim && is_lim(p->opt.acc_max[i])) {
-            cl[nc] = -sg.fp[i] / (2 * sg.ds) + 0.5 * sg.fpp[i];
-            cr[nc] = sg.fp[i] / (2 * sg.ds) + 0.5 * sg.fpp[i];
-            cg[nc] = 0.0;
-            lim[nc++] = frac * sg.am[i];
-        }
-        for (q = 0; q < nc; ++q) {
-            const double base = cr[q] * bk1 + cg[q];
-            if (cl[q] > 0) {
-                const double u = (lim[q] - base) / cl[q], l = (-lim[q] - base) / cl[q];
-                if (u < *hi) *hi = u;
-                if (l > *lo) *lo = l;
-            } else if (cl[q] < 0) {
-                const double u = (-lim[q] - base) / cl[q], l = (lim[q] - base) / cl[q];
+            } else if (c < 0) {
+                const double u = (-lim[q] - base) / c, l = (lim[q] - base) / c;
                 if (u < *hi) *hi = u;
                 if (l > *lo) *lo = l;
             }
@@ -847,7 +835,7 @@ static int32_t initial_profile(ebt_planner *pl, double b0, double bc) {
     b[ks] = b0;
     for (k = ks; k < ke; ++k) {
         double lo, hi, x = bc;
-        seg_bounds_next(pl, k, b[k], 0.6, &lo, &hi);
+        seg_bounds(pl, k, b[k], 1, 0.6, &lo, &hi);
         if (pl->bv[k + 1] < INFINITY && 0.6 * pl->bv[k + 1] < hi) hi = 0.6 * pl->bv[k + 1];
         if (x > hi) x = hi;
         if (x < lo) x = lo;
@@ -856,7 +844,7 @@ static int32_t initial_profile(ebt_planner *pl, double b0, double bc) {
     b[ke] = 0.0;
     for (k = ke - 1; k > ks; --k) {
         double lo, hi;
-        seg_bounds_prev(pl, k, b[k + 1], 0.6, &lo, &hi);
+        seg_bounds(pl, k, b[k + 1], 0, 0.6, &lo, &hi);
         if (b[k] < 1e-3 * bc) b[k] = 1e-3 * bc;
         if (b[k] > hi) b[k] = hi;
     }
@@ -1426,6 +1414,33 @@ int64_t ebt_follower_doubles(const ebp_params *p) {
     return 8 * (int64_t)(p->opt.nodes + 2);
 }
 
+/* Clears the follower's plan copy and path state: at rest at s = 0, nothing loaded. */
+static void follower_clear(const ebp_params *p, ebt_follower *f) {
+    const size_t cap = (size_t)f->cap;
+    double *const views[] = {f->s, f->b, f->sm, f->am, f->bk, f->step, f->cum, f->kc};
+    size_t q;
+    for (q = 0; q < sizeof(views) / sizeof(views[0]); ++q) memset(views[q], 0, cap * sizeof(double));
+    f->tick = 0;
+    f->count = 0;
+    f->seg = 0;
+    f->finished = 0;
+    f->loaded = 0;
+    f->mode = p->opt.follower;
+    f->have_safe = 0;
+    f->plan_flags = 0;
+    f->lam = 0.0;
+    f->energy_plan = 0.0;
+    f->time_plan = 0.0;
+    f->s_end = 0.0;
+    f->s_cur = 0.0;
+    f->sd_cur = 0.0;
+    f->sdd_cur = 0.0;
+    f->t_rest = -1.0;
+    f->sddd = 0.0;
+    memset(f->q_safe, 0, sizeof(f->q_safe));
+    memset(f->tau, 0, sizeof(f->tau));
+}
+
 int32_t ebt_follower_init(const ebp_params *p, ebt_follower *f, double *work, int64_t work_len) {
     const int64_t need = ebt_follower_doubles(p);
     if (!f || !need || !(p->dt > 0.0)) return EBT_ERR_PARAMS;
@@ -1486,7 +1501,7 @@ static int splice_join(const ebt_planner *pl, ebt_follower *f, int32_t j0, int32
         const double ds = f->s[j] - f->s[j - 1], h = pl->s[k + 1] - pl->s[k];
         double lo, hi;
         if (!(ds > 0.0) || !(h > 0.0)) return -1;
-        seg_bounds_next(pl, k, bprev, 0.99, &lo, &hi);
+        seg_bounds(pl, k, bprev, 1, 0.99, &lo, &hi);
         if (!(lo <= hi)) return -1; /* no b within the limits from here: not this plan */
         /* bounds on b_j - b_{j-1} = 2 a ds: the segment's acceleration range at this length */
         lo = bprev + (lo - bprev) * ds / h;
@@ -1786,34 +1801,10 @@ static double follower_jerk(ebt_follower *f) {
 }
 
 /* ------------------------------------------------------------------ the control tick */
-static void path_setpoint(const ebp_params *p, double s, double sd, double sdd, ebp_output *out) {
-    int32_t i;
-    for (i = 0; i < p->dim; ++i) {
-        const double fv = herm(p->path, 4, p->dim, p->grid_n, s, 0, i);
-        const double fp = herm(p->path, 4, p->dim, p->grid_n, s, 1, i);
-        const double fpp = herm(p->path, 4, p->dim, p->grid_n, s, 2, i);
-        out->q[i] = fv;
-        out->qd[i] = fp * sd;
-        out->qdd[i] = fpp * sd * sd + fp * sdd;
-    }
-}
-
+/* Error exit: hold the last good position at rest (kernel.c's safe setpoint). */
 static int32_t safe_out(const ebp_params *p, ebt_follower *f, ebp_output *out, int32_t status) {
-    int32_t i;
     const double s = isfinite(f->s_cur) ? (f->s_cur < 0.0 ? 0.0 : (f->s_cur > 1.0 ? 1.0 : f->s_cur)) : 0.0;
-    if (f->have_safe) {
-        for (i = 0; i < p->dim; ++i) out->q[i] = f->q_safe[i];
-    } else {
-        path_setpoint(p, s, 0.0, 0.0, out);
-    }
-    for (i = 0; i < p->dim; ++i) { out->qd[i] = 0.0; out->qdd[i] = 0.0; }
-    out->s = s;
-    out->sd = 0.0;
-    out->sdd = 0.0;
-    out->v = isfinite(f->lam) ? f->lam : 0.0;
-    out->energy_tick = 0.0;
-    out->status = status;
-    return status;
+    return ebp_safe_setpoint(p, f->q_safe, f->have_safe, s, s, f->lam, status, out);
 }
 
 static void result_to_prediction(const ebp_params *p, const ebt_result *res, ebp_output *out) {
@@ -1830,23 +1821,9 @@ int32_t ebt_reset(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double 
     const int32_t cold = p->opt.cold_iter > 0 ? p->opt.cold_iter : 4000;
     int32_t rc;
     pl->params = p;
-    pl->phase = PH_NONE;
-    pl->have_plan = 0;
-    pl->lam = pl->lam_ok = pl->lam_fin = 0.0;
-    pl->ke_target = pl->N;
+    planner_clear(pl);
     pl->budget0 = budget;
-    f->loaded = 0;
-    f->finished = 0;
-    f->count = 0;
-    f->s_cur = 0.0;
-    f->sd_cur = 0.0;
-    f->sdd_cur = 0.0;
-    f->tick = 0;
-    f->t_rest = -1.0;
-    f->have_safe = 0;
-    f->plan_flags = 0;
-    f->lam = 0.0;
-    f->mode = p->opt.follower;
+    follower_clear(p, f);
     rc = ebt_plan(p, pl, 0.0, 0.0, budget, EBT_PLAN_COLD, cold, res);
     if (rc == EBT_IN_PROGRESS) {
         /* out of iterations: the last iterate (strictly within the limits) is the plan */
@@ -1870,7 +1847,7 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
         return safe_out(p, f, out, EBP_ERR_INVALID_STATE);
     if (f->finished) {
         /* at rest at the end of the plan: hold it */
-        path_setpoint(p, f->s_end, 0.0, 0.0, out);
+        ebp_path_setpoint(p, f->s_end, 0.0, 0.0, out);
         for (i = 0; i < p->dim; ++i) f->q_safe[i] = out->q[i];
         f->have_safe = 1;
         out->s = f->s_end;
@@ -1888,7 +1865,7 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
     out->s = f->s_cur;
     out->sd = f->sd_cur;
     out->sdd = f->sdd_cur;
-    path_setpoint(p, f->s_cur, f->sd_cur, f->sdd_cur, out);
+    ebp_path_setpoint(p, f->s_cur, f->sd_cur, f->sdd_cur, out);
     ebt_power(p, f->s_cur, f->sd_cur, f->sdd_cur, f->tau);
     /* a re-plan every predict_every ticks, resumed at every tick while unfinished (anytime) */
     if (f->s_cur < 1.0 - 1.5 * pl->h && pl->phase != PH_HOLD
