@@ -1,7 +1,7 @@
 """Generates the configuration reference: ``docs/config.md`` and the JSON Schemas of the files.
 
     python -m tools.config_reference --write    # regenerate
-    python -m tools.config_reference --check    # exit 1 naming the stale file (scripts/test runs it)
+    python -m tools.config_reference --check    # exit 1 naming a stale file or a key without a description
 
 Both the service configuration (``ebplan run --config``) and the scenario files (``ebplan sim``)
 come from their pydantic models (:mod:`controller.config.reference`).
@@ -14,8 +14,10 @@ import difflib
 import sys
 from pathlib import Path
 
+from pydantic import BaseModel
+
 from controller.config import ServiceConfig
-from controller.config.reference import json_schema, markdown
+from controller.config.reference import json_schema, markdown, tables
 from sim.scenarios.config import ScenarioConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,9 +28,10 @@ SCENARIO_SCHEMA = ROOT / "docs" / "scenario.schema.json"
 HEADER = """# Configuration reference
 
 Generated from the pydantic models by `python -m tools.config_reference --write`; `scripts/test`
-fails when this file is stale. Every model is strict: an unknown key, a wrong type, NaN/inf or a
-value out of its bounds is refused before anything starts, naming the dotted key. Units are the
-field's (in its name, `dt_s`, or in brackets at the end of its meaning).
+fails when this file is stale or a key has no meaning (its field no `description=`). Every model
+is strict: an unknown key, a wrong type, NaN/inf or a value out of its bounds is refused before
+anything starts, naming the dotted key. Units are the field's (in its name, `dt_s`, or in brackets
+at the end of its meaning).
 
 - `ebplan run --config FILE` (and `ebplan calibrate --config FILE`) reads a **service
   configuration**; the embedded demo is `controller/config/demo.toml`.
@@ -79,18 +82,46 @@ def stale() -> list[str]:
     return out
 
 
+#: keys allowed without a description for now: [drives] (its models are being reworked on the
+#: "drives" branch, which gives them theirs; remove the entry when it lands)
+UNDESCRIBED_ALLOWED = ("drives",)
+
+
+FILES: tuple[tuple[type[BaseModel], str], ...] = (
+    (ServiceConfig, "service configuration"),
+    (ScenarioConfig, "scenario file"),
+)
+
+
+def undescribed(files: tuple[tuple[type[BaseModel], str], ...] = FILES) -> list[str]:
+    """The keys whose field has no ``description=`` (docs/config.md: no meaning), but
+    :data:`UNDESCRIBED_ALLOWED`'s."""
+    out = []
+    for model, what in files:
+        seen = set()
+        for _, _, rows in tables(model):
+            for r in rows:
+                allowed = any(r.key == k or r.key.startswith((f"{k}.", f"{k}[")) for k in UNDESCRIBED_ALLOWED)
+                if not r.description and not allowed and r.key not in seen:
+                    seen.add(r.key)
+                    out.append(f"{what}: {r.key} has no description (give its Field a description=)")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.config_reference", description=__doc__)
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--write", action="store_true", help="regenerate the files")
-    mode.add_argument("--check", action="store_true", help="fail if a committed file is stale")
+    mode.add_argument(
+        "--check", action="store_true", help="fail if a committed file is stale or a key has no description"
+    )
     args = ap.parse_args(argv)
     if args.write:
         for path, text in generated().items():
             path.write_text(text, encoding="utf-8")
             print(f"wrote {path.relative_to(ROOT)}")
         return 0
-    problems = stale()
+    problems = undescribed() + stale()
     for p in problems:
         print(p, file=sys.stderr)
     return 1 if problems else 0

@@ -28,7 +28,10 @@ class CommandsConfig(Frozen):
     without a login.
     """
 
-    auth: Literal["usrpwd", "none"] = "usrpwd"
+    auth: Literal["usrpwd", "none"] = Field(
+        default="usrpwd",
+        description="usrpwd: only peers that log in with a user of users_file connect; none: anyone (sim.enabled only)",
+    )
     users_file: str | None = Field(
         default=None, description=("Zenoh usrpwd dictionary file (user:password lines) of the peers allowed to connect")
     )

@@ -22,7 +22,9 @@ class GuardConfig(Frozen):
     planner's own prediction at the configured budget must keep the same bounds (``start_check``).
     """
 
-    enabled: bool = True
+    enabled: bool = Field(
+        default=True, description="run the setpoint guard every control tick (false: nothing checks the setpoints)"
+    )
     tracking_error_rad: float = Field(
         default=0.3,
         gt=0.0,

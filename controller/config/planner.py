@@ -37,29 +37,53 @@ if TYPE_CHECKING:
 class SinusoidTermConfig(Frozen):
     """``amplitude · sin(omega_pi·π·s + phase)`` (``kind = "cos"``: cosine) on ``component``."""
 
-    component: int = Field(ge=0)
-    amplitude: float
+    component: int = Field(ge=0, description="the path component the term adds to (0-based)")
+    amplitude: float = Field(description="amplitude of the term, in the path's units (rad for a joint path)")
     omega_pi: float = Field(description="angular frequency in s, in multiples of π")
-    phase: float = 0.0
-    kind: Literal["sin", "cos"] = "sin"
+    phase: float = Field(default=0.0, description="phase added to omega_pi·π·s [rad]")
+    kind: Literal["sin", "cos"] = Field(default="sin", description="sin or cos")
 
 
 class PathConfig(Frozen):
     """The path ``f(s)``: ``sinusoid`` (offset + terms), ``fourier`` (Table 4.1 form), ``line``
     (``start`` → ``end``) or ``spline`` (C² cubic through ``waypoints``, optional ``knots``)."""
 
-    kind: Literal["sinusoid", "fourier", "line", "spline"]
-    space: Literal["joint", "task"] = "joint"
-    offset: list[float] = Field(default_factory=list)
-    terms: list[SinusoidTermConfig] = Field(default_factory=list)
-    a0: list[float] = Field(default_factory=list)
-    a: list[list[float]] = Field(default_factory=list)
-    b: list[list[float]] = Field(default_factory=list)
-    omega_pi: float = 0.0
-    start: list[float] = Field(default_factory=list)
-    end: list[float] = Field(default_factory=list)
-    waypoints: list[list[float]] = Field(default_factory=list)
-    knots: list[float] | None = None
+    kind: Literal["sinusoid", "fourier", "line", "spline"] = Field(
+        description=(
+            "sinusoid (offset + terms), fourier (thesis Table 4.1), line (start → end) or spline (through waypoints)"
+        )
+    )
+    space: Literal["joint", "task"] = Field(
+        default="joint",
+        description=(
+            "joint: the components are joint angles; task: end-effector coordinates, mapped to joints by IK at start-up"
+        ),
+    )
+    offset: list[float] = Field(
+        default_factory=list,
+        description="sinusoid: the constant part of each component (its length is the path's dimension)",
+    )
+    terms: list[SinusoidTermConfig] = Field(default_factory=list, description="sinusoid: the terms added to the offset")
+    a0: list[float] = Field(default_factory=list, description="fourier: the constant term of each component")
+    a: list[list[float]] = Field(
+        default_factory=list, description="fourier: cosine coefficients a_i, one list of harmonics per component"
+    )
+    b: list[list[float]] = Field(
+        default_factory=list, description="fourier: sine coefficients b_i, one list of harmonics per component"
+    )
+    omega_pi: float = Field(
+        default=0.0,
+        description="fourier: the fundamental angular frequency in s, in multiples of π (two turns over s: 4)",
+    )
+    start: list[float] = Field(default_factory=list, description="line: f(0)")
+    end: list[float] = Field(default_factory=list, description="line: f(1)")
+    waypoints: list[list[float]] = Field(
+        default_factory=list, description="spline: the points the C² cubic passes through, at least two"
+    )
+    knots: list[float] | None = Field(
+        default=None,
+        description="spline: the s of each waypoint, increasing from 0 to 1 (default: chord-length spacing)",
+    )
     grid_n: int | None = Field(default=None, ge=2, le=1_000_000, description="tabulation nodes (default adaptive)")
 
     @model_validator(mode="after")
@@ -99,9 +123,17 @@ class LiftedConfig(Frozen):
     or three real negative ``poles`` [1/s] with a ``dc_gain``.
     """
 
-    a: float | None = Field(default=None, gt=0.0)
-    poles: tuple[float, float, float] | None = None
-    dc_gain: float = Field(default=1.0, gt=0.0)
+    a: float | None = Field(
+        default=None,
+        gt=0.0,
+        description="the thesis family's parameter: A_z = [[0,1,0],[0,0,1],[−a,−1,−2]], B_z = (0, 0, a)",
+    )
+    poles: tuple[float, float, float] | None = Field(
+        default=None, description="instead of a: three real negative poles of the lifted system [1/s]"
+    )
+    dc_gain: float = Field(
+        default=1.0, gt=0.0, description="with poles: the system's DC gain K_dc (v_min defaults to 1.001/K_dc)"
+    )
     dt_s: float = Field(ge=1e-4, le=10.0, description="control period [s], 0.1 ms to 10 s")
     horizon_max: int = Field(ge=1, le=5_000_000, description="longest horizon tabulated [ticks]")
 
@@ -143,9 +175,13 @@ class EnergyModelConfig(Frozen):
     supply); ``copper``: motor copper losses added to the work.
     """
 
-    regeneration: bool = False
+    regeneration: bool = Field(
+        default=False, description="negative power is recovered at regen_efficiency instead of paid as |P|"
+    )
     regen_efficiency: float = Field(default=0.0, ge=0.0, le=1.0, description="η: fraction of P⁻ recovered")
-    copper: CopperLossConfig | None = None
+    copper: CopperLossConfig | None = Field(
+        default=None, description="motor data: the copper losses R (τ / (k_t G))² are added to the work"
+    )
 
     def table_options(self) -> dict[str, Any]:
         """Keyword arguments of :func:`controller.robot.dynamic_tables`."""
@@ -262,14 +298,31 @@ class PlannerConfig(Frozen):
     newton_step: float | None = Field(
         default=None, gt=0.0, description=("newton step gain (dimensionless; default 1: a full Newton step)")
     )
-    update: Literal["fixed-gain", "newton"] = "fixed-gain"
-    energy_sum: Literal["per-sample", "integral"] = "per-sample"
-    derivative: Literal["total", "fixed-horizon"] = "total"
-    armijo: bool = False
-    predict_every: int = Field(default=1, ge=1)
-    v_min: float | None = None
-    v_max: float = Field(default=1e9, gt=0.0)
-    stride_nodes: int = Field(default=0, ge=0)
+    update: Literal["fixed-gain", "newton"] = Field(
+        default="fixed-gain",
+        description="the update of v: newton (eq. 3.3 / 3.25) or fixed-gain (v ← v − μ e, eq. 4.5)",
+    )
+    energy_sum: Literal["per-sample", "integral"] = Field(
+        default="per-sample",
+        description="per-sample: eq. 4.2 as printed; integral: Σ ṡ E Δt (eq. 3.21, joules with the dynamic model)",
+    )
+    derivative: Literal["total", "fixed-horizon"] = Field(
+        default="total",
+        description="newton's ∂J/∂v: total (the horizon end moves with v) or fixed-horizon (m held, thesis §3.3)",
+    )
+    armijo: bool = Field(default=False, description="backtrack the update on the predicted error (eq. 3.27–3.28)")
+    predict_every: int = Field(
+        default=1, ge=1, description="a prediction every N control ticks: the prediction rate is the control rate / N"
+    )
+    v_min: float | None = Field(default=None, description="lower bound of v (default 1.001/K_dc: s still tends past 1)")
+    v_max: float = Field(default=1e9, gt=0.0, description="upper bound of v")
+    stride_nodes: int = Field(
+        default=0,
+        ge=0,
+        description=(
+            "0: the prediction sums every sample; P > 0: about P quadrature nodes over the horizon (ebplan bench)"
+        ),
+    )
     freeze_ticks: int = Field(default=0, ge=0, description="hold v when fewer ticks remain (0: never)")
     short_budget: Literal["refuse", "stop", "finish"] = Field(
         default="refuse",
@@ -278,8 +331,16 @@ class PlannerConfig(Frozen):
             "stop at rest where the budget runs out, or finish at the slowest admissible pace and report the overspend"
         ),
     )
-    optimal: OptimalTimingConfig = Field(default_factory=OptimalTimingConfig)
-    energy_model: Literal["linearized", "dynamic"] = "linearized"
+    optimal: OptimalTimingConfig = Field(
+        default_factory=OptimalTimingConfig, description='settings of timing = "optimal"'
+    )
+    energy_model: Literal["linearized", "dynamic"] = Field(
+        default="linearized",
+        description=(
+            "linearized: the thesis's unit-mass model (planner units); dynamic: the robot's work "
+            "m s̈ + c ṡ² + b ṡ + g (J)"
+        ),
+    )
     energy: EnergyModelConfig = Field(
         default_factory=EnergyModelConfig, description=("options of the dynamic model: regeneration, copper losses")
     )

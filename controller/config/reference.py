@@ -178,7 +178,8 @@ def markdown(model: type[BaseModel], title: str, intro: str) -> str:
         out += ["| key | type | unit | default | bounds | meaning |", "|---|---|---|---|---|---|"]
         for r in rows:
             leaf = r.key.rsplit(".", 1)[-1]
-            out.append(f"| `{leaf}` | {r.type} | {r.unit} | {r.default} | {r.bounds} | {r.description} |")
+            meaning = r.description.replace("|", "\\|")  # |q̇| ≤ … would end the cell
+            out.append(f"| `{leaf}` | {r.type} | {r.unit} | {r.default} | {r.bounds} | {meaning} |")
         out.append("")
     return "\n".join(out)
 

@@ -40,7 +40,9 @@ from drivers.epos2.models import MODEL_SUBINDEX_FIELDS, model
 class RobotConfig(Frozen):
     """The robot model used for inverse kinematics and the joint mapping of task paths."""
 
-    model: Literal["one-joint", "rr-planar", "tetis"] = "tetis"
+    model: Literal["one-joint", "rr-planar", "tetis"] = Field(
+        default="tetis", description="a built-in robot model (controller/robot/builtin.py)"
+    )
     urdf: str | None = Field(default=None, description="a URDF file instead of the built-in")
     q_seed: list[float] | None = Field(default=None, description="IK seed for the path start [rad]")
 
@@ -76,7 +78,13 @@ class BudgetSourceConfig(Frozen):
     scenarios).
     """
 
-    source: Literal["currents", "reservoir", "model"] = "currents"
+    source: Literal["currents", "reservoir", "model"] = Field(
+        default="currents",
+        description=(
+            "currents: eq. 5.1 from the drives (A·rad); reservoir: a battery reading on Zenoh; model: the "
+            "planner's own model"
+        ),
+    )
     initial: float = Field(default=1.0, gt=0.0, description="initial budget in the source's units")
     measured_per_model: float = Field(
         default=1.0,
@@ -84,8 +92,13 @@ class BudgetSourceConfig(Frozen):
         description=("eq. 3.22: measured energy per planner unit (e.g. A·rad per J); ebplan calibrate prints it"),
     )
     reservoir_key: str = Field(default="battery", description="key under the telemetry prefix")
-    reservoir_unit: Literal["joules", "percent"] = "joules"
-    reservoir_capacity_j: float | None = Field(default=None, gt=0.0)
+    reservoir_unit: Literal["joules", "percent"] = Field(
+        default="joules",
+        description='the battery reading\'s key: {"joules": x} or {"percent": p} (of reservoir_capacity_j)',
+    )
+    reservoir_capacity_j: float | None = Field(
+        default=None, gt=0.0, description="the battery's capacity, for readings in percent [J]"
+    )
     reservoir_timeout_s: float = Field(
         default=2.0,
         gt=0.0,
@@ -309,7 +322,9 @@ class SimHomeModel(Frozen):
 
     joint: int = Field(ge=1, description="1-based")
     switch_qc: float | None = Field(default=None, description="the home switch's negative edge; none: no switch")
-    switch_width_qc: float = Field(default=2000.0, gt=0.0)
+    switch_width_qc: float = Field(
+        default=2000.0, gt=0.0, description="width of the home switch, from its negative edge [qc]"
+    )
     index_qc: float = Field(default=0.0, description="an index pulse at index_qc + k * 4 * encoder_lines")
 
 
@@ -320,9 +335,15 @@ class SimConfig(Frozen):
     Currents follow the robot's inverse dynamics: ``i = τ / (k_t G)``.
     """
 
-    enabled: bool = False
+    enabled: bool = Field(
+        default=False,
+        description="start simulated EPOS2 drives and a simulated robot in this process on a virtual bus (the demo)",
+    )
     velocity_lag_s: float = Field(default=0.01, gt=0.0, le=10.0, description="drive velocity lag [s]")
-    kt_nm_per_a: list[float] = Field(default_factory=lambda: [0.0242, 0.0242, 0.0187, 0.0187])
+    kt_nm_per_a: list[float] = Field(
+        default_factory=lambda: [0.0242, 0.0242, 0.0187, 0.0187],
+        description="torque constant k_t of each simulated motor: its current is τ / (k_t G) [N·m/A]",
+    )
     payload_kg: float = Field(default=0.2, ge=0.0, le=100.0, description="unmodelled end-effector payload [kg]")
     step_s: float = Field(default=0.002, ge=1e-4, le=0.1, description="physics step of the simulated drives [s]")
     home: list[SimHomeModel] = Field(
@@ -387,13 +408,27 @@ class LoopsConfig(Frozen):
 class TelemetryConfig(Frozen):
     """Zenoh telemetry: keys under ``<prefix>/<robot_id>``; session peer mode, scouting off."""
 
-    enabled: bool = True
-    prefix: str = "ebplan"
-    robot_id: str = "tetis"
-    mode: Literal["peer", "client", "router"] = "peer"
-    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
-    connect: list[str] = Field(default_factory=list)
-    capacity: int = Field(default=1024, ge=1, le=1_000_000)
+    enabled: bool = Field(
+        default=True, description="publish telemetry and serve the configuration (the daemon's commands need it)"
+    )
+    prefix: str = Field(default="ebplan", description="the first part of every key: <prefix>/<robot_id>/…")
+    robot_id: str = Field(default="tetis", description="this robot's key chunk: <prefix>/<robot_id>/…")
+    mode: Literal["peer", "client", "router"] = Field(
+        default="peer", description="the Zenoh session's mode (scouting off in every mode: explicit endpoints only)"
+    )
+    listen: list[str] = Field(
+        default_factory=lambda: ["tcp/127.0.0.1:7447"],
+        description="Zenoh endpoints the session listens on (default loopback only)",
+    )
+    connect: list[str] = Field(
+        default_factory=list, description="Zenoh endpoints the session connects to (a router, a cell controller)"
+    )
+    capacity: int = Field(
+        default=1024,
+        ge=1,
+        le=1_000_000,
+        description="samples buffered between the control loop and the publisher thread (a full buffer drops, counted)",
+    )
     decimation: int = Field(default=1, ge=1, le=100_000, description="publish every N-th control tick")
     history_s: float = Field(
         default=10.0,
@@ -442,22 +477,56 @@ class TelemetryConfig(Frozen):
 class ServiceConfig(Frozen):
     """The configuration of ``ebplan run``."""
 
-    robot: RobotConfig = RobotConfig()
-    path: PathConfig
-    lifted: LiftedConfig
-    planner: PlannerConfig
-    control: VelocityControlConfig = VelocityControlConfig()
-    limits: LimitsConfig = LimitsConfig()
-    budget: BudgetSourceConfig = BudgetSourceConfig()
+    robot: RobotConfig = Field(
+        default=RobotConfig(),
+        description="the robot model: inverse kinematics of task paths, the dynamic energy tables, the built-in limits",
+    )
+    path: PathConfig = Field(
+        description="the path the robot follows, f(s) for s from 0 to 1 (the daemon's default path)"
+    )
+    lifted: LiftedConfig = Field(
+        description="the lifted system that times the path (thesis timing); its dt_s is the control period"
+    )
+    planner: PlannerConfig = Field(
+        description="the planner: its timing (thesis or optimal), update rule, energy model and prediction rate"
+    )
+    control: VelocityControlConfig = Field(
+        default=VelocityControlConfig(),
+        description="the joint velocity command sent to the drives: u = q̇_d + k (q_d − q), clamped",
+    )
+    limits: LimitsConfig = Field(
+        default=LimitsConfig(),
+        description="joint limits over the robot's built-in ones: the planner, the guard and the jog keep them",
+    )
+    budget: BudgetSourceConfig = Field(
+        default=BudgetSourceConfig(),
+        description="where the remaining budget comes from (drive currents, a battery reading, the model)",
+    )
     drives: DrivesConfig = DrivesConfig()
-    sim: SimConfig = SimConfig()
-    loops: LoopsConfig = LoopsConfig()
-    telemetry: TelemetryConfig = TelemetryConfig()
-    guard: GuardConfig = GuardConfig()
+    sim: SimConfig = Field(
+        default=SimConfig(),
+        description="the embedded simulation: simulated EPOS2 drives moving a simulated robot in this process",
+    )
+    loops: LoopsConfig = Field(default=LoopsConfig(), description="run limits and the trace's persistence")
+    telemetry: TelemetryConfig = Field(
+        default=TelemetryConfig(), description="Zenoh telemetry and the daemon's command session"
+    )
+    guard: GuardConfig = Field(
+        default=GuardConfig(), description="the setpoint guard between the planner and the drives, and its start check"
+    )
     #: named paths the daemon can run besides ``[path]`` (``ebplan ctl run --path NAME``)
-    paths: dict[str, PathConfig] = Field(default_factory=dict)
-    commands: CommandsConfig = CommandsConfig()
-    commissioning: CommissioningConfig = CommissioningConfig()
+    paths: dict[str, PathConfig] = Field(
+        default_factory=dict,
+        description="named paths besides [path] the daemon runs (ebplan ctl run --path NAME), each a [path] table",
+    )
+    commands: CommandsConfig = Field(
+        default=CommandsConfig(),
+        description="who may connect to the daemon and who may command it (Zenoh usrpwd login, ACL, lease)",
+    )
+    commissioning: CommissioningConfig = Field(
+        default=CommissioningConfig(),
+        description="whether the robot was commissioned (docs/commissioning.md), and the jog and goto-start moves",
+    )
 
     @field_validator("paths")
     @classmethod

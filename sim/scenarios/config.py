@@ -72,9 +72,9 @@ class Disturbance(_Model):
     """Remove ``drop_fraction`` of the *remaining* budget when ``s`` first reaches ``at_s`` or at
     time ``at_t`` [s] (exactly one of the two)."""
 
-    at_s: float | None = Field(default=None, ge=0.0, le=1.0)
-    at_t: float | None = Field(default=None, ge=0.0)
-    drop_fraction: float = Field(ge=0.0, le=1.0)
+    at_s: float | None = Field(default=None, ge=0.0, le=1.0, description="drop when s first reaches this")
+    at_t: float | None = Field(default=None, ge=0.0, description="drop at this time [s]")
+    drop_fraction: float = Field(ge=0.0, le=1.0, description="fraction of the remaining budget removed")
 
     @model_validator(mode="after")
     def _one(self) -> Disturbance:
@@ -102,12 +102,27 @@ class BudgetMeterConfig(_Model):
         that run (``measured_per_model`` is then ignored).
     """
 
-    initial: float = Field(gt=0.0)
-    meter: Meter = "model"
+    initial: float = Field(
+        gt=0.0, description="the initial budget J̃_B, in planner units (J with the dynamic energy model)"
+    )
+    meter: Meter = Field(
+        default="model",
+        description=(
+            "what the budget pays: the model, the plant's linearized motion, the plant's work (J) or "
+            "eq. 5.1 currents (A·rad)"
+        ),
+    )
     measured_per_model: float = Field(default=1.0, gt=0.0, description="eq. 3.22: meter reading per planner unit")
-    calibrate: bool = False
-    sd_floor: float = Field(default=1e-4, gt=0.0)
-    disturbances: list[Disturbance] = Field(default_factory=list)
+    calibrate: bool = Field(
+        default=False,
+        description=(
+            "run once first with the model meter and no disturbances and take meter/model of that run as the ratio"
+        ),
+    )
+    sd_floor: float = Field(
+        default=1e-4, gt=0.0, description="plant-linearized per-sample meter: ṡ floor of its division by ṡ [1/s]"
+    )
+    disturbances: list[Disturbance] = Field(default_factory=list, description="budget drops during the run")
 
     @model_validator(mode="before")
     @classmethod
@@ -141,27 +156,50 @@ class PlantConfig(_Model):
     kind ``kinematic``: velocity-controlled joints with a first-order lag ``velocity_lag_s``.
     """
 
-    kind: Literal["joint", "kinematic"]
-    robot: Literal["one-joint", "rr-planar", "tetis"]
-    payload_kg: float = Field(default=0.0, ge=0.0)
+    kind: Literal["joint", "kinematic"] = Field(
+        description="joint: torque-driven dynamics under computed torque + PD; kinematic: velocity-controlled joints"
+    )
+    robot: Literal["one-joint", "rr-planar", "tetis"] = Field(
+        description="the built-in robot simulated (and the nominal model the controller uses)"
+    )
+    payload_kg: float = Field(
+        default=0.0,
+        ge=0.0,
+        description="a point mass at the end effector that the planner's and the controller's models do not know [kg]",
+    )
     payload_inertia_zz: float = Field(default=0.0, ge=0.0, description="rr-planar only [kg·m²]")
     coulomb_fraction: float = Field(default=0.0, ge=0.0, description="× rated torque (Tetis)")
     coulomb_velocity: float = Field(default=0.02, gt=0.0, description="tanh smoothing [rad/s]")
-    velocity_lag_s: float = Field(default=0.02, gt=0.0)
-    rtol: float = Field(default=1e-8, gt=0.0)
-    atol: float = Field(default=1e-10, gt=0.0)
-    q0: list[float] | None = None
-    q0_guess: list[float] | None = None
-    start_offset: list[float] | None = None
+    velocity_lag_s: float = Field(
+        default=0.02, gt=0.0, description="kinematic plant: first-order lag of each joint's velocity behind its command"
+    )
+    rtol: float = Field(default=1e-8, gt=0.0, description="joint plant: relative tolerance of the ODE solver")
+    atol: float = Field(default=1e-10, gt=0.0, description="joint plant: absolute tolerance of the ODE solver")
+    q0: list[float] | None = Field(
+        default=None,
+        description="the start joint angles (default: f(0) for a joint path, IK of f(0) for a task path) [rad]",
+    )
+    q0_guess: list[float] | None = Field(
+        default=None, description="kinematic plant: the IK seed of the start (default zeros) [rad]"
+    )
+    start_offset: list[float] | None = Field(
+        default=None,
+        description="kinematic plant: start this far off f(0) in task space (a start error to converge from)",
+    )
 
 
 class ControlLawConfig(_Model):
     """Joint: ``τ = M̂(u) + n̂`` with ``u = q̈_d + Kp e + Kd ė``; kinematic: ``J⁻¹(ṗ_d + K e)``."""
 
-    kp: float = Field(default=0.0, ge=0.0)
-    kd: float = Field(default=0.0, ge=0.0)
-    k: float = Field(default=0.0, ge=0.0)
-    jacobian_inverse: Literal["auto", "solve", "lstsq"] = "auto"
+    kp: float = Field(default=0.0, ge=0.0, description="joint plant: position gain Kp of the computed-torque PD [1/s²]")
+    kd: float = Field(default=0.0, ge=0.0, description="joint plant: velocity gain Kd of the computed-torque PD [1/s]")
+    k: float = Field(default=0.0, ge=0.0, description="kinematic plant: task-space gain K of u = J⁻¹(ṗ_d + K e) [1/s]")
+    jacobian_inverse: Literal["auto", "solve", "lstsq"] = Field(
+        default="auto",
+        description=(
+            "kinematic plant: solve the square J, lstsq (pseudo-inverse), or auto (solve when J is well conditioned)"
+        ),
+    )
     torque_update: Literal["zoh", "continuous"] = Field(
         default="zoh", description="joint plant: torque held per tick, or the law inside the ODE"
     )
@@ -184,19 +222,23 @@ class RunConfig(_Model):
 class ScenarioConfig(_Model):
     """A whole scenario (see the module docstring)."""
 
-    name: str
-    description: str = ""
-    thesis: str = ""
-    lifted: LiftedConfig
-    planner: PlannerConfig
-    path: PathConfig
-    plant: PlantConfig
-    controller: ControlLawConfig = ControlLawConfig()
-    budget: BudgetMeterConfig
-    drive: MotorConstantsConfig = MotorConstantsConfig()
-    run: RunConfig = RunConfig()
-    limits: LimitsConfig = LimitsConfig()
-    guard: GuardConfig = GuardConfig()
+    name: str = Field(description="the scenario's name (ebplan sim --list)")
+    description: str = Field(default="", description="what the scenario is, in a line")
+    thesis: str = Field(default="", description="the thesis section it reproduces (§4.3.1 …)")
+    lifted: LiftedConfig = Field(description="the lifted system; its dt_s is the control period")
+    planner: PlannerConfig = Field(description="the planner (the same table as a service configuration's)")
+    path: PathConfig = Field(description="the path, f(s) for s from 0 to 1")
+    plant: PlantConfig = Field(description="the simulated robot and its unmodelled effects")
+    controller: ControlLawConfig = Field(
+        default=ControlLawConfig(), description="the control law between the planner's setpoint and the plant"
+    )
+    budget: BudgetMeterConfig = Field(description="the budget, its meter and its disturbances")
+    drive: MotorConstantsConfig = Field(
+        default=MotorConstantsConfig(), description="motor constants of the currents meter"
+    )
+    run: RunConfig = Field(default=RunConfig(), description="when the run stops")
+    limits: LimitsConfig = Field(default=LimitsConfig(), description="joint limits over the robot's built-in ones")
+    guard: GuardConfig = Field(default=GuardConfig(), description="the setpoint guard (as in a service configuration)")
     energy_tables_friction: bool = Field(
         default=False,
         description=('planner.energy_model = "dynamic": tabulate the plant\'s Coulomb friction too (modelled)'),
@@ -208,7 +250,9 @@ class ScenarioConfig(_Model):
             "it; the controller's computed torque still uses the nominal robot)"
         ),
     )
-    reported: dict[str, str | float | list[float]] = Field(default_factory=dict)
+    reported: dict[str, str | float | list[float]] = Field(
+        default_factory=dict, description="the thesis's reported figures, printed beside the run's"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> ScenarioConfig:

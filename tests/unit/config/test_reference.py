@@ -4,6 +4,7 @@ from field names and descriptions, and `ebplan config show` round-trips."""
 from __future__ import annotations
 
 import json
+import re
 import tomllib
 
 import jsonschema
@@ -49,3 +50,38 @@ def test_the_effective_config_round_trips_through_toml_and_fits_its_schema() -> 
 
     schema = json.loads(SERVICE_SCHEMA.read_text())
     jsonschema.validate(json.loads(cfg.model_dump_json()), schema)
+
+
+def test_every_key_has_a_meaning_but_the_drives_for_now() -> None:
+    """docs/config.md had 168 of 306 rows without meaning text; --check now fails on a field without
+    a description (the [drives] models get theirs on the drives branch: allowed until then)."""
+    from tools.config_reference import UNDESCRIBED_ALLOWED, undescribed
+
+    assert undescribed() == []
+    assert UNDESCRIBED_ALLOWED == ("drives",)
+
+
+def test_a_field_without_a_description_fails_the_check() -> None:
+    from pydantic import BaseModel, Field
+
+    from tools.config_reference import undescribed
+
+    class Inner(BaseModel):
+        x: int = Field(default=1, description="an x")
+        y: int = 2
+
+    class Outer(BaseModel):
+        inner: Inner = Field(default=Inner(), description="a table")
+        drives: Inner = Inner()  # allowed, and its keys
+
+    assert undescribed(((Outer, "example"),)) == ["example: inner.y has no description (give its Field a description=)"]
+
+
+def test_a_bar_in_a_meaning_does_not_split_the_row() -> None:
+    """`|q̇| ≤ this` ended the meaning cell of three limits rows."""
+    from tools.config_reference import DOC
+
+    rows = [line for line in DOC.read_text().splitlines() if line.startswith("| `")]
+    assert len(rows) > 300
+    for line in rows:
+        assert len(re.split(r"(?<!\\)\|", line)) == 8, line
