@@ -20,6 +20,13 @@ of capacity 1 keeps the newest sample and drops the older ones in Rust, and a lo
 takes it every ``poll_s`` (10 ms), parses it and hands it on — a flood costs no Python per
 sample, at most one JSON parse per ``poll_s``.
 
+ROS 2. With a ROS 2 source (:class:`controller.ros2.node.Ros2Node`, ``telemetry.ros2.enabled``)
+the same publisher thread also encodes every joints and planner sample as ROS 2 messages and puts
+them in rmw_zenoh's format (its keys, its 33-byte attachment), with the node's and each
+publisher's liveliness tokens declared on the session: ROS 2 nodes on rmw_zenoh, ``ros2 topic
+list`` and ``ros2 topic echo`` see the robot. ``/robot_description`` is an advanced publisher with a
+cache of one (what rmw_zenoh does for transient-local QoS), re-published every few seconds.
+
 Sessions are opened in peer mode (or client/router) with multicast and gossip scouting off
 and explicit endpoints; by default the session listens on ``tcp/127.0.0.1:7447`` only.
 Security settings (TLS, user/password, ACL) pass through as a Zenoh config fragment.
@@ -40,11 +47,13 @@ import contextlib
 import json
 import logging
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
 import zenoh
 import zenoh.ext
@@ -105,10 +114,111 @@ class ZenohSettings:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
 
-def tool_settings(connect: Sequence[str], mode: str = "peer") -> ZenohSettings:
+def tool_settings(connect: Sequence[str], mode: str = "peer", login: Mapping[str, Any] | None = None) -> ZenohSettings:
     """The session of a tool that watches a service: connects (retried every
-    :data:`CONNECT_RETRY_MS`), listens nowhere."""
-    return ZenohSettings(mode=mode, listen=(), connect=tuple(connect))
+    :data:`CONNECT_RETRY_MS`), listens nowhere; ``login``: :func:`login_fragment`'s."""
+    return ZenohSettings(mode=mode, listen=(), connect=tuple(connect), extra=dict(login or {}))
+
+
+# ---- logging in: one credentials file format for every tool ---------------------------------
+
+
+def login_fragment(path: str | None) -> dict[str, Any]:
+    """The Zenoh fragment that logs in with the ``user:password`` line of the file ``path`` (``{}``
+    without one): ``--credentials FILE`` / ``$EBPLAN_CREDENTIALS`` of ``ebplan ctl``, ``monitor``,
+    ``record`` and ``view``. Raises TelemetryError naming the file."""
+    if not path:
+        return {}
+    try:
+        line = Path(path).read_text(encoding="utf-8").strip().splitlines()[0]
+    except (OSError, IndexError, UnicodeDecodeError) as exc:
+        raise TelemetryError(f"--credentials {path}: cannot read user:password ({exc})") from None
+    user, sep, password = line.partition(":")
+    if not sep or not user or not password:
+        raise TelemetryError(f"--credentials {path}: expected one line user:password")
+    return {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+
+
+def login_user(settings: ZenohSettings) -> str | None:
+    """The user a session logs in as, or None."""
+    usrpwd = settings.extra.get("transport", {}).get("auth", {}).get("usrpwd", {})
+    user = usrpwd.get("user") if isinstance(usrpwd, Mapping) else None
+    return str(user) if user else None
+
+
+def _listening(endpoint: str, timeout_s: float = 0.5) -> bool:
+    """Whether something accepts a TCP connection at a ``tcp/`` or ``tls/`` endpoint (True for any
+    other kind: nothing to probe)."""
+    proto, _, address = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        return True
+    host, _, port = address.split("#")[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class Unreached:
+    """Why a tool saw nothing: ``kind`` is ``nothing`` (nobody listens), ``login`` (the link was
+    refused) or ``prefix`` (linked, but no such service); ``str()`` is the sentence."""
+
+    kind: str
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def unreachable_reason(
+    settings: ZenohSettings, session: zenoh.Session | None, prefix: str, what: str = "service"
+) -> Unreached:
+    """Why a session saw nothing of ``prefix``, told apart from what the link shows:
+
+    - ``no <what> at <endpoint>: nothing listens there``;
+    - ``login refused for user X at <endpoint>``: something listens but took no Zenoh link (Zenoh
+      closes a link whose user/password it refuses);
+    - ``<endpoint> takes no link without a login``: the same, without credentials;
+    - ``linked to …, but no <what> under <prefix>``: the link is up, the service is not (another
+      ``--prefix``, or it has ended).
+    """
+    endpoints = ", ".join(settings.connect) or "any peer"
+
+    def linked() -> bool:
+        try:
+            return session is not None and bool(list(session.info.peers_zid()) or list(session.info.routers_zid()))
+        except zenoh.ZError:
+            return False
+
+    in_prefix = Unreached(
+        "prefix", f"linked to {endpoints}, but no {what} under {prefix} (another --prefix, or it has ended)"
+    )
+    if linked():
+        return in_prefix
+    listening = [ep for ep in settings.connect if _listening(ep)]
+    if not listening:
+        return Unreached("nothing", f"no {what} at {endpoints}: nothing listens there")
+    # a listener that has just come up: the session retries every CONNECT_RETRY_MS, so a link it
+    # takes comes within a few retries; only one it never takes is a refusal
+    deadline = time.monotonic() + 10 * CONNECT_RETRY_MS / 1000.0
+    while session is not None and time.monotonic() < deadline:
+        if linked():
+            return in_prefix
+        time.sleep(CONNECT_RETRY_MS / 1000.0)
+    user = login_user(settings)
+    if user is not None:
+        return Unreached(
+            "login",
+            f"login refused for user {user!r} at {listening[0]}: it listens but took no link "
+            f"(a user or password its commands.users_file does not have)",
+        )
+    return Unreached(
+        "login",
+        f"{listening[0]} takes no link without a login: --credentials FILE (one line user:password) "
+        "or $EBPLAN_CREDENTIALS",
+    )
 
 
 def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
@@ -188,6 +298,77 @@ def _strict_json(data: dict[str, object]) -> str:
         return json.dumps(_finite(data), allow_nan=False)
 
 
+class Ros2Source(Protocol):
+    """What the publisher thread also publishes as ROS 2 topics (:class:`controller.ros2.node.Ros2Node`):
+    ``topics`` have ``key`` and ``qos`` (``depth``, ``transient_local``)."""
+
+    @property
+    def topics(self) -> Sequence[Any]: ...
+
+    @property
+    def relatch_s(self) -> float: ...
+
+    def bind(self, zid: str) -> list[str]: ...
+
+    def encode(self, stream: str, fields: Mapping[str, Any], ns: int) -> Sequence[tuple[Any, bytes, bytes]]: ...
+
+    def latched(self, ns: int) -> Sequence[tuple[Any, bytes, bytes]]: ...
+
+
+class _Ros2Publishers:
+    """A :class:`Ros2Source`'s publishers and liveliness tokens on the telemetry session."""
+
+    def __init__(self, session: zenoh.Session, source: Ros2Source) -> None:
+        self.source = source
+        self.errors = 0  #: puts refused and samples that could not be encoded
+        self._pubs: dict[str, zenoh.Publisher | zenoh.ext.AdvancedPublisher] = {}
+        for topic in source.topics:
+            if topic.qos.transient_local:  # rmw_zenoh: a cache late subscribers query, and detection
+                self._pubs[topic.key] = zenoh.ext.declare_advanced_publisher(
+                    session,
+                    topic.key,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    cache=zenoh.ext.CacheConfig(max_samples=topic.qos.depth),
+                    publisher_detection=True,
+                    sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=0.5),
+                )
+            else:
+                self._pubs[topic.key] = session.declare_publisher(
+                    topic.key, congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE
+                )
+        self._tokens = [session.liveliness().declare_token(t) for t in source.bind(str(session.info.zid()))]
+        self._latched_at = -math.inf
+
+    def put(self, items: Sequence[tuple[Any, bytes, bytes]]) -> None:
+        for topic, payload, attachment in items:
+            try:
+                self._pubs[topic.key].put(payload, attachment=attachment)
+            except zenoh.ZError as exc:
+                self.errors += 1
+                logger.debug("ROS 2 put on %s failed: %s", topic.key, exc)
+
+    def sample(self, stream: str, fields: Mapping[str, Any]) -> None:
+        try:
+            items = self.source.encode(stream, fields, time.time_ns())
+        except Exception:  # a bug in the encoding must not end the telemetry thread
+            self.errors += 1
+            if self.errors == 1:
+                logger.exception("ROS 2: a %s sample could not be encoded", stream)
+            return
+        self.put(items)
+
+    def relatch(self) -> None:
+        now = time.monotonic()
+        if now - self._latched_at >= self.source.relatch_s:
+            self._latched_at = now
+            self.put(self.source.latched(time.time_ns()))
+
+    def close(self) -> None:
+        for token in self._tokens:
+            with contextlib.suppress(zenoh.ZError):
+                token.undeclare()  # type: ignore[no-untyped-call]
+
+
 class Telemetry:
     """Non-blocking telemetry publisher.
 
@@ -199,6 +380,7 @@ class Telemetry:
         poll_s: period of the thread that drains the latest-value subscriptions.
         history: per stream (planner, joints, status), the samples its publisher keeps for
             subscribers that arrive late (0: a plain publisher, no cache).
+        ros2: also publish these ROS 2 topics (``telemetry.ros2``), from the publisher thread.
     """
 
     def __init__(
@@ -209,8 +391,11 @@ class Telemetry:
         capacity: int = 1024,
         poll_s: float = 0.01,
         history: tuple[int, int, int] = (0, 0, 0),
+        ros2: Ros2Source | None = None,
     ) -> None:
         self.settings = settings
+        self.ros2 = ros2
+        self._ros2: _Ros2Publishers | None = None
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
         self._queue: collections.deque[tuple[int, tuple[object, ...]]] = collections.deque()
@@ -271,6 +456,8 @@ class Telemetry:
                     )
             self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
             self._queryable = self._session.declare_queryable(f"{self.prefix}/config", self._on_query)
+            if self.ros2 is not None:
+                self._ros2 = _Ros2Publishers(self._session, self.ros2)
         except zenoh.ZError as exc:
             self.stop()
             raise TelemetryError(f"telemetry: cannot declare the keys under {self.prefix!r}: {exc}") from exc
@@ -292,6 +479,8 @@ class Telemetry:
                 self._served.clear()
                 if self._token is not None:
                     self._token.undeclare()  # type: ignore[no-untyped-call]
+                if self._ros2 is not None:
+                    self._ros2.close()
                 self._session.close()  # type: ignore[no-untyped-call]
             except zenoh.ZError as exc:  # closing twice or a dead transport: nothing to lose
                 logger.debug("zenoh close: %s", exc)
@@ -412,6 +601,8 @@ class Telemetry:
             self._wake.wait(0.005)
             self._wake.clear()
             self._drain()
+            if self._ros2 is not None:
+                self._ros2.relatch()
             if self._stop.is_set():
                 self._drain()
                 return
@@ -420,13 +611,16 @@ class Telemetry:
         q = self._queue
         while q:
             stream, values = q.popleft()
-            payload = _strict_json({k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)})
+            fields = {k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)}
+            payload = _strict_json(fields)
             try:
                 self._publishers[stream].put(payload)
                 self.published += 1
             except zenoh.ZError as exc:
                 self.put_errors += 1
                 logger.debug("telemetry put failed: %s", exc)
+            if self._ros2 is not None:
+                self._ros2.sample(STREAMS[stream], fields)
 
 
 class PendingQuery:
@@ -469,7 +663,12 @@ class CommandClient:
 
     def __init__(self, settings: ZenohSettings, prefix: str) -> None:
         self.prefix = prefix.rstrip("/")
+        self.settings = settings
         self.session = open_session(settings)
+
+    def why_not(self) -> str:
+        """Why the daemon was not seen (:func:`unreachable_reason`)."""
+        return str(unreachable_reason(self.settings, self.session, self.prefix, "daemon"))
 
     def wait_for_daemon(self, timeout_s: float) -> bool:
         """Until the daemon's liveliness token ``<prefix>/alive`` is seen (the link is up and the
@@ -553,6 +752,17 @@ def subscribe(
             session.close()  # type: ignore[no-untyped-call]
             raise TelemetryError(f"telemetry: cannot subscribe to {root}/**: {exc}") from exc
     return session, session.declare_subscriber(f"{root}/**", callback)
+
+
+def watch_alive(session: zenoh.Session, prefix: str, on_change: Callable[[bool], None]) -> zenoh.Subscriber[None]:
+    """Follows the service's liveliness token ``<prefix>/alive``: ``on_change(True)`` when it is
+    (or already was) there, ``on_change(False)`` when it goes away (the service shut down, or its
+    process died: Zenoh drops the token with the session)."""
+
+    def callback(sample: zenoh.Sample) -> None:
+        on_change(sample.kind == zenoh.SampleKind.PUT)
+
+    return session.liveliness().declare_subscriber(f"{prefix.rstrip('/')}/alive", callback, history=True)
 
 
 def query_config(settings: ZenohSettings | zenoh.Session, prefix: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
