@@ -12,7 +12,7 @@
 extern "C" {
 #endif
 
-#define EBP_KERNEL_VERSION 3
+#define EBP_KERNEL_VERSION 4
 #define EBP_MAX_DIM 16 /* largest path dimension n (the setpoint arrays of ebp_output hold this many) */
 #define EBP_PATH_COLUMNS 4 /* columns of the path table per node: f, f', f'', f''' */
 #define EBP_DYN_ROWS 8 /* rows of the dynamic table per node: m, m', c, c', g, g', b, b' */
@@ -395,6 +395,11 @@ typedef struct {
     double sddd;                 /* path jerk sd dsdd/ds at the last setpoint [1/s^3] (0 where sdd steps) */
     double q_safe[EBP_MAX_DIM];  /* last good setpoint position */
     double tau[EBP_MAX_DIM];     /* model torque at the last setpoint (dynamic tables) */
+    double meas_s;               /* the arm's measured s, projected on the path (used by the next re-plan) */
+    double meas_sd;              /* the arm's measured sd (used by the next re-plan) */
+    /* 1: meas_s, meas_sd are given for the next re-plan start (consumed there) */
+    int32_t meas_set;
+    int32_t meas_used;           /* 1: the last re-plan started from the measured state */
 } ebt_follower;
 
 /* ABI self-description, so that a binding can check its layouts against the compiled library.
@@ -672,6 +677,10 @@ static const ebp_abi_entry_ ebp_abi_ebt_follower_[] = {
     {"sddd", (int32_t)offsetof(ebt_follower, sddd), (int32_t)sizeof(((ebt_follower *)0)->sddd)},
     {"q_safe", (int32_t)offsetof(ebt_follower, q_safe), (int32_t)sizeof(((ebt_follower *)0)->q_safe)},
     {"tau", (int32_t)offsetof(ebt_follower, tau), (int32_t)sizeof(((ebt_follower *)0)->tau)},
+    {"meas_s", (int32_t)offsetof(ebt_follower, meas_s), (int32_t)sizeof(((ebt_follower *)0)->meas_s)},
+    {"meas_sd", (int32_t)offsetof(ebt_follower, meas_sd), (int32_t)sizeof(((ebt_follower *)0)->meas_sd)},
+    {"meas_set", (int32_t)offsetof(ebt_follower, meas_set), (int32_t)sizeof(((ebt_follower *)0)->meas_set)},
+    {"meas_used", (int32_t)offsetof(ebt_follower, meas_used), (int32_t)sizeof(((ebt_follower *)0)->meas_used)},
 };
 
 static const ebp_abi_entry_ *const ebp_abi_structs_[] = {
@@ -685,7 +694,7 @@ static const ebp_abi_entry_ *const ebp_abi_structs_[] = {
     ebp_abi_ebt_planner_,
     ebp_abi_ebt_follower_,
 };
-static const int32_t ebp_abi_counts_[] = {16, 33, 8, 8, 11, 14, 17, 88, 29};
+static const int32_t ebp_abi_counts_[] = {16, 33, 8, 8, 11, 14, 17, 88, 33};
 
 int32_t ebp_abi_field(int32_t struct_id, int32_t index, const char **name, int32_t *offset,
                       int32_t *size) {

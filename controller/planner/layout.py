@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Literal
 
 #: Version of the parameter block and of the other structs; the FMU's params.txt carries it.
-KERNEL_VERSION = 3
+KERNEL_VERSION = 4
 
 #: The kernel's compiler flags, the one place they live: setup.py, the on-demand build of
 #: ``_binding`` and the FMU builder compile ``kernel.c`` with exactly these (the numbers depend
@@ -906,6 +906,10 @@ EBT_FOLLOWER = Struct(
         _plain("sddd", "double", "path jerk sd dsdd/ds at the last setpoint [1/s^3] (0 where sdd steps)"),
         _plain("q_safe", "double", "last good setpoint position", "EBP_MAX_DIM"),
         _plain("tau", "double", "model torque at the last setpoint (dynamic tables)", "EBP_MAX_DIM"),
+        _plain("meas_s", "double", "the arm's measured s, projected on the path (used by the next re-plan)"),
+        _plain("meas_sd", "double", "the arm's measured sd (used by the next re-plan)"),
+        _plain("meas_set", "int32_t", "1: meas_s, meas_sd are given for the next re-plan start (consumed there)"),
+        _plain("meas_used", "int32_t", "1: the last re-plan started from the measured state"),
     ),
 )
 

@@ -429,6 +429,23 @@ class OptimalPlanner:
         self._budget.value = budget
         return self._step_fn(self._ref_p, self._ref_pl, self._ref_f, self._budget, self._ref_o)  # type: ignore[no-any-return]
 
+    def set_measured_state(self, s: float, sd: float) -> None:
+        """The arm's measured path state ``(s, ṡ)`` (``q, q̇`` projected on the path by the caller)
+        for the next re-plan: it starts from there instead of the setpoint's state (the setpoint's
+        follower then joins the new plan from its own state). Consumed by that re-plan; call it
+        before the tick of every re-plan (calling it every tick is fine: the last value counts).
+        A value off the path (NaN, s outside [0, 1 − 1.5/N), ṡ < 0) is ignored: that re-plan
+        starts from the setpoint's state. Allocation-free (the control tick may call it)."""
+        f = self._fo
+        f.meas_s = s
+        f.meas_sd = sd
+        f.meas_set = 1
+
+    @property
+    def replanned_from_measured(self) -> bool:
+        """The last re-plan started from the state given by :meth:`set_measured_state`."""
+        return bool(self._fo.meas_used)
+
     # ---- inspection (allocating; not for the hot loop) ----------------------------------
     @property
     def finished(self) -> bool:

@@ -1439,6 +1439,8 @@ static void follower_clear(const ebp_params *p, ebt_follower *f) {
     f->sddd = 0.0;
     memset(f->q_safe, 0, sizeof(f->q_safe));
     memset(f->tau, 0, sizeof(f->tau));
+    f->meas_s = f->meas_sd = 0.0;
+    f->meas_set = f->meas_used = 0;
 }
 
 int32_t ebt_follower_init(const ebp_params *p, ebt_follower *f, double *work, int64_t work_len) {
@@ -1521,10 +1523,10 @@ static int32_t follower_load(const ebt_planner *pl, ebt_follower *f) {
     double gap;
     int32_t j, j0 = 1, m;
     if (mp < 2 || mp > f->cap) return EBT_ERR_ARG;
-    if (f->loaded && ps[0] < f->s_cur) {
-        /* a plan from an earlier state (a re-plan that took several ticks): spliced at the
-         * follower's state, its first node dropped up to there (a first segment of at least
-         * half a grid step; the smooth first interval absorbs the difference) */
+    if (f->loaded && ps[0] != f->s_cur) {
+        /* a plan from another state (a re-plan that took several ticks, or one from the arm's
+         * measured state): spliced at the follower's state, its nodes dropped up to there (a first
+         * segment of at least half a grid step; the smooth first interval absorbs the difference) */
         while (j0 < mp - 1 && ps[j0] < f->s_cur + 0.5 * pl->h) ++j0;
         /* too close to the plan's end to splice it: the current plan finishes the path */
         if (!(ps[j0] >= f->s_cur + 0.5 * pl->h)) return EBT_ERR_ARG;
@@ -1887,7 +1889,21 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
                 pl->lam = pl->result.time / (2.0 * (budget > 1.05 * rem ? budget - rem : 0.05 * budget + 1e-300));
             }
         }
-        const int32_t rc = ebt_plan(p, pl, f->s_cur, f->sd_cur, budget, 0, its, &res);
+        double s0 = f->s_cur, sd0 = f->sd_cur;
+        if (pl->phase == PH_NONE) {
+            /* a new re-plan: from the arm's measured state when the caller gave one (a valid one:
+             * on the path, ahead of the plan's last 1.5 segments, moving forward), else from the
+             * setpoint's; consumed here either way */
+            f->meas_used = 0;
+            if (f->meas_set && isfinite(f->meas_s) && isfinite(f->meas_sd) && f->meas_s >= 0.0
+                && f->meas_s < 1.0 - 1.5 * pl->h && f->meas_sd >= 0.0) {
+                s0 = f->meas_s;
+                sd0 = f->meas_sd;
+                f->meas_used = 1;
+            }
+            f->meas_set = 0;
+        }
+        const int32_t rc = ebt_plan(p, pl, s0, sd0, budget, 0, its, &res);
         if (rc >= 0 && rc != EBT_IN_PROGRESS && !(res.flags & EBT_FLAG_END_DEADBAND)) {
             if (follower_load(pl, f) == 0) {
                 f->plan_flags = res.flags;

@@ -60,7 +60,10 @@ int32_t ebt_reset(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double 
  * follower keeps the previous plan), then the follower advances one period; energy_tick is the
  * model energy of that motion. Returns EBP_OK, EBP_PREDICTED (a plan was loaded), EBP_FINISHED
  * (at rest at s = 1), EBP_STOPPED (at rest short of it: policy stop) or EBP_ERR_* (a safe
- * setpoint: the last good position at rest). ebp_output.flags: EBT_FLAG_* of the followed plan. */
+ * setpoint: the last good position at rest). ebp_output.flags: EBT_FLAG_* of the followed plan.
+ * A re-plan starts from the arm's measured state (f->meas_s, meas_sd: the caller's projection of
+ * q, qd on the path) when f->meas_set is 1 at its start, else from the setpoint's state; the
+ * follower joins the plan from its own state (f->meas_used: 1 when the last re-plan did). */
 int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double budget, ebp_output *out);
 
 /* One re-plan from (s0, sd0) with at most max_it Newton iterations (options: EBT_PLAN_COLD).

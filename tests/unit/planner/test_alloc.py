@@ -92,3 +92,26 @@ def test_the_optimal_step_allocates_less_than_one_temporary(optimal: OptimalPlan
     grown, peak = traced_bytes(lambda: optimal.step(math.nan))
     assert grown == 0
     assert peak < one_temporary
+
+
+@pytest.mark.alloc
+def test_handing_the_measured_state_allocates_nothing(optimal: OptimalPlanner) -> None:
+    q = optimal.out.q
+    _, one_temporary = traced_bytes(lambda: np.negative(q))
+    budget = [2e3]
+
+    def tick() -> int:
+        s, sd, _ = optimal.state  # (the tuple is the test's; the run core projects q, q̇ itself)
+        optimal.set_measured_state(0.999 * s, sd)
+        st = optimal.step(budget[0])
+        budget[0] -= 0.5 * optimal.out.energy_tick
+        return st
+
+    for _ in range(20):  # warm: the first re-plans from the measured state are under way
+        tick()
+    grown, peak = traced_bytes(lambda: optimal.set_measured_state(0.5, 1.0), calls=500)
+    assert grown == 0
+    assert peak < one_temporary
+    grown, _ = traced_bytes(tick, calls=300)
+    assert grown == 0
+    assert optimal.replanned_from_measured

@@ -229,3 +229,62 @@ def test_a_reset_is_a_reset_runs_a_b_a_give_the_same_a() -> None:
     assert first.shape == again.shape == fresh.shape
     assert np.array_equal(first, again)  # bit for bit, not approximately
     assert np.array_equal(first, fresh)
+
+
+def measured_loop(planner: OptimalPlanner, budget: float, lag: float | None) -> tuple[np.ndarray, list[float]]:
+    """The open loop on the planner's own meter; before every re-plan tick the arm's measured
+    state is handed over (lag None: the call is not made at all): ``lag`` of s behind the setpoint's
+    state, at 95 % of its speed when lagging. Returns the trace and the s each re-plan started from."""
+    planner.reset(budget)
+    rows, starts = [], []
+    every = planner.params.predict_every
+    for tick in range(10_000):
+        if lag is not None and tick > 0 and tick % every == 0:
+            s, sd, _ = planner.state
+            planner.set_measured_state(max(s - lag, 0.0), (0.95 if lag > 0.0 else 1.0) * sd)
+        status = planner.step(max(budget, 0.0))
+        o = planner.out
+        rows.append((status, o.s, o.sd, o.sdd, o.energy_tick, *o.q))
+        if status == StepStatus.PREDICTED:
+            starts.append(planner.last_plan.s_start)
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        budget -= o.energy_tick
+    return np.array(rows), starts
+
+
+def test_a_re_plan_starts_from_the_measured_state_when_given() -> None:
+    planner = line_planner(0.2)
+    plain, _ = measured_loop(planner, 0.2, None)
+    same, _ = measured_loop(planner, 0.2, 0.0)
+    # the setpoint's own state handed back in: the same motion bit for bit
+    assert np.array_equal(plain, same)
+    lagging, starts = measured_loop(planner, 0.2, 0.01)
+    assert planner.replanned_from_measured
+    assert lagging[-1, 0] == StepStatus.FINISHED  # the follower joins the plans and ends at rest
+    assert planner.out.s == 1.0
+    assert planner.out.sd == 0.0
+    # the plans start where the arm was, behind the setpoint (the splice keeps the setpoint's path)
+    setpoint_s = lagging[np.flatnonzero(lagging[:, 0] == StepStatus.PREDICTED), 1]
+    assert len(starts) == len(setpoint_s) > 5
+    behind = np.array(starts[1:]) - setpoint_s[1:]
+    assert np.all(behind < -0.005)
+    assert not np.array_equal(lagging[:, 1], plain[: len(lagging), 1])
+
+
+def test_a_measured_state_off_the_path_is_ignored() -> None:
+    planner = line_planner(0.2)
+    plain, _ = measured_loop(planner, 0.2, None)
+    planner.reset(0.2)
+    budget = 0.2
+    rows = []
+    for _ in range(10_000):
+        planner.set_measured_state(math.nan, 1.0)  # every tick: never used
+        status = planner.step(max(budget, 0.0))
+        o = planner.out
+        rows.append((status, o.s, o.sd, o.sdd, o.energy_tick, *o.q))
+        assert not planner.replanned_from_measured
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        budget -= o.energy_tick
+    assert np.array_equal(np.array(rows), plain)
