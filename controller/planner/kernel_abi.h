@@ -95,6 +95,7 @@ extern "C" {
 #define EBT_FLAG_IN_PROGRESS 0x200 /* a re-plan is unfinished: the tick follows the previous plan */
 #define EBT_FLAG_PARTIAL 0x400 /* an unfinished re-plan's iterate was taken: closer to the budget */
 #define EBT_FLAG_END_DEADBAND 0x800 /* a shortfall within end_deadband near the end: no finish pace */
+#define EBT_FLAG_BIND_JERK 0x1000 /* a jerk limit binds (the follower's jerk at the nodes) */
 
 /* settings of the optimal timing (ebp_params.opt; params.txt keys opt.*) */
 typedef struct {
@@ -119,6 +120,9 @@ typedef struct {
     double tau_max[EBP_MAX_DIM]; /* |tau_i| <= tau_max_i [N m] (<= 0 or inf: none; needs the dyn table) */
     double vel_max[EBP_MAX_DIM]; /* |f'_i sd| <= vel_max_i [rad/s] (<= 0 or inf: none) */
     double acc_max[EBP_MAX_DIM]; /* |f''_i sd^2 + f'_i sdd| <= acc_max_i [rad/s^2] (<= 0 or inf: none) */
+    /* |f3_i sd^3 + 3 f''_i sd sdd + f'_i sddd| <= jerk_max_i [rad/s^3] at the follower's nodes, f3 = f''' (<=
+     * 0 or inf: none) */
+    double jerk_max[EBP_MAX_DIM];
 } ebp_optimal;
 
 /* the parameter block: settings and the caller-owned tables the kernel reads */
@@ -280,6 +284,12 @@ typedef struct {
     double eps[EBP_MAX_DIM];     /* |tau| smoothing per joint */
     double tm[EBP_MAX_DIM];      /* torque limits the plan keeps: (1 - tau_margin) tau_max */
     double am[EBP_MAX_DIM];      /* acceleration limits the plan keeps: (1 - kin_margin) acc_max */
+    double jm[EBP_MAX_DIM];      /* jerk limits the plan keeps: (1 - kin_margin) jerk_max */
+    int32_t has_jlim;            /* a jerk limit is set */
+    /* node rows (the follower's profile at the nodes: torque, jerk) are planned */
+    int32_t has_nrows;
+    double fn_tm[EBP_MAX_DIM];   /* torque limits of the first free node's row (widened like f_tm) */
+    double fn_jm[EBP_MAX_DIM];   /* jerk limits of the first free node's row (widened) */
     double f_al[EBP_MAX_DIM];    /* the partial first segment's al */
     double f_be[EBP_MAX_DIM];    /* the partial first segment's be */
     double f_ga[EBP_MAX_DIM];    /* the partial first segment's ga */
@@ -344,6 +354,35 @@ typedef struct {
     double *hh;                  /* Newton work */
     double *dtl;                 /* Newton work */
     double *dta;                 /* Newton work */
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nfp;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nfpp;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nfppp;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nm;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nc;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *ng;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nnu;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *zn0;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *zn1;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *zj0;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *zj1;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *ntl;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *njl;
+    double *od2;                 /* node rows [N+1]: the second off-diagonal, banded factor */
+    double *l1;                  /* node rows [N+1]: the second off-diagonal, banded factor */
+    double *l2;                  /* node rows [N+1]: the second off-diagonal, banded factor */
     ebt_newton ns;               /* the Newton state */
     ebt_result result;           /* the last finished re-plan */
 } ebt_planner;
@@ -437,6 +476,7 @@ static const ebp_abi_entry_ ebp_abi_ebp_optimal_[] = {
     {"tau_max", (int32_t)offsetof(ebp_optimal, tau_max), (int32_t)sizeof(((ebp_optimal *)0)->tau_max)},
     {"vel_max", (int32_t)offsetof(ebp_optimal, vel_max), (int32_t)sizeof(((ebp_optimal *)0)->vel_max)},
     {"acc_max", (int32_t)offsetof(ebp_optimal, acc_max), (int32_t)sizeof(((ebp_optimal *)0)->acc_max)},
+    {"jerk_max", (int32_t)offsetof(ebp_optimal, jerk_max), (int32_t)sizeof(((ebp_optimal *)0)->jerk_max)},
 };
 
 static const ebp_abi_entry_ ebp_abi_ebp_params_[] = {
@@ -593,6 +633,11 @@ static const ebp_abi_entry_ ebp_abi_ebt_planner_[] = {
     {"eps", (int32_t)offsetof(ebt_planner, eps), (int32_t)sizeof(((ebt_planner *)0)->eps)},
     {"tm", (int32_t)offsetof(ebt_planner, tm), (int32_t)sizeof(((ebt_planner *)0)->tm)},
     {"am", (int32_t)offsetof(ebt_planner, am), (int32_t)sizeof(((ebt_planner *)0)->am)},
+    {"jm", (int32_t)offsetof(ebt_planner, jm), (int32_t)sizeof(((ebt_planner *)0)->jm)},
+    {"has_jlim", (int32_t)offsetof(ebt_planner, has_jlim), (int32_t)sizeof(((ebt_planner *)0)->has_jlim)},
+    {"has_nrows", (int32_t)offsetof(ebt_planner, has_nrows), (int32_t)sizeof(((ebt_planner *)0)->has_nrows)},
+    {"fn_tm", (int32_t)offsetof(ebt_planner, fn_tm), (int32_t)sizeof(((ebt_planner *)0)->fn_tm)},
+    {"fn_jm", (int32_t)offsetof(ebt_planner, fn_jm), (int32_t)sizeof(((ebt_planner *)0)->fn_jm)},
     {"f_al", (int32_t)offsetof(ebt_planner, f_al), (int32_t)sizeof(((ebt_planner *)0)->f_al)},
     {"f_be", (int32_t)offsetof(ebt_planner, f_be), (int32_t)sizeof(((ebt_planner *)0)->f_be)},
     {"f_ga", (int32_t)offsetof(ebt_planner, f_ga), (int32_t)sizeof(((ebt_planner *)0)->f_ga)},
@@ -642,6 +687,22 @@ static const ebp_abi_entry_ ebp_abi_ebt_planner_[] = {
     {"hh", (int32_t)offsetof(ebt_planner, hh), (int32_t)sizeof(((ebt_planner *)0)->hh)},
     {"dtl", (int32_t)offsetof(ebt_planner, dtl), (int32_t)sizeof(((ebt_planner *)0)->dtl)},
     {"dta", (int32_t)offsetof(ebt_planner, dta), (int32_t)sizeof(((ebt_planner *)0)->dta)},
+    {"nfp", (int32_t)offsetof(ebt_planner, nfp), (int32_t)sizeof(((ebt_planner *)0)->nfp)},
+    {"nfpp", (int32_t)offsetof(ebt_planner, nfpp), (int32_t)sizeof(((ebt_planner *)0)->nfpp)},
+    {"nfppp", (int32_t)offsetof(ebt_planner, nfppp), (int32_t)sizeof(((ebt_planner *)0)->nfppp)},
+    {"nm", (int32_t)offsetof(ebt_planner, nm), (int32_t)sizeof(((ebt_planner *)0)->nm)},
+    {"nc", (int32_t)offsetof(ebt_planner, nc), (int32_t)sizeof(((ebt_planner *)0)->nc)},
+    {"ng", (int32_t)offsetof(ebt_planner, ng), (int32_t)sizeof(((ebt_planner *)0)->ng)},
+    {"nnu", (int32_t)offsetof(ebt_planner, nnu), (int32_t)sizeof(((ebt_planner *)0)->nnu)},
+    {"zn0", (int32_t)offsetof(ebt_planner, zn0), (int32_t)sizeof(((ebt_planner *)0)->zn0)},
+    {"zn1", (int32_t)offsetof(ebt_planner, zn1), (int32_t)sizeof(((ebt_planner *)0)->zn1)},
+    {"zj0", (int32_t)offsetof(ebt_planner, zj0), (int32_t)sizeof(((ebt_planner *)0)->zj0)},
+    {"zj1", (int32_t)offsetof(ebt_planner, zj1), (int32_t)sizeof(((ebt_planner *)0)->zj1)},
+    {"ntl", (int32_t)offsetof(ebt_planner, ntl), (int32_t)sizeof(((ebt_planner *)0)->ntl)},
+    {"njl", (int32_t)offsetof(ebt_planner, njl), (int32_t)sizeof(((ebt_planner *)0)->njl)},
+    {"od2", (int32_t)offsetof(ebt_planner, od2), (int32_t)sizeof(((ebt_planner *)0)->od2)},
+    {"l1", (int32_t)offsetof(ebt_planner, l1), (int32_t)sizeof(((ebt_planner *)0)->l1)},
+    {"l2", (int32_t)offsetof(ebt_planner, l2), (int32_t)sizeof(((ebt_planner *)0)->l2)},
     {"ns", (int32_t)offsetof(ebt_planner, ns), (int32_t)sizeof(((ebt_planner *)0)->ns)},
     {"result", (int32_t)offsetof(ebt_planner, result), (int32_t)sizeof(((ebt_planner *)0)->result)},
 };
@@ -694,7 +755,7 @@ static const ebp_abi_entry_ *const ebp_abi_structs_[] = {
     ebp_abi_ebt_planner_,
     ebp_abi_ebt_follower_,
 };
-static const int32_t ebp_abi_counts_[] = {16, 33, 8, 8, 11, 14, 17, 88, 33};
+static const int32_t ebp_abi_counts_[] = {17, 33, 8, 8, 11, 14, 17, 109, 33};
 
 int32_t ebp_abi_field(int32_t struct_id, int32_t index, const char **name, int32_t *offset,
                       int32_t *size) {
@@ -772,10 +833,11 @@ static const struct {
     {"EBT_FLAG_IN_PROGRESS", EBT_FLAG_IN_PROGRESS},
     {"EBT_FLAG_PARTIAL", EBT_FLAG_PARTIAL},
     {"EBT_FLAG_END_DEADBAND", EBT_FLAG_END_DEADBAND},
+    {"EBT_FLAG_BIND_JERK", EBT_FLAG_BIND_JERK},
 };
 
 int32_t ebp_abi_constant(int32_t index, const char **name, int64_t *value) {
-    if (index < 0 || index >= 61) return -1;
+    if (index < 0 || index >= 62) return -1;
     *name = ebp_abi_constants_[index].name;
     *value = ebp_abi_constants_[index].value;
     return 0;

@@ -78,6 +78,7 @@ class TimingFlags(IntFlag):
     IN_PROGRESS = 0x200
     PARTIAL = 0x400
     END_DEADBAND = 0x800
+    BIND_JERK = 0x1000
 
 
 def _check_enums() -> None:
@@ -103,6 +104,7 @@ BINDING_NAMES = {
     TimingFlags.BIND_TORQUE: "torque",
     TimingFlags.BIND_VELOCITY: "velocity",
     TimingFlags.BIND_ACCEL: "acceleration",
+    TimingFlags.BIND_JERK: "jerk",
 }
 
 

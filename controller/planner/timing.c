@@ -54,6 +54,22 @@
 #endif
 static int is_lim(double x) { return x > 0.0 && isfinite(x); }
 
+/* fraction of the segments' limits within which a stale plan is joined when the planner also plans
+ * the follower's profile at the nodes (the join's own nodes are not planned: room for them;
+ * measured on the tetis drop rows: 0.99 left 1.002 of the torque limit at the joins, 0.98 none) */
+#ifndef SPLICE_FRAC_NODES
+#define SPLICE_FRAC_NODES 0.98
+#endif
+
+/* segments before the end in which no re-plan starts when the planner plans the follower's profile
+ * (node rows): the follower finishes the plan it has, planned to rest within the limits; a re-plan
+ * there starts from a state the previous profile reaches with its piecewise-linear sdd, which the
+ * partial first segment's constant sdd need not (measured: 1.005 of the torque limit at s = 0.997
+ * on the tetis 1.5x drop row with 1.5 segments, within the limit with 4) */
+#ifndef END_SEGMENTS_NODES
+#define END_SEGMENTS_NODES 4.0
+#endif
+
 /* intervals over which the follower joins a newly loaded plan (its first midpoints) */
 #ifndef SPLICE_INTERVALS
 #define SPLICE_INTERVALS 8
@@ -127,11 +143,15 @@ static void seg_coef(const ebp_params *p, double s, double ds, int32_t i, double
 }
 
 /* ------------------------------------------------------------------ sizes and init */
+static void node_rows_init(ebt_planner *pl);
+
 #define NARR_SEG_MODEL 8
 #define NARR_SEG_LIM 4
 #define NARR_SEG_DUAL 5
 #define NARR_SEG_CACHE 4
 #define NARR_NODE 14
+#define NARR_NODE_ROWS 13 /* per node and joint: nfp .. njl */
+#define NARR_NODE_BAND 3  /* per node: od2, l1, l2 */
 
 int64_t ebt_work_doubles(const ebp_params *p) {
     int64_t N, n;
@@ -139,7 +159,7 @@ int64_t ebt_work_doubles(const ebp_params *p) {
     N = p->opt.nodes;
     n = p->dim;
     return N * n * (NARR_SEG_MODEL + NARR_SEG_LIM + NARR_SEG_DUAL + NARR_SEG_CACHE)
-           + (N + 1) * NARR_NODE;
+           + (N + 1) * (NARR_NODE + NARR_NODE_BAND) + (N + 1) * n * NARR_NODE_ROWS;
 }
 
 int32_t ebt_check_params(const ebp_params *p) {
@@ -163,7 +183,8 @@ int32_t ebt_check_params(const ebp_params *p) {
     if (!(p->opt.tau_margin >= 0.0 && p->opt.tau_margin < 0.5)) return EBT_ERR_PARAMS;
     if (!(p->opt.kin_margin >= 0.0 && p->opt.kin_margin < 0.5)) return EBT_ERR_PARAMS;
     for (i = 0; i < p->dim; ++i) {
-        if (isnan(p->opt.tau_max[i]) || isnan(p->opt.vel_max[i]) || isnan(p->opt.acc_max[i]))
+        if (isnan(p->opt.tau_max[i]) || isnan(p->opt.vel_max[i]) || isnan(p->opt.acc_max[i])
+            || isnan(p->opt.jerk_max[i]))
             return EBT_ERR_PARAMS;
         if (is_lim(p->opt.tau_max[i]) && !p->dyn) return EBT_ERR_PARAMS; /* the limit torque needs dyn */
     }
@@ -177,11 +198,15 @@ int32_t ebt_check_params(const ebp_params *p) {
 static void planner_clear(ebt_planner *pl) {
     const size_t seg = (size_t)pl->N * pl->n, node = (size_t)pl->N + 1;
     double *const seg_state[] = {pl->y, pl->zt0, pl->zt1, pl->za0, pl->za1, pl->tau, pl->hh, pl->dtl, pl->dta};
-    double *const node_state[] = {pl->b, pl->zv, pl->dg, pl->od, pl->r1, pl->gw, pl->ge, pl->u, pl->v, pl->db, pl->bt};
+    double *const node_state[] = {pl->b,  pl->zv, pl->dg, pl->od, pl->r1,  pl->gw, pl->ge, pl->u,
+                                  pl->v,  pl->db, pl->bt, pl->od2, pl->l1, pl->l2};
+    double *const row_state[] = {pl->zn0, pl->zn1, pl->zj0, pl->zj1, pl->ntl, pl->njl};
     size_t q;
     int32_t k;
     for (q = 0; q < sizeof(seg_state) / sizeof(seg_state[0]); ++q) memset(seg_state[q], 0, seg * sizeof(double));
     for (q = 0; q < sizeof(node_state) / sizeof(node_state[0]); ++q) memset(node_state[q], 0, node * sizeof(double));
+    for (q = 0; q < sizeof(row_state) / sizeof(row_state[0]); ++q)
+        memset(row_state[q], 0, node * (size_t)pl->n * sizeof(double));
     for (k = 0; k <= pl->N; ++k) pl->s[k] = k * pl->h;
     pl->ks = 0;
     pl->ke = pl->N;
@@ -201,6 +226,8 @@ static void planner_clear(ebt_planner *pl) {
     CLEAR_FIRST(wa); CLEAR_FIRST(wl); CLEAR_FIRST(lal); CLEAR_FIRST(lbe); CLEAR_FIRST(lga); CLEAR_FIRST(lnu);
     CLEAR_FIRST(tm); CLEAR_FIRST(am);
 #undef CLEAR_FIRST
+    memset(pl->fn_tm, 0, sizeof(pl->fn_tm));
+    memset(pl->fn_jm, 0, sizeof(pl->fn_jm));
     memset(&pl->ns, 0, sizeof(pl->ns));
     memset(&pl->result, 0, sizeof(pl->result));
 }
@@ -223,7 +250,10 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
         if (is_lim(p->opt.tau_max[i])) pl->has_tlim = 1;
         if (is_lim(p->opt.acc_max[i])) pl->has_alim = 1;
         if (is_lim(p->opt.vel_max[i])) pl->has_vlim = 1;
+        pl->jm[i] = (1.0 - p->opt.kin_margin) * p->opt.jerk_max[i];
+        if (is_lim(p->opt.jerk_max[i])) pl->has_jlim = 1;
     }
+    pl->has_nrows = pl->has_tlim || pl->has_jlim;
     w = work;
 #define TAKE(ptr, len) do { (ptr) = w; w += (len); } while (0)
     TAKE(pl->al, N * n); TAKE(pl->be, N * n); TAKE(pl->ga, N * n); TAKE(pl->nu, N * n);
@@ -236,6 +266,11 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
     TAKE(pl->dg, N + 1); TAKE(pl->od, N + 1); TAKE(pl->r1, N + 1); TAKE(pl->gw, N + 1);
     TAKE(pl->ge, N + 1); TAKE(pl->u, N + 1); TAKE(pl->v, N + 1); TAKE(pl->db, N + 1);
     TAKE(pl->bt, N + 1);
+    TAKE(pl->nfp, (N + 1) * n); TAKE(pl->nfpp, (N + 1) * n); TAKE(pl->nfppp, (N + 1) * n);
+    TAKE(pl->nm, (N + 1) * n); TAKE(pl->nc, (N + 1) * n); TAKE(pl->ng, (N + 1) * n); TAKE(pl->nnu, (N + 1) * n);
+    TAKE(pl->zn0, (N + 1) * n); TAKE(pl->zn1, (N + 1) * n); TAKE(pl->zj0, (N + 1) * n); TAKE(pl->zj1, (N + 1) * n);
+    TAKE(pl->ntl, (N + 1) * n); TAKE(pl->njl, (N + 1) * n);
+    TAKE(pl->od2, N + 1); TAKE(pl->l1, N + 1); TAKE(pl->l2, N + 1);
 #undef TAKE
     memset(work, 0, (size_t)need * sizeof(double));
     /* the model torque is the limit torque for the dynamic model */
@@ -274,6 +309,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
         }
         pl->bv[k] = bmax;
     }
+    if (pl->has_nrows) node_rows_init(pl);
     planner_clear(pl);
     return 0;
 }
@@ -317,6 +353,282 @@ static double fric(const ebt_planner *pl, double nu, double fp, int32_t i, doubl
 
 static int has_fric(const ebt_planner *pl) {
     return P(pl)->energy_model == EBP_ENERGY_DYNAMIC || P(pl)->coulomb != NULL;
+}
+
+/* ------------------------------------------------------------------ node rows */
+/*
+ * The follower (below) runs s_dd linear in s between the segment midpoints (the knots), so at
+ * a node s_k it executes neither segment's constant acceleration but
+ *     S_k = (1 - th) a_{k-1} + th a_k,   th = (dl / 2) / w,   w = (dl + h_k) / 2,
+ *     B_k = (b_{k-1} + b_k) / 2 + (dl / 2) (a_{k-1} + S_k)            (sd^2 there),
+ *     sl_k = (a_k - a_{k-1}) / w                                       (d s_dd / ds),
+ * with dl, h_k the lengths of the segments left and right of the node (on the uniform grid
+ * S = (a_{k-1} + a_k) / 2, B = (b_{k-1} + 6 b_k + b_{k+1}) / 8). Each is linear in
+ * (b_{k-1}, b_k, b_{k+1}). The node rows plan what the follower executes (issue 21):
+ *   torque  tau_i = m_i S + c_i B + g_i (+ friction at B)             |tau_i| <= tm_i
+ *   jerk    j_i = sqrt(B) (f'''_i B + 3 f''_i S + f'_i sl)           |j_i| <= jm_i
+ *           (q''' = f''' sd^3 + 3 f'' sd sdd + f' sddd with sddd = sd dsdd/ds; issue 24)
+ * and, at the end node, the torque of the follower's final deceleration (S = -b_{ke-1} / (2 dl),
+ * B = 0). The jerk row is not linear in b: its exact value and gradient are used with
+ * Gauss-Newton curvature (as friction), the line search on the true merit keeps it feasible.
+ * Each row couples three nodes: with node rows the Newton matrix is pentadiagonal.
+ */
+enum { ROW_TORQUE = 0, ROW_JERK = 1 };
+
+typedef struct {
+    double S[3], B[3], sl[3]; /* coefficients on b_{k-1}, b_k, b_{k+1} */
+} nodegeo_t;
+
+/* The geometry of a node between segments of lengths dl and hr (hr <= 0: the end node). */
+static void node_geo_len(double dl, double hr, nodegeo_t *g) {
+    int32_t t;
+    for (t = 0; t < 3; ++t) g->S[t] = g->B[t] = g->sl[t] = 0.0;
+    if (!(hr > 0.0)) {
+        /* the final deceleration from the last knot to rest: s_dd = -b_{ke-1} / (2 dl), sd = 0 */
+        g->S[0] = -1.0 / (2.0 * dl);
+        return;
+    }
+    {
+        const double w = 0.5 * (dl + hr), th = 0.5 * dl / w;
+        const double al[3] = {-1.0 / (2.0 * dl), 1.0 / (2.0 * dl), 0.0};
+        const double ar[3] = {0.0, -1.0 / (2.0 * hr), 1.0 / (2.0 * hr)};
+        for (t = 0; t < 3; ++t) {
+            g->S[t] = (1.0 - th) * al[t] + th * ar[t];
+            g->B[t] = 0.5 * dl * (al[t] + g->S[t]) + (t < 2 ? 0.5 : 0.0);
+            g->sl[t] = (ar[t] - al[t]) / w;
+        }
+    }
+}
+
+static void node_geo(const ebt_planner *pl, int32_t k, nodegeo_t *g) {
+    node_geo_len(pl->s[k] - pl->s[k - 1], k < pl->ke ? pl->s[k + 1] - pl->s[k] : 0.0, g);
+}
+
+static double dot3(const double *c, const double *b3) { return c[0] * b3[0] + c[1] * b3[1] + c[2] * b3[2]; }
+
+/* Value and gradient (on the three b3) of one node row of joint i at grid node k with geometry g. */
+static double node_eval(const ebt_planner *pl, int32_t k, int32_t i, int32_t kind, const nodegeo_t *gp,
+                        const double b3[3], int end, double gr[3]) {
+    const size_t o = (size_t)k * pl->n + i;
+    const nodegeo_t g = *gp;
+    int32_t t;
+    double S, B;
+    S = dot3(g.S, b3);
+    B = dot3(g.B, b3);
+    if (kind == ROW_TORQUE) {
+        double d = 0.0, tau = pl->nm[o] * S + pl->nc[o] * B + pl->ng[o];
+        if (!end && (pl->nnu[o] != 0.0 || P(pl)->coulomb)) tau += fric(pl, pl->nnu[o], pl->nfp[o], i, B, &d);
+        for (t = 0; t < 3; ++t) gr[t] = pl->nm[o] * g.S[t] + (pl->nc[o] + d) * g.B[t];
+        return tau;
+    }
+    {
+        const double Bp = B > 1e-14 ? B : 1e-14, r = sqrt(Bp);
+        const double L = pl->nfppp[o] * B + 3.0 * pl->nfpp[o] * S + pl->nfp[o] * dot3(g.sl, b3);
+        for (t = 0; t < 3; ++t) {
+            const double dL = pl->nfppp[o] * g.B[t] + 3.0 * pl->nfpp[o] * g.S[t] + pl->nfp[o] * g.sl[t];
+            gr[t] = r * dL + (B > 1e-14 ? L / (2.0 * r) * g.B[t] : 0.0);
+        }
+        return r * L;
+    }
+}
+
+/* Value and gradient (on b_{k-1}, b_k, b_{k+1}) of one node row of joint i at profile b. */
+static double node_row(const ebt_planner *pl, const double *b, int32_t k, int32_t i, int32_t kind, double gr[3]) {
+    const double b3[3] = {b[k - 1], b[k], k < pl->ke ? b[k + 1] : 0.0};
+    nodegeo_t g;
+    node_geo(pl, k, &g);
+    return node_eval(pl, k, i, kind, &g, b3, k >= pl->ke, gr);
+}
+
+/* The limit of a node row (the first free node's rows may be widened: relax_start). */
+static double node_lim(const ebt_planner *pl, int32_t k, int32_t i, int32_t kind) {
+    if (kind == ROW_TORQUE) return k == pl->ks + 1 ? pl->fn_tm[i] : pl->tm[i];
+    return k == pl->ks + 1 ? pl->fn_jm[i] : pl->jm[i];
+}
+
+/* Whether joint i has rows of this kind at node k (jerk rows only inside: the end rests). */
+static int node_has(const ebt_planner *pl, int32_t k, int32_t i, int32_t kind) {
+    const ebp_params *p = P(pl);
+    if (kind == ROW_TORQUE) return pl->has_tlim && is_lim(p->opt.tau_max[i]);
+    return pl->has_jlim && is_lim(p->opt.jerk_max[i]) && k < pl->ke;
+}
+
+/* Adds q g g^T (and the gradient scale gb g) of one row to the free nodes of the banded matrix. */
+static void node_add(ebt_planner *pl, int32_t k, const double g[3], double gb, double q) {
+    int32_t t, u;
+    for (t = 0; t < 3; ++t) {
+        const int32_t j = k - 1 + t;
+        if (j <= pl->ks || j >= pl->ke) continue;
+        pl->r1[j] += gb * g[t];
+        pl->dg[j] += q * g[t] * g[t];
+        for (u = t + 1; u < 3; ++u) {
+            const int32_t jj = k - 1 + u;
+            if (jj >= pl->ke) continue;
+            if (u == t + 1) pl->od[j] += q * g[t] * g[u];
+            else pl->od2[j] += q * g[t] * g[u];
+        }
+    }
+}
+
+/* Barrier terms of the node rows: merit (log of the normalised slacks; INFINITY when one is
+ * not strictly inside), assembly (gradient, curvature, cached values), duals, ratio test. */
+static double node_phi(const ebt_planner *pl, const double *b) {
+    double phi = 0.0, g[3];
+    int32_t k, i, kind;
+    for (k = pl->ks + 1; k <= pl->ke; ++k) {
+        double prod = 1.0;
+        for (i = 0; i < pl->n; ++i)
+            for (kind = 0; kind < 2; ++kind) {
+                if (!node_has(pl, k, i, kind)) continue;
+                {
+                    const double v = node_row(pl, b, k, i, kind, g), L = node_lim(pl, k, i, kind);
+                    const double c0 = 1.0 - v / L, c1 = 1.0 + v / L;
+                    if (!(c0 > 0.0 && c1 > 0.0)) return INFINITY;
+                    prod *= c0 * c1;
+                }
+            }
+        if (prod != 1.0) phi -= log(prod);
+    }
+    return phi;
+}
+
+static void node_assemble(ebt_planner *pl, double mu) {
+    double g[3];
+    int32_t k, i, kind;
+    for (k = pl->ks + 1; k <= pl->ke; ++k)
+        for (i = 0; i < pl->n; ++i)
+            for (kind = 0; kind < 2; ++kind) {
+                const size_t o = (size_t)k * pl->n + i;
+                double v, L, c0, c1, *z0, *z1;
+                if (!node_has(pl, k, i, kind)) continue;
+                v = node_row(pl, pl->b, k, i, kind, g);
+                L = node_lim(pl, k, i, kind);
+                c0 = L - v;
+                c1 = L + v;
+                z0 = kind == ROW_TORQUE ? pl->zn0 : pl->zj0;
+                z1 = kind == ROW_TORQUE ? pl->zn1 : pl->zj1;
+                (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o] = v;
+                node_add(pl, k, g, mu * (1.0 / c0 - 1.0 / c1), z0[o] / c0 + z1[o] / c1);
+            }
+}
+
+/* Largest step along db keeping the linearised node rows within 99 % of their slack. */
+static double node_ratio(const ebt_planner *pl, const double *db, double a) {
+    double g[3];
+    int32_t k, i, kind;
+    for (k = pl->ks + 1; k <= pl->ke; ++k)
+        for (i = 0; i < pl->n; ++i)
+            for (kind = 0; kind < 2; ++kind) {
+                const size_t o = (size_t)k * pl->n + i;
+                double v, L, dv;
+                if (!node_has(pl, k, i, kind)) continue;
+                (void)node_row(pl, pl->b, k, i, kind, g);
+                v = (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o];
+                L = node_lim(pl, k, i, kind);
+                dv = g[0] * db[k - 1] + g[1] * db[k] + (k < pl->ke ? g[2] * db[k + 1] : 0.0);
+                if (dv > 0.0) { const double t = 0.99 * (L - v) / dv; if (t < a) a = t; }
+                if (dv < 0.0) { const double t = -0.99 * (L + v) / dv; if (t < a) a = t; }
+            }
+    return a;
+}
+
+/* Duals of the node rows after a step a db (linearised complementarity z c = mu, as the
+ * segment rows), or (init) z = mu / c at the current b. */
+static void node_duals(ebt_planner *pl, const double *db, double a, double mu, int init) {
+    double g[3];
+    int32_t k, i, kind;
+    for (k = pl->ks + 1; k <= pl->ke; ++k)
+        for (i = 0; i < pl->n; ++i)
+            for (kind = 0; kind < 2; ++kind) {
+                const size_t o = (size_t)k * pl->n + i;
+                double v, L, c0, c1, *z0, *z1;
+                if (!node_has(pl, k, i, kind)) continue;
+                z0 = kind == ROW_TORQUE ? pl->zn0 : pl->zj0;
+                z1 = kind == ROW_TORQUE ? pl->zn1 : pl->zj1;
+                L = node_lim(pl, k, i, kind);
+                if (init) {
+                    v = node_row(pl, pl->b, k, i, kind, g);
+                    (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o] = v;
+                    z0[o] = mu / (L - v);
+                    z1[o] = mu / (L + v);
+                    continue;
+                }
+                (void)node_row(pl, pl->b, k, i, kind, g); /* the gradient (at the accepted point) */
+                v = (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o];
+                c0 = L - v;
+                c1 = L + v;
+                {
+                    const double dv = a * (g[0] * db[k - 1] + g[1] * db[k] + (k < pl->ke ? g[2] * db[k + 1] : 0.0));
+                    double y0 = z0[o], y1 = z1[o];
+                    const double dz0 = (mu - y0 * c0 + y0 * dv) / c0, dz1 = (mu - y1 * c1 - y1 * dv) / c1;
+                    y0 += (dz0 < 0 && -0.99 * y0 / dz0 < 1.0) ? -0.99 * y0 : dz0;
+                    y1 += (dz1 < 0 && -0.99 * y1 / dz1 < 1.0) ? -0.99 * y1 : dz1;
+                    z0[o] = y0;
+                    z1[o] = y1;
+                }
+            }
+}
+
+/* Pentadiagonal LDL^T solve on the free nodes ks+1..ke-1 (the node rows couple b_{k-1} with
+ * b_{k+1}) for the two right-hand sides of tri_solve: u = -H^-1 r1, v = H^-1 gw. */
+static int penta_solve(ebt_planner *pl) {
+    const int32_t a = pl->ks + 1, z = pl->ke - 1;
+    double *D = pl->bt, *l1 = pl->l1, *l2 = pl->l2, *u = pl->u, *v = pl->v;
+    int32_t j;
+    if (z < a) return 0;
+    for (j = a; j <= z; ++j) {
+        double d = pl->dg[j], e = j < z ? pl->od[j] : 0.0;
+        u[j] = -pl->r1[j];
+        v[j] = pl->gw[j];
+        if (j - 1 >= a) {
+            d -= l1[j - 1] * l1[j - 1] * D[j - 1];
+            u[j] -= l1[j - 1] * u[j - 1];
+            v[j] -= l1[j - 1] * v[j - 1];
+        }
+        if (j - 2 >= a) {
+            d -= l2[j - 2] * l2[j - 2] * D[j - 2];
+            u[j] -= l2[j - 2] * u[j - 2];
+            v[j] -= l2[j - 2] * v[j - 2];
+        }
+        if (!(d > 0.0) || !isfinite(d)) {
+            DBG("penta_solve: pivot %d (ks %d ke %d) d=%g dg=%g b=%g %g %g\n", j, pl->ks, pl->ke, d, pl->dg[j],
+                pl->b[j - 1], pl->b[j], pl->b[j + 1]);
+            return -1;
+        }
+        D[j] = d;
+        if (j - 1 >= a) e -= l2[j - 1] * l1[j - 1] * D[j - 1];
+        l1[j] = e / d;
+        l2[j] = j + 1 < z ? pl->od2[j] / d : 0.0;
+    }
+    for (j = a; j <= z; ++j) { u[j] /= D[j]; v[j] /= D[j]; }
+    for (j = z - 1; j >= a; --j) {
+        u[j] -= l1[j] * u[j + 1];
+        v[j] -= l1[j] * v[j + 1];
+        if (j + 2 <= z) { u[j] -= l2[j] * u[j + 2]; v[j] -= l2[j] * v[j + 2]; }
+    }
+    return 0;
+}
+
+/* Samples the path and the dynamic tables at the nodes for the node rows (ebt_init). */
+static void node_rows_init(ebt_planner *pl) {
+    const ebp_params *p = P(pl);
+    int32_t k, i;
+    for (k = 0; k <= pl->N; ++k) {
+        ebp_hermite_basis hb;
+        ebp_hermite_basis_at(p->grid_n, k * pl->h, &hb, 1);
+        for (i = 0; i < pl->n; ++i) {
+            const size_t o = (size_t)k * pl->n + i;
+            sample_t q;
+            sample(p, k * pl->h, i, &q);
+            pl->nfp[o] = q.fp;
+            pl->nfpp[o] = q.fpp;
+            (void)ebp_hermite(p->path, EBP_PATH_COLUMNS, p->dim, &hb, 2, i, &pl->nfppp[o]);
+            pl->nm[o] = q.m;
+            pl->nc[o] = q.c;
+            pl->ng[o] = q.g;
+            pl->nnu[o] = q.nu;
+        }
+    }
 }
 
 /* ------------------------------------------------------------------ evaluation */
@@ -388,6 +700,11 @@ static double merit(const ebt_planner *pl, const double *b, double lam, double m
         }
         if (k > pl->ks && !(bL > 0.0)) return INFINITY;
     }
+    if (pl->has_nrows) {
+        const double pn = node_phi(pl, b);
+        if (!isfinite(pn)) return INFINITY;
+        phi += pn;
+    }
     ev->T = T;
     ev->We = We;
     ev->Wt = Wt;
@@ -406,7 +723,7 @@ static void assemble(ebt_planner *pl, double lam, double mu, evals_t *ev) {
     int32_t k, i;
     const int fr = has_fric(pl);
     for (k = ks; k <= ke; ++k) {
-        pl->dg[k] = pl->od[k] = pl->r1[k] = pl->gw[k] = pl->ge[k] = 0.0;
+        pl->dg[k] = pl->od[k] = pl->r1[k] = pl->gw[k] = pl->ge[k] = pl->od2[k] = 0.0;
     }
     for (k = ks; k < ke; ++k) {
         seg_t sg;
@@ -506,6 +823,7 @@ static void assemble(ebt_planner *pl, double lam, double mu, evals_t *ev) {
             }
         }
     }
+    if (pl->has_nrows) node_assemble(pl, mu); /* after the segments: they set od[k] */
     ev->T = T;
     ev->We = We;
     ev->Wt = Wt;
@@ -556,7 +874,7 @@ static int32_t newton_iter(ebt_planner *pl, ebt_newton *ns, int *outer_taken) {
     int32_t k, i, j;
     *outer_taken = 0;
     assemble(pl, lam, mu, &ev);
-    if (tri_solve(pl) != 0) return EBT_ERR_NUMERIC;
+    if ((pl->has_nrows ? penta_solve(pl) : tri_solve(pl)) != 0) return EBT_ERR_NUMERIC;
     for (j = ks + 1; j < ke; ++j) {
         gv += pl->gw[j] * pl->v[j];
         gu += pl->gw[j] * pl->u[j];
@@ -620,6 +938,7 @@ static int32_t newton_iter(ebt_planner *pl, ebt_newton *ns, int *outer_taken) {
             }
         }
     }
+    if (pl->has_nrows) a = node_ratio(pl, pl->db, a);
     DBG("  ratio-test a=%.3g\n", a);
     /* Armijo on L_{lam_new} */
     slope = 0.0;
@@ -714,6 +1033,7 @@ static int32_t newton_iter(ebt_planner *pl, ebt_newton *ns, int *outer_taken) {
             }
         }
     }
+    if (pl->has_nrows) node_duals(pl, pl->db, a, mu, 0);
     ns->last_full = a > 0.999;
     if (*outer_taken && a > 0.0) ns->lam = lam_new;
     else *outer_taken = 0;
@@ -740,6 +1060,8 @@ static void set_start(ebt_planner *pl, double s0, int32_t ke) {
     for (i = 0; i < n; ++i) {
         pl->f_tm[i] = pl->tm[i];
         pl->f_am[i] = pl->am[i];
+        pl->fn_tm[i] = pl->tm[i];
+        pl->fn_jm[i] = pl->jm[i];
     }
     for (i = 0; i < n; ++i)
         seg_coef(P(pl), sm, ds, i, &pl->f_al[i], &pl->f_be[i], &pl->f_ga[i], &pl->f_nu[i],
@@ -761,7 +1083,15 @@ static void relax_start(ebt_planner *pl) {
         if (pl->has_tlim && is_lim(p->opt.tau_max[i])) {
             double d, tl = pl->f_lal[i] * bL + pl->f_lbe[i] * bR + pl->f_lga[i];
             if (pl->f_lnu[i] != 0.0 || p->coulomb) tl += fric(pl, pl->f_lnu[i], pl->f_fp[i], i, bm, &d);
-            if (fabs(tl) > 0.995 * pl->tm[i]) {
+            if (pl->has_nrows) {
+                /* the follower runs this segment as planned: widen it only as far as the state needs
+                 * (a plan that starts at the limit keeps to it; measured: /0.99 let the executed
+                 * torque reach 1.001 of the limit after such a start) */
+                if (fabs(tl) > 0.9999 * pl->tm[i]) {
+                    pl->f_tm[i] = fabs(tl) / 0.9999;
+                    pl->start_relaxed = 1;
+                }
+            } else if (fabs(tl) > 0.995 * pl->tm[i]) {
                 pl->f_tm[i] = fabs(tl) / 0.99;
                 pl->start_relaxed = 1;
             }
@@ -773,6 +1103,24 @@ static void relax_start(ebt_planner *pl) {
             if (fabs(qa) > 0.995 * pl->am[i]) {
                 pl->f_am[i] = fabs(qa) / 0.99;
                 pl->start_relaxed = 1;
+            }
+        }
+        /* the first free node's rows: their left segment is the partial one, and b_ks the
+         * follower's state, not the previous plan's */
+        pl->fn_tm[i] = pl->tm[i];
+        pl->fn_jm[i] = pl->jm[i];
+        if (pl->has_nrows && ks + 1 < pl->ke) {
+            double g[3];
+            int32_t kind;
+            for (kind = 0; kind < 2; ++kind) {
+                double *lim = kind == ROW_TORQUE ? pl->fn_tm : pl->fn_jm;
+                double v;
+                if (!node_has(pl, ks + 1, i, kind)) continue;
+                v = fabs(node_row(pl, pl->b, ks + 1, i, kind, g));
+                if (v > 0.995 * lim[i]) {
+                    lim[i] = v / 0.99;
+                    pl->start_relaxed = 1;
+                }
             }
         }
     }
@@ -878,6 +1226,7 @@ static void init_duals(ebt_planner *pl, double mu) {
     }
     for (k = pl->ks + 1; k < pl->ke; ++k)
         if (pl->bv[k] < INFINITY) pl->zv[k] = mu / (pl->bv[k] - pl->b[k]);
+    if (pl->has_nrows) node_duals(pl, pl->db, 0.0, mu, 1);
 }
 
 static double profile_time(const ebt_planner *pl, const double *b) {
@@ -897,7 +1246,7 @@ static int32_t finish_result(ebt_planner *pl, int32_t status, ebt_result *res) {
     ebt_newton *ns = &pl->ns;
     evals_t ev;
     double peak = 0.0, peak_v = 0.0;
-    int32_t k, i, bind_t = 0, bind_a = 0, bind_v = 0, flags = pl->job_flags;
+    int32_t k, i, bind_t = 0, bind_a = 0, bind_v = 0, bind_j = 0, flags = pl->job_flags;
     assemble(pl, ns->lam, ns->mu, &ev);
     for (k = pl->ks; k < pl->ke; ++k) {
         const double bm = 0.5 * (pl->b[k] + pl->b[k + 1]), rb = sqrt(bm > 0.0 ? bm : 0.0);
@@ -920,6 +1269,20 @@ static int32_t finish_result(ebt_planner *pl, int32_t status, ebt_result *res) {
         }
         if (k > pl->ks && pl->bv[k] < INFINITY && pl->b[k] > 0.99 * pl->bv[k]) bind_v = 1;
     }
+    if (pl->has_nrows) {
+        /* the node rows (assemble cached their values): the follower's torque and jerk */
+        for (k = pl->ks + 2; k <= pl->ke; ++k)
+            for (i = 0; i < n; ++i) {
+                const size_t o = (size_t)k * n + i;
+                if (node_has(pl, k, i, ROW_TORQUE)) {
+                    const double r = fabs(pl->ntl[o]) / p->opt.tau_max[i];
+                    if (r > peak) peak = r;
+                    if (r > 0.99 * (1.0 - p->opt.tau_margin)) bind_t = 1;
+                }
+                if (node_has(pl, k, i, ROW_JERK) && fabs(pl->njl[o]) > 0.99 * pl->jm[i]) bind_j = 1;
+            }
+    }
+    if (bind_j) flags |= EBT_FLAG_BIND_JERK;
     if (pl->start_relaxed) flags |= EBT_FLAG_START_RELAXED;
     if (bind_t) flags |= EBT_FLAG_BIND_TORQUE;
     if (bind_a) flags |= EBT_FLAG_BIND_ACCEL;
@@ -1134,6 +1497,20 @@ static int32_t job_start(ebt_planner *pl, double s0, double sd0, double budget, 
     if (warm && pl->ks >= old_ks) {
         /* the previous plan on the same grid: nodes > ks keep their b, y, z */
         pl->b[pl->ks] = b0;
+        if (pl->has_nrows && pl->ks + 1 < pl->ke - 1) {
+            /* the follower runs the first segment as planned (switch-step): start its end node inside
+             * the segment's limits from the follower's state rather than widen them (relax_start) */
+            const double keep = pl->b[pl->ks + 1];
+            double lo, hi;
+            evals_t ev;
+            seg_bounds(pl, pl->ks, b0, 1, 0.995, &lo, &hi);
+            if (lo <= hi && hi > 0.0) {
+                if (pl->b[pl->ks + 1] > hi) pl->b[pl->ks + 1] = hi;
+                if (pl->b[pl->ks + 1] < lo) pl->b[pl->ks + 1] = lo;
+            }
+            relax_start(pl);
+            if (!isfinite(merit(pl, pl->b, 0.0, 1.0, &ev))) pl->b[pl->ks + 1] = keep; /* not inside: as it was */
+        }
         relax_start(pl);
         pl->job_flags |= EBT_FLAG_WARM;
         ns->lam = pl->lam;
@@ -1495,6 +1872,55 @@ static double seg_energy(const ebt_planner *pl, int32_t k, double ds, double bL,
  * the nearest reachable value (a forward pass from the follower's state, the plan's segment
  * bounds scaled to the segment's length). A plan it cannot join before its last node, or only
  * through a stop, is refused (-1): the current plan, feasible from this state, is kept. */
+/* The torque rows of follower node jn (its grid node; the follower's own node spacing) at the
+ * follower's b with b_{jn+1} = x: value and slope in x per joint (friction linearised at x0). */
+static void splice_node_rows(const ebt_planner *pl, const ebt_follower *f, int32_t j0, int32_t jn, double x,
+                             double *v, double *slope) {
+    const int32_t kg = pl->ks + j0 + jn - 1; /* the grid node of follower node jn >= 1 */
+    const double b3[3] = {f->b[jn - 1], f->b[jn], x};
+    nodegeo_t g;
+    int32_t i;
+    node_geo_len(f->s[jn] - f->s[jn - 1], f->s[jn + 1] - f->s[jn], &g);
+    for (i = 0; i < pl->n; ++i) {
+        double gr[3];
+        v[i] = 0.0;
+        slope[i] = 0.0;
+        if (!node_has(pl, kg, i, ROW_TORQUE)) continue;
+        v[i] = node_eval(pl, kg, i, ROW_TORQUE, &g, b3, 0, gr);
+        slope[i] = gr[2];
+    }
+}
+
+/* Narrows [lo, hi] of b_j so that the torque rows of node j - 1 stay within the splice fraction. */
+static void splice_node_bounds(const ebt_planner *pl, const ebt_follower *f, int32_t j0, int32_t j, double *lo,
+                               double *hi) {
+    double v[EBP_MAX_DIM], sl[EBP_MAX_DIM];
+    const double x0 = f->b[j];
+    int32_t i;
+    splice_node_rows(pl, f, j0, j - 1, x0, v, sl);
+    for (i = 0; i < pl->n; ++i) {
+        const double L = SPLICE_FRAC_NODES * pl->tm[i];
+        if (sl[i] == 0.0) continue;
+        {
+            const double a = x0 + (L - v[i]) / sl[i], b = x0 + (-L - v[i]) / sl[i];
+            const double u = a > b ? a : b, l = a > b ? b : a;
+            if (u < *hi) *hi = u;
+            if (l > *lo) *lo = l;
+        }
+    }
+}
+
+/* Whether node j's torque rows are within the limits with the plan's b_{j+1} (the join ends). */
+static int splice_node_ok(const ebt_planner *pl, const ebt_follower *f, int32_t j0, int32_t j, int32_t m) {
+    double v[EBP_MAX_DIM], sl[EBP_MAX_DIM];
+    int32_t i;
+    if (j + 1 >= m) return 1;
+    splice_node_rows(pl, f, j0, j, f->b[j + 1], v, sl);
+    for (i = 0; i < pl->n; ++i)
+        if (fabs(v[i]) > pl->tm[i] && is_lim(P(pl)->opt.tau_max[i])) return 0;
+    return 1;
+}
+
 static int splice_join(const ebt_planner *pl, ebt_follower *f, int32_t j0, int32_t m) {
     double bprev = f->b[0];
     int32_t j;
@@ -1503,13 +1929,16 @@ static int splice_join(const ebt_planner *pl, ebt_follower *f, int32_t j0, int32
         const double ds = f->s[j] - f->s[j - 1], h = pl->s[k + 1] - pl->s[k];
         double lo, hi;
         if (!(ds > 0.0) || !(h > 0.0)) return -1;
-        seg_bounds(pl, k, bprev, 1, 0.99, &lo, &hi);
+        seg_bounds(pl, k, bprev, 1, pl->has_nrows ? SPLICE_FRAC_NODES : 0.99, &lo, &hi);
         if (!(lo <= hi)) return -1; /* no b within the limits from here: not this plan */
         /* bounds on b_j - b_{j-1} = 2 a ds: the segment's acceleration range at this length */
         lo = bprev + (lo - bprev) * ds / h;
         hi = bprev + (hi - bprev) * ds / h;
-        if (f->b[j] >= lo && f->b[j] <= hi) return 0; /* joined: the plan from here on */
-        f->b[j] = f->b[j] > hi ? hi : lo;
+        if (pl->has_nrows && j >= 2) splice_node_bounds(pl, f, j0, j, &lo, &hi);
+        if (f->b[j] >= lo && f->b[j] <= hi && (!pl->has_nrows || splice_node_ok(pl, f, j0, j, m)))
+            return 0; /* joined: the plan from here on */
+        if (!(lo <= hi)) return -1;
+        f->b[j] = f->b[j] > hi ? hi : (f->b[j] < lo ? lo : f->b[j]);
         if (!(f->b[j] > 0.0)) return -1; /* it would stop on the way */
         bprev = f->b[j];
     }
@@ -1548,7 +1977,14 @@ static int32_t follower_load(const ebt_planner *pl, ebt_follower *f) {
         f->cum[j] = f->cum[j + 1] + seg_energy(pl, pl->ks + (j == 0 ? j0 - 1 : j + j0 - 1), s[j + 1] - s[j], b[j],
                                                b[j + 1]);
     f->sm[0] = s[0];
-    f->am[0] = (f->loaded && f->mode == EBT_FOLLOW_SMOOTH) ? f->sdd_cur : (b[1] - b[0]) / (2 * (s[1] - s[0]));
+    /* the first knot: the current sdd (mode smooth: no step in sdd at a plan switch), or the plan's
+     * first segment acceleration: mode switch-step, and a plan from the follower's own state when
+     * the planner plans the follower's profile (node rows: torque, jerk; issue 21) - then the
+     * follower runs the plan's profile from its first segment on, as planned, and the switch is the
+     * one step in sdd the plan bounds (a jerk limit's start row) */
+    f->am[0] = (f->loaded && f->mode == EBT_FOLLOW_SMOOTH && !pl->has_nrows)
+                   ? f->sdd_cur
+                   : (b[1] - b[0]) / (2 * (s[1] - s[0]));
     f->bk[0] = f->loaded ? f->sd_cur * f->sd_cur : b[0];
     for (j = 0; j < m - 1; ++j) {
         f->sm[j + 1] = 0.5 * (s[j] + s[j + 1]);
@@ -1870,7 +2306,7 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
     ebp_path_setpoint(p, f->s_cur, f->sd_cur, f->sdd_cur, out);
     ebt_power(p, f->s_cur, f->sd_cur, f->sdd_cur, f->tau);
     /* a re-plan every predict_every ticks, resumed at every tick while unfinished (anytime) */
-    if (f->s_cur < 1.0 - 1.5 * pl->h && pl->phase != PH_HOLD
+    if (f->s_cur < 1.0 - (pl->has_nrows ? END_SEGMENTS_NODES : 1.5) * pl->h && pl->phase != PH_HOLD
         && (pl->phase != PH_NONE || (f->tick > 0 && f->tick % p->predict_every == 0))) {
         ebt_result res;
         const int32_t its = p->opt.iter_budget > 0 ? p->opt.iter_budget : 8;

@@ -104,8 +104,24 @@
     X("opt.acc_max12", opt.acc_max[12], double) \
     X("opt.acc_max13", opt.acc_max[13], double) \
     X("opt.acc_max14", opt.acc_max[14], double) \
-    X("opt.acc_max15", opt.acc_max[15], double)
-#define EBP_PARAMS_KEY_COUNT 95
+    X("opt.acc_max15", opt.acc_max[15], double) \
+    X("opt.jerk_max0", opt.jerk_max[0], double) \
+    X("opt.jerk_max1", opt.jerk_max[1], double) \
+    X("opt.jerk_max2", opt.jerk_max[2], double) \
+    X("opt.jerk_max3", opt.jerk_max[3], double) \
+    X("opt.jerk_max4", opt.jerk_max[4], double) \
+    X("opt.jerk_max5", opt.jerk_max[5], double) \
+    X("opt.jerk_max6", opt.jerk_max[6], double) \
+    X("opt.jerk_max7", opt.jerk_max[7], double) \
+    X("opt.jerk_max8", opt.jerk_max[8], double) \
+    X("opt.jerk_max9", opt.jerk_max[9], double) \
+    X("opt.jerk_max10", opt.jerk_max[10], double) \
+    X("opt.jerk_max11", opt.jerk_max[11], double) \
+    X("opt.jerk_max12", opt.jerk_max[12], double) \
+    X("opt.jerk_max13", opt.jerk_max[13], double) \
+    X("opt.jerk_max14", opt.jerk_max[14], double) \
+    X("opt.jerk_max15", opt.jerk_max[15], double)
+#define EBP_PARAMS_KEY_COUNT 111
 
 /* X(key, member, ctype): keys that set the FMU instance (members of ebp_fmu_meta) */
 #define EBP_FMU_META_KEYS(X) \

@@ -288,3 +288,31 @@ def test_a_measured_state_off_the_path_is_ignored() -> None:
             break
         budget -= o.energy_tick
     assert np.array_equal(np.array(rows), plain)
+
+
+@pytest.mark.parametrize(("multiple", "drop"), [(2.5, False), (1.5, True)])
+def test_the_executed_setpoint_keeps_the_torque_limit(multiple: float, drop: bool) -> None:
+    # issue 21: the plan kept |τ| <= τ_max at its segment midpoints, the follower's C¹ profile between
+    # them and its joins after a re-plan reached 1.006 (torque-bound) and 1.02 (after a drop); the node
+    # rows plan the follower's profile
+    from tools.optimum import Problem, scenario_optimal_planner
+
+    planner, _ = scenario_optimal_planner("tetis-joint", ['planner.short_budget="finish"'], budget=1e12)
+    problem = Problem.of(planner)
+    tau_max = np.array(problem.tau_max)
+    budget = multiple * problem.floor()
+    planner.reset(budget)
+    peak, replans = 0.0, 0
+    for _ in range(5_000):
+        status = planner.step(max(budget, 0.0))
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        replans += status == StepStatus.PREDICTED
+        peak = max(peak, float(np.max(np.abs(planner.model_torque) / tau_max)))
+        budget -= planner.out.energy_tick
+        if drop and planner.out.s >= 0.5:
+            budget *= 0.7
+            drop = False
+    assert status == StepStatus.FINISHED
+    assert replans >= 5
+    assert peak <= 1.0 + 1e-5
