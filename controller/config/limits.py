@@ -26,10 +26,17 @@ class LimitsConfig(Frozen):
     joint_velocity_rad_s: list[float] | None = Field(default=None, description="|q̇| ≤ this per joint [rad/s]")
     joint_acceleration_rad_s2: list[float] | None = Field(default=None, description=("|q̈| ≤ this per joint [rad/s²]"))
     joint_torque_nm: list[float] | None = Field(default=None, description="|τ| ≤ this per joint [N·m]")
+    joint_jerk_rad_s3: list[float] | None = Field(
+        default=None,
+        description=(
+            "|q⃛| ≤ this per joint [rad/s³] (optimal timing: planned at the follower's nodes, and the steps in q̈ "
+            "within one tick at a re-plan and at rest); none by default"
+        ),
+    )
 
     @model_validator(mode="after")
     def _valid(self) -> LimitsConfig:
-        for name in ("joint_velocity_rad_s", "joint_acceleration_rad_s2", "joint_torque_nm"):
+        for name in ("joint_velocity_rad_s", "joint_acceleration_rad_s2", "joint_torque_nm", "joint_jerk_rad_s3"):
             values = getattr(self, name)
             if values is not None and (not values or any(not v > 0.0 for v in values)):
                 raise ValueError(f"{name}: need one positive value per joint, got {values}")
@@ -43,7 +50,13 @@ class LimitsConfig(Frozen):
         """Entries of each list that is given (for the per-joint count checks of the callers)."""
         return {
             name: len(v)
-            for name in ("joint_position_rad", "joint_velocity_rad_s", "joint_acceleration_rad_s2", "joint_torque_nm")
+            for name in (
+                "joint_position_rad",
+                "joint_velocity_rad_s",
+                "joint_acceleration_rad_s2",
+                "joint_torque_nm",
+                "joint_jerk_rad_s3",
+            )
             if (v := getattr(self, name)) is not None
         }
 
@@ -56,4 +69,5 @@ class LimitsConfig(Frozen):
             velocity=self.joint_velocity_rad_s,
             acceleration=self.joint_acceleration_rad_s2,
             torque=self.joint_torque_nm,
+            jerk=self.joint_jerk_rad_s3,
         )

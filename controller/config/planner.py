@@ -216,8 +216,11 @@ class OptimalTimingConfig(Frozen):
         ),
     )
 
-    def to_timing(self, short_budget: str, limits: JointLimits | None) -> TimingParams:
-        """The plain settings of the planner, with the joint limits (None: no limit)."""
+    def to_timing(
+        self, short_budget: str, limits: JointLimits | None, max_duration_s: float = math.inf
+    ) -> TimingParams:
+        """The plain settings of the planner, with the joint limits (None: no limit) and the run's
+        time limit (``loops.max_duration_s``: a jerk limit the path cannot finish within is refused)."""
 
         def vec(x: Any) -> tuple[float, ...]:
             return () if x is None else tuple(float(v) for v in x)
@@ -237,6 +240,8 @@ class OptimalTimingConfig(Frozen):
             tau_max=vec(None if limits is None else limits.torque),
             vel_max=vec(None if limits is None else limits.velocity),
             acc_max=vec(None if limits is None else limits.acceleration),
+            jerk_max=vec(None if limits is None else limits.jerk),
+            max_duration_s=max_duration_s,
         )
 
 
@@ -361,6 +366,7 @@ def build_planner(
     limits: JointLimits | None = None,
     budget: float = math.nan,
     torque_tables: DynamicTables | None = None,
+    max_duration_s: float = math.inf,
 ) -> Planner | OptimalPlanner:
     """The planner ``cfg.timing`` selects: the thesis's :class:`Planner`, or the
     :class:`OptimalPlanner` with the joint ``limits`` and the cold plan for ``budget`` (planner
@@ -374,7 +380,7 @@ def build_planner(
         path,
         lifted,
         cfg.to_params(),
-        cfg.optimal.to_timing(cfg.short_budget, limits),
+        cfg.optimal.to_timing(cfg.short_budget, limits, max_duration_s),
         budget=budget,
         dynamic=dynamic if cfg.energy_model == "dynamic" else None,
         grid_n=grid_n,

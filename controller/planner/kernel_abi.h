@@ -290,6 +290,8 @@ typedef struct {
     int32_t has_nrows;
     double fn_tm[EBP_MAX_DIM];   /* torque limits of the first free node's row (widened like f_tm) */
     double fn_jm[EBP_MAX_DIM];   /* jerk limits of the first free node's row (widened) */
+    double fs_jm[EBP_MAX_DIM];   /* the start row's limits (jm dt: the sdd step at a switch; widened) */
+    double sdd0;                 /* sdd of the follower where the plan starts (its start row; 0: at rest) */
     double f_al[EBP_MAX_DIM];    /* the partial first segment's al */
     double f_be[EBP_MAX_DIM];    /* the partial first segment's be */
     double f_ga[EBP_MAX_DIM];    /* the partial first segment's ga */
@@ -380,6 +382,12 @@ typedef struct {
     double *ntl;
     /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
     double *njl;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *zk0;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *zk1;
+    /* node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows */
+    double *nkl;
     double *od2;                 /* node rows [N+1]: the second off-diagonal, banded factor */
     double *l1;                  /* node rows [N+1]: the second off-diagonal, banded factor */
     double *l2;                  /* node rows [N+1]: the second off-diagonal, banded factor */
@@ -638,6 +646,8 @@ static const ebp_abi_entry_ ebp_abi_ebt_planner_[] = {
     {"has_nrows", (int32_t)offsetof(ebt_planner, has_nrows), (int32_t)sizeof(((ebt_planner *)0)->has_nrows)},
     {"fn_tm", (int32_t)offsetof(ebt_planner, fn_tm), (int32_t)sizeof(((ebt_planner *)0)->fn_tm)},
     {"fn_jm", (int32_t)offsetof(ebt_planner, fn_jm), (int32_t)sizeof(((ebt_planner *)0)->fn_jm)},
+    {"fs_jm", (int32_t)offsetof(ebt_planner, fs_jm), (int32_t)sizeof(((ebt_planner *)0)->fs_jm)},
+    {"sdd0", (int32_t)offsetof(ebt_planner, sdd0), (int32_t)sizeof(((ebt_planner *)0)->sdd0)},
     {"f_al", (int32_t)offsetof(ebt_planner, f_al), (int32_t)sizeof(((ebt_planner *)0)->f_al)},
     {"f_be", (int32_t)offsetof(ebt_planner, f_be), (int32_t)sizeof(((ebt_planner *)0)->f_be)},
     {"f_ga", (int32_t)offsetof(ebt_planner, f_ga), (int32_t)sizeof(((ebt_planner *)0)->f_ga)},
@@ -700,6 +710,9 @@ static const ebp_abi_entry_ ebp_abi_ebt_planner_[] = {
     {"zj1", (int32_t)offsetof(ebt_planner, zj1), (int32_t)sizeof(((ebt_planner *)0)->zj1)},
     {"ntl", (int32_t)offsetof(ebt_planner, ntl), (int32_t)sizeof(((ebt_planner *)0)->ntl)},
     {"njl", (int32_t)offsetof(ebt_planner, njl), (int32_t)sizeof(((ebt_planner *)0)->njl)},
+    {"zk0", (int32_t)offsetof(ebt_planner, zk0), (int32_t)sizeof(((ebt_planner *)0)->zk0)},
+    {"zk1", (int32_t)offsetof(ebt_planner, zk1), (int32_t)sizeof(((ebt_planner *)0)->zk1)},
+    {"nkl", (int32_t)offsetof(ebt_planner, nkl), (int32_t)sizeof(((ebt_planner *)0)->nkl)},
     {"od2", (int32_t)offsetof(ebt_planner, od2), (int32_t)sizeof(((ebt_planner *)0)->od2)},
     {"l1", (int32_t)offsetof(ebt_planner, l1), (int32_t)sizeof(((ebt_planner *)0)->l1)},
     {"l2", (int32_t)offsetof(ebt_planner, l2), (int32_t)sizeof(((ebt_planner *)0)->l2)},
@@ -755,7 +768,7 @@ static const ebp_abi_entry_ *const ebp_abi_structs_[] = {
     ebp_abi_ebt_planner_,
     ebp_abi_ebt_follower_,
 };
-static const int32_t ebp_abi_counts_[] = {17, 33, 8, 8, 11, 14, 17, 109, 33};
+static const int32_t ebp_abi_counts_[] = {17, 33, 8, 8, 11, 14, 17, 114, 33};
 
 int32_t ebp_abi_field(int32_t struct_id, int32_t index, const char **name, int32_t *offset,
                       int32_t *size) {

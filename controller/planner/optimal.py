@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from . import _binding
 from . import params_block as pb
-from .errors import KernelBuildError, PlannerError
+from .errors import KernelBuildError, PlannerError, PlannerParameterError
 from .layout import LAYOUT, LayoutError, check_members
 from .lifted import LiftedSystem
 from .paths import GeometricPath, TabulatedPath
@@ -146,6 +146,11 @@ class TimingParams:
             kin_margin: at (1 − margin) of the joint speed and acceleration limits (they bind at
             the nodes and midpoints; between them the path's curvature adds O(1/N)).
         tau_max, vel_max, acc_max: per joint (inf: no limit), N·m, rad/s, rad/s².
+        jerk_max: per joint (inf: no limit) [rad/s³]: the follower's joint jerk at the plan's nodes
+            and its steps in s̈ within one tick (at a switch and at rest) keep it (issue 24).
+        max_duration_s: a jerk limit so low that the plan to rest takes longer is refused
+            (:class:`PlannerParameterError` naming ``limits.joint_jerk_rad_s3`` and the least
+            feasible value; ``loops.max_duration_s``). inf: not checked.
     """
 
     nodes: int = 1000
@@ -164,6 +169,8 @@ class TimingParams:
     tau_max: tuple[float, ...] = ()
     vel_max: tuple[float, ...] = ()
     acc_max: tuple[float, ...] = ()
+    jerk_max: tuple[float, ...] = ()
+    max_duration_s: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -324,6 +331,12 @@ class OptimalPlanner:
         tau = _limit_vector(t.tau_max, dim, "joint_torque_nm")
         vel = _limit_vector(t.vel_max, dim, "joint_velocity_rad_s")
         acc = _limit_vector(t.acc_max, dim, "joint_acceleration_rad_s2")
+        jerk = _limit_vector(t.jerk_max, dim, "joint_jerk_rad_s3")
+        _require(
+            t.max_duration_s > 0.0 and not math.isnan(t.max_duration_s),
+            "loops.max_duration_s",
+            f"must be > 0, got {t.max_duration_s}",
+        )
         limit_tables = dynamic if dynamic is not None else torque_tables
         _require(
             not any(tau) or limit_tables is not None,
@@ -360,6 +373,7 @@ class OptimalPlanner:
         o.tau_max[:] = tau
         o.vel_max[:] = vel
         o.acc_max[:] = acc
+        o.jerk_max[:] = jerk
         self._attach(raw, "path", self.path.kernel_layout())
         self._attach(raw, "phi", lifted.phi[:2].reshape(-1, 9))
         self._attach(raw, "gamma", lifted.gamma[:2])
@@ -394,6 +408,30 @@ class OptimalPlanner:
         self._step_fn = ctypes.CFUNCTYPE(ctypes.c_int32)(("ebt_step", lib))
         self.budget0 = math.nan
         self.cold_status = self.reset(budget)
+        self._check_duration()
+
+    def _check_duration(self) -> None:
+        """Refuses a jerk limit under which the cold plan cannot rest within ``max_duration_s``.
+
+        The jerk of a timing is of degree 3/2 in ``b = ṡ²``: ``b/α`` keeps ``J/α^(3/2)`` and takes
+        ``√α`` times as long, so where the jerk limit sets the pace the time scales as ``J^(-1/3)``
+        and the least jerk limit that rests within ``T_max`` is about ``J (T / T_max)³`` (an
+        estimate where the other limits bind too, or the one-tick steps at the ends)."""
+        t = self.timing
+        if not t.jerk_max or not math.isfinite(t.max_duration_s):
+            return
+        duration = self.cold_plan.time
+        if math.isfinite(duration) and duration <= t.max_duration_s:
+            return
+        factor = (duration / t.max_duration_s) ** 3 if math.isfinite(duration) else math.inf
+        least = [round(float(j) * factor, 6) if math.isfinite(factor) else math.inf for j in t.jerk_max]
+        raise PlannerParameterError(
+            "limits.joint_jerk_rad_s3",
+            f"the path cannot rest within loops.max_duration_s = {t.max_duration_s:g} s under "
+            f"{list(t.jerk_max)} rad/s³ (the plan takes {duration:.4g} s); the least feasible jerk limit "
+            f"at these proportions is about {least} rad/s³ (J (T / T_max)³: exact where the jerk alone "
+            "sets the pace)",
+        )
 
     def _attach(self, raw: ctypes.Structure, name: str, table: npt.ArrayLike) -> None:
         pb.attach(self._tables, raw, name, table)

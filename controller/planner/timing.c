@@ -150,7 +150,7 @@ static void node_rows_init(ebt_planner *pl);
 #define NARR_SEG_DUAL 5
 #define NARR_SEG_CACHE 4
 #define NARR_NODE 14
-#define NARR_NODE_ROWS 13 /* per node and joint: nfp .. njl */
+#define NARR_NODE_ROWS 16 /* per node and joint: nfp .. nkl */
 #define NARR_NODE_BAND 3  /* per node: od2, l1, l2 */
 
 int64_t ebt_work_doubles(const ebp_params *p) {
@@ -200,7 +200,7 @@ static void planner_clear(ebt_planner *pl) {
     double *const seg_state[] = {pl->y, pl->zt0, pl->zt1, pl->za0, pl->za1, pl->tau, pl->hh, pl->dtl, pl->dta};
     double *const node_state[] = {pl->b,  pl->zv, pl->dg, pl->od, pl->r1,  pl->gw, pl->ge, pl->u,
                                   pl->v,  pl->db, pl->bt, pl->od2, pl->l1, pl->l2};
-    double *const row_state[] = {pl->zn0, pl->zn1, pl->zj0, pl->zj1, pl->ntl, pl->njl};
+    double *const row_state[] = {pl->zn0, pl->zn1, pl->zj0, pl->zj1, pl->ntl, pl->njl, pl->zk0, pl->zk1, pl->nkl};
     size_t q;
     int32_t k;
     for (q = 0; q < sizeof(seg_state) / sizeof(seg_state[0]); ++q) memset(seg_state[q], 0, seg * sizeof(double));
@@ -228,6 +228,8 @@ static void planner_clear(ebt_planner *pl) {
 #undef CLEAR_FIRST
     memset(pl->fn_tm, 0, sizeof(pl->fn_tm));
     memset(pl->fn_jm, 0, sizeof(pl->fn_jm));
+    memset(pl->fs_jm, 0, sizeof(pl->fs_jm));
+    pl->sdd0 = 0.0;
     memset(&pl->ns, 0, sizeof(pl->ns));
     memset(&pl->result, 0, sizeof(pl->result));
 }
@@ -270,6 +272,7 @@ int32_t ebt_init(const ebp_params *p, ebt_planner *pl, double *work, int64_t wor
     TAKE(pl->nm, (N + 1) * n); TAKE(pl->nc, (N + 1) * n); TAKE(pl->ng, (N + 1) * n); TAKE(pl->nnu, (N + 1) * n);
     TAKE(pl->zn0, (N + 1) * n); TAKE(pl->zn1, (N + 1) * n); TAKE(pl->zj0, (N + 1) * n); TAKE(pl->zj1, (N + 1) * n);
     TAKE(pl->ntl, (N + 1) * n); TAKE(pl->njl, (N + 1) * n);
+    TAKE(pl->zk0, (N + 1) * n); TAKE(pl->zk1, (N + 1) * n); TAKE(pl->nkl, (N + 1) * n);
     TAKE(pl->od2, N + 1); TAKE(pl->l1, N + 1); TAKE(pl->l2, N + 1);
 #undef TAKE
     memset(work, 0, (size_t)need * sizeof(double));
@@ -373,7 +376,19 @@ static int has_fric(const ebt_planner *pl) {
  * Gauss-Newton curvature (as friction), the line search on the true merit keeps it feasible.
  * Each row couples three nodes: with node rows the Newton matrix is pentadiagonal.
  */
-enum { ROW_TORQUE = 0, ROW_JERK = 1 };
+enum { ROW_TORQUE = 0, ROW_JERK = 1, ROW_JERK2 = 2, ROW_KINDS = 3 };
+
+/* The dual and value arrays of a row kind (ROW_JERK: the start of a node's follower interval, and
+ * the start and stop rows; ROW_JERK2: the interval's end). */
+static double *row_z0(const ebt_planner *pl, int32_t kind) {
+    return kind == ROW_TORQUE ? pl->zn0 : (kind == ROW_JERK ? pl->zj0 : pl->zk0);
+}
+static double *row_z1(const ebt_planner *pl, int32_t kind) {
+    return kind == ROW_TORQUE ? pl->zn1 : (kind == ROW_JERK ? pl->zj1 : pl->zk1);
+}
+static double *row_val(const ebt_planner *pl, int32_t kind) {
+    return kind == ROW_TORQUE ? pl->ntl : (kind == ROW_JERK ? pl->njl : pl->nkl);
+}
 
 typedef struct {
     double S[3], B[3], sl[3]; /* coefficients on b_{k-1}, b_k, b_{k+1} */
@@ -434,23 +449,58 @@ static double node_eval(const ebt_planner *pl, int32_t k, int32_t i, int32_t kin
 
 /* Value and gradient (on b_{k-1}, b_k, b_{k+1}) of one node row of joint i at profile b. */
 static double node_row(const ebt_planner *pl, const double *b, int32_t k, int32_t i, int32_t kind, double gr[3]) {
-    const double b3[3] = {b[k - 1], b[k], k < pl->ke ? b[k + 1] : 0.0};
     nodegeo_t g;
-    node_geo(pl, k, &g);
-    return node_eval(pl, k, i, kind, &g, b3, k >= pl->ke, gr);
+    if (kind == ROW_JERK && (k == pl->ks || k == pl->ke)) {
+        /* the steps in sdd the follower takes where the plan cannot be C1 (issue 24): at a plan
+         * switch and the start from rest, sdd0 to the first segment's acceleration (start row);
+         * at rest, the final deceleration to 0 (stop row). Within one tick: |f' dsdd| <= jm dt. */
+        const size_t o = (size_t)k * pl->n + i;
+        gr[0] = gr[1] = gr[2] = 0.0;
+        if (k == pl->ks) {
+            const double ds = pl->s[k + 1] - pl->s[k];
+            gr[2] = pl->nfp[o] / (2.0 * ds);
+            return pl->nfp[o] * ((b[k + 1] - b[k]) / (2.0 * ds) - pl->sdd0);
+        }
+        {
+            const double dl = pl->s[k] - pl->s[k - 1];
+            gr[0] = pl->nfp[o] / (2.0 * dl);
+            return pl->nfp[o] * b[k - 1] / (2.0 * dl);
+        }
+    }
+    {
+        const double b3[3] = {b[k - 1], b[k], k < pl->ke ? b[k + 1] : 0.0};
+        node_geo(pl, k, &g);
+        if (kind != ROW_TORQUE) {
+            /* the jerk at the ends of the node's follower interval [m_k-1, m_k] (sdd linear from a_k-1
+             * to a_k; sd^2 from the one midpoint value to the other): near rest sd changes by a
+             * large factor across one interval, so its middle alone misses the peak (measured:
+             * 1.9x the limit at the start) */
+            int32_t t;
+            for (t = 0; t < 3; ++t) {
+                const double al = t == 0 ? -1.0 : (t == 1 ? 1.0 : 0.0), ar = t == 1 ? -1.0 : (t == 2 ? 1.0 : 0.0);
+                const double dl = pl->s[k] - pl->s[k - 1], hr = pl->s[k + 1] - pl->s[k];
+                g.S[t] = kind == ROW_JERK ? al / (2.0 * dl) : ar / (2.0 * hr);
+                g.B[t] = kind == ROW_JERK ? (t < 2 ? 0.5 : 0.0) : (t > 0 ? 0.5 : 0.0);
+            }
+        }
+        return node_eval(pl, k, i, kind, &g, b3, k >= pl->ke, gr);
+    }
 }
 
 /* The limit of a node row (the first free node's rows may be widened: relax_start). */
 static double node_lim(const ebt_planner *pl, int32_t k, int32_t i, int32_t kind) {
     if (kind == ROW_TORQUE) return k == pl->ks + 1 ? pl->fn_tm[i] : pl->tm[i];
+    if (kind == ROW_JERK && k == pl->ks) return pl->fs_jm[i];
+    if (kind == ROW_JERK && k == pl->ke) return pl->jm[i] * P(pl)->dt;
     return k == pl->ks + 1 ? pl->fn_jm[i] : pl->jm[i];
 }
 
-/* Whether joint i has rows of this kind at node k (jerk rows only inside: the end rests). */
+/* Whether joint i has rows of this kind at node k (k = ks: the start's step row, jerk only). */
 static int node_has(const ebt_planner *pl, int32_t k, int32_t i, int32_t kind) {
     const ebp_params *p = P(pl);
-    if (kind == ROW_TORQUE) return pl->has_tlim && is_lim(p->opt.tau_max[i]);
-    return pl->has_jlim && is_lim(p->opt.jerk_max[i]) && k < pl->ke;
+    if (kind == ROW_TORQUE) return pl->has_tlim && is_lim(p->opt.tau_max[i]) && k > pl->ks;
+    if (kind == ROW_JERK2 && !(k > pl->ks && k < pl->ke)) return 0;
+    return pl->has_jlim && is_lim(p->opt.jerk_max[i]);
 }
 
 /* Adds q g g^T (and the gradient scale gb g) of one row to the free nodes of the banded matrix. */
@@ -475,10 +525,10 @@ static void node_add(ebt_planner *pl, int32_t k, const double g[3], double gb, d
 static double node_phi(const ebt_planner *pl, const double *b) {
     double phi = 0.0, g[3];
     int32_t k, i, kind;
-    for (k = pl->ks + 1; k <= pl->ke; ++k) {
+    for (k = pl->ks; k <= pl->ke; ++k) {
         double prod = 1.0;
         for (i = 0; i < pl->n; ++i)
-            for (kind = 0; kind < 2; ++kind) {
+            for (kind = 0; kind < ROW_KINDS; ++kind) {
                 if (!node_has(pl, k, i, kind)) continue;
                 {
                     const double v = node_row(pl, b, k, i, kind, g), L = node_lim(pl, k, i, kind);
@@ -495,9 +545,9 @@ static double node_phi(const ebt_planner *pl, const double *b) {
 static void node_assemble(ebt_planner *pl, double mu) {
     double g[3];
     int32_t k, i, kind;
-    for (k = pl->ks + 1; k <= pl->ke; ++k)
+    for (k = pl->ks; k <= pl->ke; ++k)
         for (i = 0; i < pl->n; ++i)
-            for (kind = 0; kind < 2; ++kind) {
+            for (kind = 0; kind < ROW_KINDS; ++kind) {
                 const size_t o = (size_t)k * pl->n + i;
                 double v, L, c0, c1, *z0, *z1;
                 if (!node_has(pl, k, i, kind)) continue;
@@ -505,9 +555,9 @@ static void node_assemble(ebt_planner *pl, double mu) {
                 L = node_lim(pl, k, i, kind);
                 c0 = L - v;
                 c1 = L + v;
-                z0 = kind == ROW_TORQUE ? pl->zn0 : pl->zj0;
-                z1 = kind == ROW_TORQUE ? pl->zn1 : pl->zj1;
-                (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o] = v;
+                z0 = row_z0(pl, kind);
+                z1 = row_z1(pl, kind);
+                row_val(pl, kind)[o] = v;
                 node_add(pl, k, g, mu * (1.0 / c0 - 1.0 / c1), z0[o] / c0 + z1[o] / c1);
             }
 }
@@ -516,16 +566,16 @@ static void node_assemble(ebt_planner *pl, double mu) {
 static double node_ratio(const ebt_planner *pl, const double *db, double a) {
     double g[3];
     int32_t k, i, kind;
-    for (k = pl->ks + 1; k <= pl->ke; ++k)
+    for (k = pl->ks; k <= pl->ke; ++k)
         for (i = 0; i < pl->n; ++i)
-            for (kind = 0; kind < 2; ++kind) {
+            for (kind = 0; kind < ROW_KINDS; ++kind) {
                 const size_t o = (size_t)k * pl->n + i;
                 double v, L, dv;
                 if (!node_has(pl, k, i, kind)) continue;
                 (void)node_row(pl, pl->b, k, i, kind, g);
-                v = (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o];
+                v = row_val(pl, kind)[o];
                 L = node_lim(pl, k, i, kind);
-                dv = g[0] * db[k - 1] + g[1] * db[k] + (k < pl->ke ? g[2] * db[k + 1] : 0.0);
+                dv = (k > pl->ks ? g[0] * db[k - 1] : 0.0) + g[1] * db[k] + (k < pl->ke ? g[2] * db[k + 1] : 0.0);
                 if (dv > 0.0) { const double t = 0.99 * (L - v) / dv; if (t < a) a = t; }
                 if (dv < 0.0) { const double t = -0.99 * (L + v) / dv; if (t < a) a = t; }
             }
@@ -537,28 +587,29 @@ static double node_ratio(const ebt_planner *pl, const double *db, double a) {
 static void node_duals(ebt_planner *pl, const double *db, double a, double mu, int init) {
     double g[3];
     int32_t k, i, kind;
-    for (k = pl->ks + 1; k <= pl->ke; ++k)
+    for (k = pl->ks; k <= pl->ke; ++k)
         for (i = 0; i < pl->n; ++i)
-            for (kind = 0; kind < 2; ++kind) {
+            for (kind = 0; kind < ROW_KINDS; ++kind) {
                 const size_t o = (size_t)k * pl->n + i;
                 double v, L, c0, c1, *z0, *z1;
                 if (!node_has(pl, k, i, kind)) continue;
-                z0 = kind == ROW_TORQUE ? pl->zn0 : pl->zj0;
-                z1 = kind == ROW_TORQUE ? pl->zn1 : pl->zj1;
+                z0 = row_z0(pl, kind);
+                z1 = row_z1(pl, kind);
                 L = node_lim(pl, k, i, kind);
                 if (init) {
                     v = node_row(pl, pl->b, k, i, kind, g);
-                    (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o] = v;
+                    row_val(pl, kind)[o] = v;
                     z0[o] = mu / (L - v);
                     z1[o] = mu / (L + v);
                     continue;
                 }
                 (void)node_row(pl, pl->b, k, i, kind, g); /* the gradient (at the accepted point) */
-                v = (kind == ROW_TORQUE ? pl->ntl : pl->njl)[o];
+                v = row_val(pl, kind)[o];
                 c0 = L - v;
                 c1 = L + v;
                 {
-                    const double dv = a * (g[0] * db[k - 1] + g[1] * db[k] + (k < pl->ke ? g[2] * db[k + 1] : 0.0));
+                    const double dv = a * ((k > pl->ks ? g[0] * db[k - 1] : 0.0) + g[1] * db[k]
+                                           + (k < pl->ke ? g[2] * db[k + 1] : 0.0));
                     double y0 = z0[o], y1 = z1[o];
                     const double dz0 = (mu - y0 * c0 + y0 * dv) / c0, dz1 = (mu - y1 * c1 - y1 * dv) / c1;
                     y0 += (dz0 < 0 && -0.99 * y0 / dz0 < 1.0) ? -0.99 * y0 : dz0;
@@ -1062,6 +1113,7 @@ static void set_start(ebt_planner *pl, double s0, int32_t ke) {
         pl->f_am[i] = pl->am[i];
         pl->fn_tm[i] = pl->tm[i];
         pl->fn_jm[i] = pl->jm[i];
+        pl->fs_jm[i] = pl->jm[i] * P(pl)->dt;
     }
     for (i = 0; i < n; ++i)
         seg_coef(P(pl), sm, ds, i, &pl->f_al[i], &pl->f_be[i], &pl->f_ga[i], &pl->f_nu[i],
@@ -1109,10 +1161,19 @@ static void relax_start(ebt_planner *pl) {
          * follower's state, not the previous plan's */
         pl->fn_tm[i] = pl->tm[i];
         pl->fn_jm[i] = pl->jm[i];
+        pl->fs_jm[i] = pl->jm[i] * p->dt;
+        if (node_has(pl, ks, i, ROW_JERK)) {
+            double g[3];
+            const double v = fabs(node_row(pl, pl->b, ks, i, ROW_JERK, g));
+            if (v > 0.9999 * pl->fs_jm[i]) {
+                pl->fs_jm[i] = v / 0.9999;
+                pl->start_relaxed = 1;
+            }
+        }
         if (pl->has_nrows && ks + 1 < pl->ke) {
             double g[3];
             int32_t kind;
-            for (kind = 0; kind < 2; ++kind) {
+            for (kind = 0; kind < ROW_KINDS; ++kind) {
                 double *lim = kind == ROW_TORQUE ? pl->fn_tm : pl->fn_jm;
                 double v;
                 if (!node_has(pl, ks + 1, i, kind)) continue;
@@ -1171,6 +1232,56 @@ static void seg_bounds(const ebt_planner *pl, int32_t k, double known, int forwa
                 if (l > *lo) *lo = l;
             }
         }
+    }
+}
+
+/* Largest |row| / limit of the jerk rows inside the plan (the node rows between its ends). */
+static double jerk_ratio(const ebt_planner *pl) {
+    double g[3], rho = 0.0;
+    int32_t k, i, kind;
+    for (k = pl->ks + 1; k < pl->ke; ++k)
+        for (i = 0; i < pl->n; ++i)
+            for (kind = ROW_JERK; kind < ROW_KINDS; ++kind)
+                if (node_has(pl, k, i, kind)) {
+                    const double r = fabs(node_row(pl, pl->b, k, i, kind, g)) / pl->jm[i];
+                    if (r > rho) rho = r;
+                }
+    return rho;
+}
+
+/* A cold profile within the jerk limits: the constant-jerk shape b = K x^(4/3) (x the distance to
+ * the rest end: s = J t^3 / 6 from rest) caps it at both ends (the start only from rest), with K
+ * from the path jerk J = (2/9) K^(3/2) at 60 % of the limit and the one-tick steps of the start
+ * and stop rows; then the whole profile is scaled (the jerk is of degree 3/2 in b) until every
+ * row is within 60 % of its limit. */
+static void jerk_envelope(ebt_planner *pl, double b0) {
+    const ebp_params *p = P(pl);
+    double K = INFINITY, rho;
+    int32_t k, i, it;
+    for (i = 0; i < pl->n; ++i) {
+        double fmax = 0.0;
+        if (!is_lim(p->opt.jerk_max[i])) continue;
+        for (k = 0; k <= pl->N; ++k) {
+            const double f = fabs(pl->nfp[(size_t)k * pl->n + i]);
+            if (f > fmax) fmax = f;
+        }
+        if (fmax > 0.0) {
+            const double kj = pow(0.6 * 4.5 * pl->jm[i] / fmax, 2.0 / 3.0);
+            const double ks_ = 0.6 * 2.0 * pl->jm[i] * p->dt * pow(pl->h, -1.0 / 3.0) / fmax;
+            if (kj < K) K = kj;
+            if (ks_ < K) K = ks_;
+        }
+    }
+    if (isfinite(K))
+        for (k = pl->ks + 1; k < pl->ke; ++k) {
+            const double xe = pl->s[pl->ke] - pl->s[k], xs = pl->s[k] - pl->s[pl->ks];
+            double cap = K * pow(xe, 4.0 / 3.0);
+            if (!(b0 > 0.0) && K * pow(xs, 4.0 / 3.0) < cap) cap = K * pow(xs, 4.0 / 3.0);
+            if (pl->b[k] > cap) pl->b[k] = cap;
+        }
+    for (it = 0; it < 8 && (rho = jerk_ratio(pl)) > 0.6; ++it) {
+        const double a = pow(0.6 / rho, 2.0 / 3.0);
+        for (k = pl->ks + 1; k < pl->ke; ++k) pl->b[k] *= a;
     }
 }
 
@@ -1280,6 +1391,7 @@ static int32_t finish_result(ebt_planner *pl, int32_t status, ebt_result *res) {
                     if (r > 0.99 * (1.0 - p->opt.tau_margin)) bind_t = 1;
                 }
                 if (node_has(pl, k, i, ROW_JERK) && fabs(pl->njl[o]) > 0.99 * pl->jm[i]) bind_j = 1;
+                if (node_has(pl, k, i, ROW_JERK2) && fabs(pl->nkl[o]) > 0.99 * pl->jm[i]) bind_j = 1;
             }
     }
     if (bind_j) flags |= EBT_FLAG_BIND_JERK;
@@ -1504,6 +1616,19 @@ static int32_t job_start(ebt_planner *pl, double s0, double sd0, double budget, 
             double lo, hi;
             evals_t ev;
             seg_bounds(pl, pl->ks, b0, 1, 0.995, &lo, &hi);
+            if (pl->has_jlim) {
+                /* and within 90 % of the start row: the step in sdd at this switch */
+                const double ds = pl->s[pl->ks + 1] - pl->s[pl->ks];
+                for (i = 0; i < pl->n; ++i) {
+                    const double f = fabs(pl->nfp[(size_t)pl->ks * pl->n + i]);
+                    if (f > 0.0 && is_lim(p->opt.jerk_max[i])) {
+                        const double da = 0.9 * pl->jm[i] * p->dt / f;
+                        const double jl = b0 + 2.0 * ds * (pl->sdd0 - da), jh = b0 + 2.0 * ds * (pl->sdd0 + da);
+                        if (jl > lo) lo = jl;
+                        if (jh < hi) hi = jh;
+                    }
+                }
+            }
             if (lo <= hi && hi > 0.0) {
                 if (pl->b[pl->ks + 1] > hi) pl->b[pl->ks + 1] = hi;
                 if (pl->b[pl->ks + 1] < lo) pl->b[pl->ks + 1] = lo;
@@ -1546,6 +1671,7 @@ static int32_t job_start(ebt_planner *pl, double s0, double sd0, double budget, 
         for (i = 0; i < pl->n; ++i) { pl->f_tm[i] = pl->tm[i]; pl->f_am[i] = pl->am[i]; }
         rc = initial_profile(pl, b0, bc);
         if (rc) return job_fail(pl, rc, res);
+        if (pl->has_jlim) jerk_envelope(pl, b0);
         relax_start(pl);
         /* torque scale for the |tau| smoothing */
         assemble(pl, 0.0, 0.0, &ev);
@@ -1982,7 +2108,7 @@ static int32_t follower_load(const ebt_planner *pl, ebt_follower *f) {
      * the planner plans the follower's profile (node rows: torque, jerk; issue 21) - then the
      * follower runs the plan's profile from its first segment on, as planned, and the switch is the
      * one step in sdd the plan bounds (a jerk limit's start row) */
-    f->am[0] = (f->loaded && f->mode == EBT_FOLLOW_SMOOTH && !pl->has_nrows)
+    f->am[0] = (f->loaded && f->mode == EBT_FOLLOW_SMOOTH && (!pl->has_nrows || (pl->has_jlim && ps[0] != s[0])))
                    ? f->sdd_cur
                    : (b[1] - b[0]) / (2 * (s[1] - s[0]));
     f->bk[0] = f->loaded ? f->sd_cur * f->sd_cur : b[0];
@@ -2338,6 +2464,7 @@ int32_t ebt_step(const ebp_params *p, ebt_planner *pl, ebt_follower *f, double b
                 f->meas_used = 1;
             }
             f->meas_set = 0;
+            pl->sdd0 = f->sdd_cur; /* the start row: the step in sdd at the switch */
         }
         const int32_t rc = ebt_plan(p, pl, s0, sd0, budget, 0, its, &res);
         if (rc >= 0 && rc != EBT_IN_PROGRESS && !(res.flags & EBT_FLAG_END_DEADBAND)) {

@@ -26,13 +26,15 @@ TETIS_MAX_VELOCITY_RAD_S = (2 * math.pi,) * 4
 @dataclass(frozen=True)
 class JointLimits:
     """Per-joint limits, each shape (n,): ``position_min/max`` [rad], ``velocity`` [rad/s],
-    ``acceleration`` [rad/s²] and ``torque`` [N·m] (symmetric: |x| ≤ limit)."""
+    ``acceleration`` [rad/s²] and ``torque`` [N·m] (symmetric: |x| ≤ limit); ``jerk`` [rad/s³] or
+    None (no jerk limit: the robots document none; a site's ``[limits]`` may set one)."""
 
     position_min: F64
     position_max: F64
     velocity: F64
     acceleration: F64
     torque: F64
+    jerk: F64 | None = None
 
     @property
     def joints(self) -> int:
@@ -51,6 +53,7 @@ class JointLimits:
         velocity: Sequence[float] | None = None,
         acceleration: Sequence[float] | None = None,
         torque: Sequence[float] | None = None,
+        jerk: Sequence[float] | None = None,
     ) -> JointLimits:
         """These limits with the given ones replacing them (None keeps the current ones)."""
         lo, hi = self.position_min, self.position_max
@@ -63,6 +66,7 @@ class JointLimits:
             velocity=self.velocity if velocity is None else np.array(velocity, dtype=float),
             acceleration=self.acceleration if acceleration is None else np.array(acceleration, dtype=float),
             torque=self.torque if torque is None else np.array(torque, dtype=float),
+            jerk=self.jerk if jerk is None else np.array(jerk, dtype=float),
         )
 
     def as_dict(self) -> dict[str, list[float] | list[list[float]]]:

@@ -63,7 +63,13 @@ def build_motion(cfg: ServiceConfig) -> Motion:
     budget = cfg.budget.initial / cfg.budget.measured_per_model  # planner units
     try:
         planner = build_planner(
-            cfg.planner, joint_path, cfg.lifted.build(), dynamic=dynamic, limits=limits, budget=budget
+            cfg.planner,
+            joint_path,
+            cfg.lifted.build(),
+            dynamic=dynamic,
+            limits=limits,
+            budget=budget,
+            max_duration_s=cfg.loops.max_duration_s,  # a jerk limit the path cannot finish within is refused
         )
     except ShortBudgetError as exc:
         unit = budget_unit(cfg)

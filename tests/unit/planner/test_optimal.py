@@ -19,6 +19,7 @@ from controller.planner import (
     TimingParams,
     TimingStatus,
 )
+from controller.planner.errors import PlannerParameterError
 from controller.planner.lifted import LiftedSystem, thesis_system
 
 LENGTH, INERTIA, TAU_MAX = 2.0, 0.5, 1.0
@@ -316,3 +317,29 @@ def test_the_executed_setpoint_keeps_the_torque_limit(multiple: float, drop: boo
     assert status == StepStatus.FINISHED
     assert replans >= 5
     assert peak <= 1.0 + 1e-5
+
+
+def test_a_jerk_limit_slows_the_plan_and_binds() -> None:
+    # issue 24: the jerk rows at the follower's interval ends, the one-tick steps at a switch and at rest
+    free = line_planner(50.0)
+    limited = line_planner(50.0, jerk_max=(20.0,))
+    assert not free.cold_plan.flags & TimingFlags.BIND_JERK
+    assert limited.cold_plan.flags & TimingFlags.BIND_JERK
+    assert limited.cold_plan.time > 1.2 * free.cold_plan.time
+    status, _ = run_to_rest(limited, 50.0)
+    assert status == StepStatus.FINISHED
+    assert limited.out.s == 1.0
+
+
+@pytest.mark.parametrize("jerk", [0.0, -1.0, math.nan])
+def test_a_jerk_limit_that_is_not_positive_is_refused_naming_the_key(jerk: float) -> None:
+    with pytest.raises(PlannerParameterError, match=r"limits\.joint_jerk_rad_s3"):
+        line_planner(0.2, jerk_max=(jerk,))
+
+
+def test_a_jerk_limit_too_low_for_the_run_time_is_refused_with_the_least_feasible_value() -> None:
+    with pytest.raises(PlannerParameterError, match=r"limits.joint_jerk_rad_s3: .* least feasible jerk limit") as err:
+        line_planner(50.0, jerk_max=(1.0,), max_duration_s=3.0)
+    least = float(str(err.value).split("about [")[1].split("]")[0])
+    assert least > 1.0
+    assert line_planner(50.0, jerk_max=(10 * least,), max_duration_s=3.0).cold_plan.time <= 3.0
