@@ -18,6 +18,7 @@ EXTRA_OF = {
     "cvxpy": "bench",
     "clarabel": "bench",
     "toppra": "bench",
+    "copp_py": "bench",
     "foxglove": "view",
 }
 

@@ -191,6 +191,8 @@ class OptimalBench:
     iterations: dict[str, float]  #: Newton iterations per finished re-plan
     cold: dict[str, float]
     toppra: dict[str, float] | None
+    copp_topp2_ra: dict[str, float] | None  #: copp-py TOPP2-RA solve, torque limits, no energy
+    copp_topp3_lp: dict[str, float] | None  #: copp-py TOPP3-LP (linearised at TOPP2-RA), torque + jerk
     yardstick_wall: dict[str, float] | None
     yardstick_solve: dict[str, float] | None
     notes: list[str]
@@ -238,6 +240,23 @@ def _toppra_solver(planner: Any, robot: Any, nodes: int) -> Callable[[], object]
     return solve
 
 
+#: the joint jerk limit of the copp TOPP3-LP row [rad/s³] (binding on tetis-joint: 2.17 s against 1.00)
+COPP_JERK = 200.0
+
+
+def _copp_problem(planner: Any, nodes: int, notes: list[str]) -> Any:
+    """copp-py's TOPP2-RA / TOPP3-LP on the planner's path (tools.copp_reference), or None."""
+    from controller.robot import builtin
+
+    try:
+        from tools.copp_reference import copp_problem
+
+        return copp_problem(planner, builtin("tetis").inverse_dynamics, nodes, jerk=np.full(planner.dim, COPP_JERK))
+    except MissingExtraError:
+        notes.append("copp-py not installed (the bench extra): no copp TOPP2-RA / TOPP3 timing")
+        return None
+
+
 def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     """tetis-joint, dynamic model, the Tetis torque limits, ``nodes`` segments: closed loops (model
     meter, the variant's re-plan rate) at 1.1 / 1.5 / 2.5 × the floor, one of them with a 5 % cut of
@@ -265,7 +284,8 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
         notes.append("cvxpy not installed (the bench extra): no yardstick timing")
     if top is None:
         notes.append("toppra not installed (the bench extra): no TOPP-RA timing")
-    warm, jump, follow, its, cold, tp, yw, ys = [], [], [], [], [], [], [], []
+    copp = _copp_problem(pl, nodes, notes)
+    warm, jump, follow, its, cold, tp, yw, ys, c2, c3 = [], [], [], [], [], [], [], [], [], []
     for _ in range(rounds):
         for k, cut in ((1.1, False), (1.5, True), (2.5, False)):
             e0 = k * floor
@@ -298,6 +318,11 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
             t0 = time.perf_counter()
             top()
             tp.append((time.perf_counter() - t0) * 1e3)
+        if copp is not None:
+            t2, a2 = copp.topp2_ra()
+            c2.append(t2 * 1e3)
+            t3, _ = copp.topp3_lp(a2)
+            c3.append(t3 * 1e3)
         if have_cvx:
             t0 = time.perf_counter()
             y = solve(pr, 1.5 * floor, nodes=nodes)
@@ -313,6 +338,8 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
         iterations=_stats(its),
         cold=_stats(cold),
         toppra=_stats(tp) if tp else None,
+        copp_topp2_ra=_stats(c2) if c2 else None,
+        copp_topp3_lp=_stats(c3) if c3 else None,
         yardstick_wall=_stats(yw) if yw else None,
         yardstick_solve=_stats(ys) if ys else None,
         notes=notes,
@@ -332,6 +359,8 @@ def format_optimal(b: OptimalBench) -> str:
         ("tick without a re-plan (follower)", b.follow),
         ("cold plan (reset, before moving)", b.cold),
         ("TOPP-RA, torque limits, no energy", b.toppra),
+        ("copp TOPP2-RA, torque limits, no energy (solve)", b.copp_topp2_ra),
+        (f"copp TOPP3-LP, torque + jerk {COPP_JERK:g} rad/s³, no energy (solve)", b.copp_topp3_lp),
         ("yardstick, cvxpy + Clarabel (wall)", b.yardstick_wall),
         ("yardstick, Clarabel solve_time", b.yardstick_solve),
     ):
