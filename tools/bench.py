@@ -21,11 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.extras import MissingExtraError, require
-from controller.planner import (
-    LiftedSystem,
-    Planner,
-    PlannerParams,
-)
+from controller.planner import LiftedSystem, Planner, PlannerParams, Timing
 from controller.planner.lifted import thesis_system
 from sim.thesis import rr_planar_path
 
@@ -42,19 +38,6 @@ class BenchRecord:
     energy_rel_diff: float
     nodes: int
     with_armijo_update_median_us: float
-
-
-def v_for_horizon(lifted: LiftedSystem, horizon: int) -> float:
-    """Smallest v whose prediction from rest reaches s = 1 within ``horizon`` samples."""
-    lo, hi = 1.0001 / lifted.dc_gain, 1e7
-    for _ in range(80):
-        mid = math.sqrt(lo * hi)
-        m = lifted.time_to_reach(mid)
-        if m is None or m > horizon:
-            lo = mid
-        else:
-            hi = mid
-    return hi
 
 
 def naive_energy(v: float, lifted: LiftedSystem, omega: float) -> float:
@@ -91,7 +74,7 @@ def run(nodes: int = 1024, repeats: int = 300, naive_repeats: int = 3) -> list[B
     records: list[BenchRecord] = []
     for horizon in HORIZONS:
         lifted = LiftedSystem(a_z, b_z, 0.01, horizon + 16)
-        v = v_for_horizon(lifted, horizon)
+        v = lifted.v_for_horizon(horizon)
 
         def naive(v: float = v, lifted: LiftedSystem = lifted) -> None:
             naive_energy(v, lifted, 20 * math.pi)
@@ -257,21 +240,37 @@ def _copp_problem(planner: Any, nodes: int, notes: list[str]) -> Any:
         return None
 
 
+class _TimedStep:
+    """A planner whose ``step`` is timed, one call at a time (``last_ms``: the wall time of the
+    last call, ctypes included), for the open loop (``sim.openloop``)."""
+
+    def __init__(self, planner: Timing) -> None:
+        self._planner = planner
+        self.out = planner.out
+        self.last_ms = math.nan
+
+    def step(self, budget: float) -> int:
+        t0 = time.perf_counter()
+        status = self._planner.step(budget)
+        self.last_ms = (time.perf_counter() - t0) * 1e3
+        return status
+
+
 def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     """tetis-joint, dynamic model, the Tetis torque limits, ``nodes`` segments: closed loops (model
     meter, the variant's re-plan rate) at 1.1 / 1.5 / 2.5 × the floor, one of them with a 5 % cut of
     the budget at s = 0.4; one cold plan per budget; one TOPP-RA solve and one yardstick solve per
     round, interleaved (the machine's noise hits all alike). Times are wall times of the calls
     (ctypes included for the planner)."""
-    from controller.planner import OptimalPlanner, StepStatus
+    from controller.planner import StepStatus
     from controller.planner.optimal import TimingFlags
     from controller.robot import builtin
+    from sim.openloop import BudgetDrop, OpenLoopTick, run_open_loop
     from tools.optimum import Problem, scenario_optimal_planner, solve
 
     pl, cfg = scenario_optimal_planner(
         "tetis-joint", [f"planner.optimal.nodes={nodes}", 'planner.short_budget="finish"'], budget=1e12
     )
-    assert isinstance(pl, OptimalPlanner)
     pr = Problem.of(pl)
     floor = pr.floor()
     top = _toppra_solver(pl, builtin("tetis"), nodes)
@@ -285,35 +284,31 @@ def run_optimal(rounds: int = 5, nodes: int = 1000) -> OptimalBench:
     if top is None:
         notes.append("toppra not installed (the bench extra): no TOPP-RA timing")
     copp = _copp_problem(pl, nodes, notes)
-    warm, jump, follow, its, cold, tp, yw, ys, c2, c3 = [], [], [], [], [], [], [], [], [], []
+    warm: list[float] = []
+    jump: list[float] = []
+    follow: list[float] = []
+    its, cold, tp, yw, ys, c2, c3 = [], [], [], [], [], [], []
+    timed = _TimedStep(pl)
     for _ in range(rounds):
         for k, cut in ((1.1, False), (1.5, True), (2.5, False)):
             e0 = k * floor
             t0 = time.perf_counter()
             pl.reset(e0)
             cold.append((time.perf_counter() - t0) * 1e3)
-            budget, cutting, after = e0, cut, False
-            for _tick in range(100_000):
-                t1 = time.perf_counter()
-                st = pl.step(max(budget, 0.0))
-                dt_ms = (time.perf_counter() - t1) * 1e3
-                if st < 0 or st == StepStatus.FINISHED:
-                    break
+            after = False
+
+            def on_tick(tick: OpenLoopTick) -> None:
+                nonlocal after
                 flags = int(pl.out.raw.flags)
-                replan = st == StepStatus.PREDICTED or bool(flags & TimingFlags.IN_PROGRESS)
-                if replan and after:
-                    jump.append(dt_ms)
-                elif replan:
-                    warm.append(dt_ms)
-                else:
-                    follow.append(dt_ms)
-                if st == StepStatus.PREDICTED:
+                replan = tick.status == StepStatus.PREDICTED or bool(flags & TimingFlags.IN_PROGRESS)
+                (jump if replan and after else warm if replan else follow).append(timed.last_ms)
+                if tick.status == StepStatus.PREDICTED:
                     its.append(float(pl.out.raw.pred.evaluations))
                     after = False
-                budget -= pl.out.energy_tick
-                if cutting and pl.out.s >= 0.4:
-                    budget *= 0.95
-                    cutting, after = False, True
+                if tick.dropped:
+                    after = True
+
+            run_open_loop(timed, e0, BudgetDrop(0.05, at_s=0.4) if cut else None, max_ticks=100_000, on_tick=on_tick)
         if top is not None:
             t0 = time.perf_counter()
             top()
