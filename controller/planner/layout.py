@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Literal
 
 #: Version of the parameter block and of the other structs; the FMU's params.txt carries it.
-KERNEL_VERSION = 3
+KERNEL_VERSION = 4
 
 #: The kernel's compiler flags, the one place they live: setup.py, the on-demand build of
 #: ``_binding`` and the FMU builder compile ``kernel.c`` with exactly these (the numbers depend
@@ -593,6 +593,7 @@ GROUPS = (
             Member("IN_PROGRESS", 0x200, "a re-plan is unfinished: the tick follows the previous plan"),
             Member("PARTIAL", 0x400, "an unfinished re-plan's iterate was taken: closer to the budget"),
             Member("END_DEADBAND", 0x800, "a shortfall within end_deadband near the end: no finish pace"),
+            Member("BIND_JERK", 0x1000, "a jerk limit binds (the follower's jerk at the nodes)"),
         ),
     ),
 )
@@ -637,6 +638,13 @@ EBP_OPTIMAL = Struct(
             "acc_max",
             "double",
             "|f''_i sd^2 + f'_i sdd| <= acc_max_i [rad/s^2] (<= 0 or inf: none)",
+            length="EBP_MAX_DIM",
+        ),
+        _key(
+            "jerk_max",
+            "double",
+            "|f3_i sd^3 + 3 f''_i sd sdd + f'_i sddd| <= jerk_max_i [rad/s^3] at the follower's nodes, "
+            "f3 = f''' (<= 0 or inf: none)",
             length="EBP_MAX_DIM",
         ),
     ),
@@ -854,6 +862,13 @@ EBT_PLANNER = Struct(
         _plain("eps", "double", "|tau| smoothing per joint", "EBP_MAX_DIM"),
         _plain("tm", "double", "torque limits the plan keeps: (1 - tau_margin) tau_max", "EBP_MAX_DIM"),
         _plain("am", "double", "acceleration limits the plan keeps: (1 - kin_margin) acc_max", "EBP_MAX_DIM"),
+        _plain("jm", "double", "jerk limits the plan keeps: (1 - kin_margin) jerk_max", "EBP_MAX_DIM"),
+        _plain("has_jlim", "int32_t", "a jerk limit is set"),
+        _plain("has_nrows", "int32_t", "node rows (the follower's profile at the nodes: torque, jerk) are planned"),
+        _plain("fn_tm", "double", "torque limits of the first free node's row (widened like f_tm)", "EBP_MAX_DIM"),
+        _plain("fn_jm", "double", "jerk limits of the first free node's row (widened)", "EBP_MAX_DIM"),
+        _plain("fs_jm", "double", "the start row's limits (jm dt: the sdd step at a switch; widened)", "EBP_MAX_DIM"),
+        _plain("sdd0", "double", "sdd of the follower where the plan starts (its start row; 0: at rest)"),
         *_FIRST,
         _plain("f_tm", "double", "torque limits of the first segment", "EBP_MAX_DIM"),
         _plain("f_am", "double", "acceleration limits of the first segment", "EBP_MAX_DIM"),
@@ -864,6 +879,26 @@ EBT_PLANNER = Struct(
         *_views("per node [N+1]: velocity bound on b, cumulative quasi-static floor, node s", "bv", "cfloor", "s"),
         *_views("the iterate and its duals", "b", "y", "zt0", "zt1", "za0", "za1", "zv"),
         *_views("Newton work", "dg", "od", "r1", "gw", "ge", "u", "v", "db", "bt", "tau", "hh", "dtl", "dta"),
+        *_views(
+            "node rows [N+1][n]: path and dynamics at the nodes, the duals and values of the torque and jerk rows",
+            "nfp",
+            "nfpp",
+            "nfppp",
+            "nm",
+            "nc",
+            "ng",
+            "nnu",
+            "zn0",
+            "zn1",
+            "zj0",
+            "zj1",
+            "ntl",
+            "njl",
+            "zk0",
+            "zk1",
+            "nkl",
+        ),
+        *_views("node rows [N+1]: the second off-diagonal, banded factor", "od2", "l1", "l2"),
         _plain("ns", "ebt_newton", "the Newton state"),
         _plain("result", "ebt_result", "the last finished re-plan"),
     ),
@@ -906,6 +941,10 @@ EBT_FOLLOWER = Struct(
         _plain("sddd", "double", "path jerk sd dsdd/ds at the last setpoint [1/s^3] (0 where sdd steps)"),
         _plain("q_safe", "double", "last good setpoint position", "EBP_MAX_DIM"),
         _plain("tau", "double", "model torque at the last setpoint (dynamic tables)", "EBP_MAX_DIM"),
+        _plain("meas_s", "double", "the arm's measured s, projected on the path (used by the next re-plan)"),
+        _plain("meas_sd", "double", "the arm's measured sd (used by the next re-plan)"),
+        _plain("meas_set", "int32_t", "1: meas_s, meas_sd are given for the next re-plan start (consumed there)"),
+        _plain("meas_used", "int32_t", "1: the last re-plan started from the measured state"),
     ),
 )
 
