@@ -48,7 +48,8 @@ def test_every_extra_module_is_one_of_pyproject() -> None:
 
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     for module, extra in EXTRA_OF.items():
-        assert any(req.startswith(module) for req in extras[extra]), (module, extra)
+        # a distribution's name may spell the module's "_" as "-" (copp-py provides copp_py)
+        assert any(req.replace("-", "_").startswith(module) for req in extras[extra]), (module, extra)
 
 
 def test_plot_without_matplotlib(
