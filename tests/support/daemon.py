@@ -78,7 +78,12 @@ class Source:
         last: dict[str, Any] = {}
         renewed = time.monotonic()
         while time.monotonic() < deadline:
-            last = self.state()
+            # a state query may go unanswered for seconds while the daemon builds its tables on a
+            # loaded machine (a thread holding the GIL): waiting is what this helper is for
+            reply = self.client.query("state", "", 5.0)
+            if reply is None:
+                continue
+            last = reply
             if last["state"] == name:
                 return last
             if renew and self.token is not None and time.monotonic() - renewed > 0.5:
