@@ -1,4 +1,4 @@
-"""CAN bus factory over python-can, and the bus-load check.
+"""CAN bus factory over python-can.
 
 :func:`open_bus` builds a ``can.BusABC`` from a :class:`BusSpec` of plain values:
 
@@ -14,13 +14,12 @@ no configuration either) so that ``~/.canrc`` or ``CAN_*`` environment variables
 it, and python-can's configuration auto-detection (``detect_available_configs``, which binds
 UDP 0.0.0.0:42000) is never called.
 
-:func:`check_bus_load` refuses a configuration whose frames per SYNC period do not fit the
-bitrate with margin (worst-case bit stuffing, standard 11-bit identifiers).
+The bus load of the driver's cyclic traffic is :mod:`drivers.busload` (pure, so that the
+configuration can check it too).
 """
 
 from __future__ import annotations
 
-import math
 import select
 import socket
 import time
@@ -30,7 +29,7 @@ from typing import Literal
 import can
 from can.interfaces.socketcand import SocketCanDaemonBus
 
-from drivers.errors import BusError, BusLoadError, DriveConfigError
+from drivers.errors import BusError, DriveConfigError
 
 Interface = Literal["socketcan", "virtual", "socketcand"]
 
@@ -136,43 +135,3 @@ def socketcan_available(channel: str = "vcan0") -> tuple[bool, str]:
     except OSError as exc:
         return False, f"SocketCAN {channel} unavailable: {exc}"
     return True, ""
-
-
-def frame_bits(data_bytes: int) -> int:
-    """Worst-case bits on the wire of one standard (11-bit) data frame, with interframe space.
-
-    ``8n + 47 + floor((34 + 8n - 1) / 4)``: 47 bits of frame overhead and intermission plus the
-    worst-case stuff bits over the stuffed region (Davis et al. 2007).
-    """
-    if not 0 <= data_bytes <= 8:
-        raise DriveConfigError(f"classic CAN frames carry 0..8 bytes, not {data_bytes}")
-    return 8 * data_bytes + 47 + (34 + 8 * data_bytes - 1) // 4
-
-
-def check_bus_load(
-    *,
-    n_axes: int,
-    sync_period_s: float,
-    bitrate: int,
-    drive_heartbeat_s: float,
-    max_load: float = 0.5,
-    rpdo_bytes: int = 6,
-    tpdo_bytes: tuple[int, ...] = (6, 6),
-) -> float:
-    """Bus load of the driver's cyclic traffic; :class:`BusLoadError` above ``max_load``.
-
-    Per SYNC period: one SYNC (0 B), one host heartbeat (1 B), per axis one RxPDO and the
-    TxPDOs answering the SYNC; plus the drive heartbeats (1 B) every ``drive_heartbeat_s``.
-    Returns the load as a fraction of ``bitrate``.
-    """
-    if sync_period_s <= 0 or bitrate <= 0 or n_axes < 1:
-        raise DriveConfigError("need sync_period_s > 0, bitrate > 0 and at least one axis")
-    bits = frame_bits(0) + frame_bits(1)
-    bits += n_axes * (frame_bits(rpdo_bytes) + sum(frame_bits(n) for n in tpdo_bytes))
-    per_period = float(bits)
-    if drive_heartbeat_s > 0:
-        per_period += n_axes * frame_bits(1) * sync_period_s / drive_heartbeat_s
-    load = per_period / (bitrate * sync_period_s)
-    if not load <= max_load:
-        raise BusLoadError(load, max_load, math.ceil(per_period), bitrate)
-    return load

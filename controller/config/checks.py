@@ -1,5 +1,5 @@
-"""Checks of values that a library would reject only later: Zenoh key expressions and endpoints,
-and the CAN bus load of the driver's cyclic traffic. Pure functions: text or numbers in, the
+"""Checks of values that a library would reject only later: Zenoh key expressions and endpoints
+(the CAN bus load is the driver's own, :mod:`drivers.busload`). Pure functions: text or numbers in, the
 problem (or None) out, so the pydantic models can name the field before anything starts.
 """
 
@@ -69,20 +69,3 @@ def endpoint_problem(endpoint: str) -> str | None:
     if not _HOSTNAME.match(host) or host.replace(".", "").isdigit():
         return f"{endpoint!r}: {host!r} is neither an IP address nor a host name"
     return None
-
-
-def frame_bits(data_bytes: int) -> int:
-    """Worst-case bits of one standard (11-bit) CAN data frame with interframe space (the same
-    formula as :func:`drivers.bus.frame_bits`, which the config may not import)."""
-    return 8 * data_bytes + 47 + (34 + 8 * data_bytes - 1) // 4
-
-
-def cyclic_bus_load(n_axes: int, sync_period_s: float, bitrate: int, drive_heartbeat_s: float) -> float:
-    """The driver's cyclic bus load as a fraction of ``bitrate`` (as :func:`drivers.bus.check_bus_load`
-    counts it: SYNC, host heartbeat, per axis RxPDO1 (6 B) and TxPDO1/2 (6 B each) per period,
-    plus the drive heartbeats)."""
-    bits = frame_bits(0) + frame_bits(1) + n_axes * (frame_bits(6) + 2 * frame_bits(6))
-    per_period = float(bits)
-    if drive_heartbeat_s > 0:
-        per_period += n_axes * frame_bits(1) * sync_period_s / drive_heartbeat_s
-    return per_period / (bitrate * sync_period_s)

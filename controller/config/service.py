@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from controller.config.checks import cyclic_bus_load, endpoint_problem, key_problem
+from controller.config.checks import endpoint_problem, key_problem
 from controller.config.daemon import CommandsConfig, CommissioningConfig
 from controller.config.guard import GuardConfig
 from controller.config.limits import LimitsConfig
@@ -34,6 +34,7 @@ from controller.config.loading import (
     set_dotted,
 )
 from controller.config.planner import LiftedConfig, PathConfig, PlannerConfig
+from drivers.busload import cyclic_bus_load
 from drivers.epos2.models import MODEL_SUBINDEX_FIELDS, model
 
 

@@ -73,7 +73,7 @@ import canopen
 import numpy as np
 
 from drivers import od
-from drivers.bus import check_bus_load
+from drivers.busload import check_bus_load
 from drivers.cia402 import Controlword, State, state_from_statusword
 from drivers.energy import EnergyEstimator
 from drivers.epos2 import sequences

@@ -9,7 +9,8 @@ import pytest
 from can.interfaces import virtual
 
 from drivers import od
-from drivers.bus import BusSpec, check_bus_load, frame_bits, open_bus, socketcan_available
+from drivers.bus import BusSpec, open_bus, socketcan_available
+from drivers.busload import check_bus_load, frame_bits
 from drivers.cia402 import (
     Command,
     Controlword,

@@ -1,0 +1,66 @@
+"""The CAN bus load of the driver's cyclic traffic (pure: numbers in, a fraction out).
+
+One formula, used twice: the configuration refuses a ``[drives]`` table whose traffic would not
+fit the bitrate before anything starts, and :class:`~drivers.epos2.Epos2Axes` refuses it again
+when it is built outside the service (tests, tools). Frames are counted at their worst case:
+standard 11-bit identifiers with the largest number of stuff bits (Davis et al. 2007).
+"""
+
+from __future__ import annotations
+
+import math
+
+from drivers.errors import BusLoadError, DriveConfigError
+
+#: bytes of the RxPDO1 (controlword, target velocity) and of TxPDO1/TxPDO2 (drivers.od)
+RPDO_BYTES = 6
+TPDO_BYTES = (6, 6)
+
+
+def frame_bits(data_bytes: int) -> int:
+    """Worst-case bits on the wire of one standard (11-bit) data frame, with interframe space.
+
+    ``8n + 47 + floor((34 + 8n - 1) / 4)``: 47 bits of frame overhead and intermission plus the
+    worst-case stuff bits over the stuffed region.
+    """
+    if not 0 <= data_bytes <= 8:
+        raise DriveConfigError(f"classic CAN frames carry 0..8 bytes, not {data_bytes}")
+    return 8 * data_bytes + 47 + (34 + 8 * data_bytes - 1) // 4
+
+
+def bits_per_period(
+    n_axes: int,
+    sync_period_s: float,
+    drive_heartbeat_s: float,
+    *,
+    rpdo_bytes: int = RPDO_BYTES,
+    tpdo_bytes: tuple[int, ...] = TPDO_BYTES,
+) -> float:
+    """Bits of one SYNC period: one SYNC (0 B), one host heartbeat (1 B), per axis one RxPDO and
+    the TxPDOs answering the SYNC, plus the drive heartbeats (1 B) every ``drive_heartbeat_s``."""
+    if not (sync_period_s > 0 and n_axes >= 1):
+        raise DriveConfigError(f"need sync_period_s > 0 and at least one axis, got {sync_period_s} s, {n_axes}")
+    bits = float(frame_bits(0) + frame_bits(1))
+    bits += n_axes * (frame_bits(rpdo_bytes) + sum(frame_bits(n) for n in tpdo_bytes))
+    if drive_heartbeat_s > 0:
+        bits += n_axes * frame_bits(1) * sync_period_s / drive_heartbeat_s
+    return bits
+
+
+def cyclic_bus_load(n_axes: int, sync_period_s: float, bitrate: int, drive_heartbeat_s: float) -> float:
+    """The driver's cyclic bus load as a fraction of ``bitrate`` (:func:`bits_per_period` over the
+    bits one period holds)."""
+    if not bitrate > 0:
+        raise DriveConfigError(f"bitrate must be > 0, got {bitrate}")
+    return bits_per_period(n_axes, sync_period_s, drive_heartbeat_s) / (bitrate * sync_period_s)
+
+
+def check_bus_load(
+    *, n_axes: int, sync_period_s: float, bitrate: int, drive_heartbeat_s: float, max_load: float = 0.5
+) -> float:
+    """:func:`cyclic_bus_load`; :class:`~drivers.errors.BusLoadError` above ``max_load``."""
+    load = cyclic_bus_load(n_axes, sync_period_s, bitrate, drive_heartbeat_s)
+    if not load <= max_load:
+        bits = bits_per_period(n_axes, sync_period_s, drive_heartbeat_s)
+        raise BusLoadError(load, max_load, math.ceil(bits), bitrate)
+    return load
