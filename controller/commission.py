@@ -188,7 +188,7 @@ def scan_command(args: argparse.Namespace, out: TextIO | None = None, err: TextI
         err.write("ebplan drives scan: --listen must be within 0.05..60 s\n")
         return 2
     setup_logging(args.log_level)
-    from drivers.bus import BusSpec, open_bus
+    from drivers.bus import open_bus
     from drivers.epos2.scan import scan
     from drivers.errors import DriveError
 
@@ -202,16 +202,7 @@ def scan_command(args: argparse.Namespace, out: TextIO | None = None, err: TextI
     where = f"{d.interface} {d.channel}" + (f" at {d.host}:{d.port}" if d.interface == "socketcand" else "")
     out.write(f"bus: {where}; {_link(d.interface, d.channel)}\n")
     try:
-        bus = open_bus(
-            BusSpec(
-                d.interface,
-                d.channel,
-                bitrate=d.bitrate,
-                host=d.host,
-                port=d.port,
-                connect_timeout_s=d.connect_timeout_s,
-            )
-        )
+        bus = open_bus(d)  # [drives] is a drivers.settings.BusSpec
         nodes = scan(
             bus,
             listen_s=args.listen,

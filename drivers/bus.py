@@ -1,6 +1,7 @@
 """CAN bus factory over python-can.
 
-:func:`open_bus` builds a ``can.BusABC`` from a :class:`BusSpec` of plain values:
+:func:`open_bus` builds a ``can.BusABC`` from a :class:`~drivers.settings.BusSpec` (the ``[drives]``
+table is one):
 
 - ``socketcan`` on ``can0`` / ``vcan0`` (Linux kernel SocketCAN),
 - ``virtual`` (python-can's in-process bus; every bus on the same channel name sees the others),
@@ -23,30 +24,14 @@ from __future__ import annotations
 import select
 import socket
 import time
-from dataclasses import dataclass
-from typing import Literal
 
 import can
 from can.interfaces.socketcand import SocketCanDaemonBus
 
 from drivers.errors import BusError, DriveConfigError
+from drivers.settings import BusSpec
 
-Interface = Literal["socketcan", "virtual", "socketcand"]
-
-DEFAULT_SOCKETCAND_PORT = 29536
-
-
-@dataclass(frozen=True, slots=True)
-class BusSpec:
-    """Where the CAN bus is: plain values, mapped from the service configuration."""
-
-    interface: Interface = "virtual"
-    channel: str = "vcan0"
-    bitrate: int = 1_000_000  #: bit/s; informative on virtual/socketcand, set on the link
-    host: str = "127.0.0.1"  #: socketcand only
-    port: int = DEFAULT_SOCKETCAND_PORT  #: socketcand only
-    receive_own_messages: bool = False
-    connect_timeout_s: float = 2.0  #: socketcand only: give up connecting after this long
+__all__ = ["BusSpec", "SocketcandBus", "open_bus", "socketcan_available"]
 
 
 class SocketcandBus(SocketCanDaemonBus):
@@ -85,14 +70,14 @@ def open_bus(spec: BusSpec) -> can.BusABC:
             return can.Bus(
                 interface="virtual",
                 channel=spec.channel,
-                receive_own_messages=spec.receive_own_messages,
+                receive_own_messages=False,
                 ignore_config=True,
             )
         if spec.interface == "socketcan":
             return can.Bus(
                 interface="socketcan",
                 channel=spec.channel,
-                receive_own_messages=spec.receive_own_messages,
+                receive_own_messages=False,
                 ignore_config=True,
             )
         if spec.interface == "socketcand":

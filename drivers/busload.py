@@ -1,16 +1,14 @@
 """The CAN bus load of the driver's cyclic traffic (pure: numbers in, a fraction out).
 
-One formula, used twice: the configuration refuses a ``[drives]`` table whose traffic would not
-fit the bitrate before anything starts, and :class:`~drivers.epos2.Epos2Axes` refuses it again
+One formula, checked by :func:`drivers.epos2.config.timing_problem` (against ``max_bus_load``) for
+the service configuration before anything starts, and for :class:`~drivers.epos2.Epos2Axes`
 when it is built outside the service (tests, tools). Frames are counted at their worst case:
 standard 11-bit identifiers with the largest number of stuff bits (Davis et al. 2007).
 """
 
 from __future__ import annotations
 
-import math
-
-from drivers.errors import BusLoadError, DriveConfigError
+from drivers.errors import DriveConfigError
 
 #: bytes of the RxPDO1 (controlword, target velocity) and of TxPDO1/TxPDO2 (drivers.od)
 RPDO_BYTES = 6
@@ -53,14 +51,3 @@ def cyclic_bus_load(n_axes: int, sync_period_s: float, bitrate: int, drive_heart
     if not bitrate > 0:
         raise DriveConfigError(f"bitrate must be > 0, got {bitrate}")
     return bits_per_period(n_axes, sync_period_s, drive_heartbeat_s) / (bitrate * sync_period_s)
-
-
-def check_bus_load(
-    *, n_axes: int, sync_period_s: float, bitrate: int, drive_heartbeat_s: float, max_load: float = 0.5
-) -> float:
-    """:func:`cyclic_bus_load`; :class:`~drivers.errors.BusLoadError` above ``max_load``."""
-    load = cyclic_bus_load(n_axes, sync_period_s, bitrate, drive_heartbeat_s)
-    if not load <= max_load:
-        bits = bits_per_period(n_axes, sync_period_s, drive_heartbeat_s)
-        raise BusLoadError(load, max_load, math.ceil(bits), bitrate)
-    return load

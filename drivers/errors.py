@@ -10,7 +10,6 @@ Hierarchy::
     ├── BusError                  the CAN bus could not be opened or written
     │   └── OtherMasterError      another CANopen master (SYNC, NMT) is on the bus
     ├── DriveConfigError          a configuration the drive or the bus cannot take
-    │   └── BusLoadError          frames per period do not fit the bitrate with margin
     ├── SdoAbortError             the drive answered an SDO with an abort code
     ├── DriveTimeoutError         no answer in time (SDO, boot-up, state change)
     │   └── DriveLostError        a drive's heartbeat stopped or changed state unasked
@@ -86,17 +85,6 @@ class OtherMasterError(BusError):
 
 class DriveConfigError(DriveError):
     """A configuration that the drives or the bus cannot take."""
-
-
-class BusLoadError(DriveConfigError):
-    """The frames of one SYNC period do not fit the bitrate with the required margin."""
-
-    def __init__(self, load: float, limit: float, bits_per_period: int, bitrate: int) -> None:
-        super().__init__(
-            f"bus load {load:.1%} exceeds the limit {limit:.0%} ({bits_per_period} bit per period at {bitrate} bit/s)"
-        )
-        self.load, self.limit = load, limit
-        self.bits_per_period, self.bitrate = bits_per_period, bitrate
 
 
 class SdoAbortError(DriveError):

@@ -21,7 +21,7 @@ from typing import Any
 from controller.config import ServiceConfig
 from controller.service.drives import open_epos2
 from controller.service.motion import Motion
-from controller.service.protocols import DriveSet
+from controller.service.protocols import DriveSet, DriveSetFactory
 from sim.plants.velocity_robot import VelocityDrivenRobot
 
 
@@ -57,7 +57,7 @@ class EmbeddedDrives:
             h.joint - 1: HomeReference(switch_qc=h.switch_qc, switch_width_qc=h.switch_width_qc, index_qc=h.index_qc)
             for h in cfg.sim.home
         }
-        bus = open_bus(BusSpec("virtual", cfg.drives.channel))
+        bus = open_bus(BusSpec(interface="virtual", channel=cfg.drives.channel))
         try:
             sim = SimEpos2Set(
                 bus,
@@ -92,7 +92,7 @@ class EmbeddedDrives:
         return {"mechanical_work_j": self.plant.work_j if self.plant is not None else math.nan}
 
 
-def drive_factory(cfg: ServiceConfig) -> Any:
+def drive_factory(cfg: ServiceConfig) -> DriveSetFactory:
     """The drive-set factory a configuration asks for: the embedded simulation or the EPOS2 drives."""
     if cfg.sim.enabled:
         return EmbeddedDrives()

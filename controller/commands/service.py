@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from controller.commands import common
+
+if TYPE_CHECKING:
+    from controller.config import ServiceConfig
+    from controller.service.protocols import DriveSetFactory
 
 RUN_EXIT_CODES = """exit codes (docs/service.md):
   0  the path completed, or a stop was requested (SIGTERM/SIGINT) at any moment
@@ -42,7 +46,7 @@ def load_service_config(args: argparse.Namespace) -> Any:
         return None
 
 
-def drive_factory(cfg: Any) -> Any:
+def drive_factory(cfg: ServiceConfig) -> DriveSetFactory:
     """The embedded simulation (``sim.enabled``) or the EPOS2 drives: the only place that chooses."""
     from sim.embedded import drive_factory as factory
 

@@ -22,9 +22,7 @@ from controller.config.loading import (
 )
 from controller.config.planner import LiftedConfig, PathConfig, PlannerConfig, SinusoidTermConfig
 from controller.config.service import (
-    AxisModel,
     BudgetSourceConfig,
-    DrivesConfig,
     LoopsConfig,
     RobotConfig,
     ServiceConfig,
@@ -37,12 +35,10 @@ from controller.config.service import (
 )
 
 __all__ = [
-    "AxisModel",
     "BudgetSourceConfig",
     "CommandsConfig",
     "CommissioningConfig",
     "ConfigError",
-    "DrivesConfig",
     "Frozen",
     "GuardConfig",
     "LiftedConfig",

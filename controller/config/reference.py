@@ -132,7 +132,7 @@ def _models_in(tp: Any) -> list[type[BaseModel]]:
 
 
 def _is_list_of_models(tp: Any) -> bool:
-    return typing.get_origin(tp) is list and bool(_models_in(tp))
+    return typing.get_origin(tp) in (list, tuple) and bool(_models_in(tp))
 
 
 def tables(model: type[BaseModel], prefix: str = "") -> list[tuple[str, type[BaseModel], list[Row]]]:

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from controller.config.checks import endpoint_problem, key_problem
 from controller.config.daemon import CommandsConfig, CommissioningConfig
@@ -34,8 +34,7 @@ from controller.config.loading import (
     set_dotted,
 )
 from controller.config.planner import LiftedConfig, PathConfig, PlannerConfig
-from drivers.busload import cyclic_bus_load
-from drivers.epos2.models import MODEL_SUBINDEX_FIELDS, model
+from drivers.epos2.config import Epos2Config, timing_problem
 
 
 class RobotConfig(Frozen):
@@ -131,176 +130,6 @@ class BudgetSourceConfig(Frozen):
     def _capacity(self) -> BudgetSourceConfig:
         if self.source == "reservoir" and self.reservoir_unit == "percent" and self.reservoir_capacity_j is None:
             raise ValueError("a reservoir in percent needs `reservoir_capacity_j`")
-        return self
-
-
-class HomingModel(Frozen):
-    """Homing with the EPOS2's Homing Mode, for an axis whose hardware has a reference (a home
-    switch, the encoder index). ``method`` is 0x6098: 35 actual position, 23 / 27 home switch
-    positive / negative speed, 7 / 11 the same then the index pulse, 34 / 33 index positive /
-    negative speed (``drivers/epos2/models.toml [homing]``). Motor-side units, as the drive takes
-    them. After homing 0x6064 reads ``-home_offset_qc`` at the home position found."""
-
-    method: Literal[35, 23, 27, 7, 11, 34, 33]
-    speed_switch_rpm: int = Field(default=100, ge=1, le=25000, description="0x6099:01 switch search [rpm]")
-    speed_zero_rpm: int = Field(default=10, ge=1, le=25000, description="0x6099:02 zero (edge/index) search [rpm]")
-    acceleration_rpm_s: int = Field(default=1000, ge=1, le=0xFFFF_FFFF, description="0x609A [rpm/s]")
-    home_offset_qc: int = Field(default=0, ge=-(2**31), le=2**31 - 1, description="0x607C [qc]")
-    timeout_s: float = Field(
-        default=60.0,
-        gt=0.0,
-        le=3600.0,
-        description=("give up (halt, exit 1) when the home is not attained within this long [s]"),
-    )
-
-
-class AxisModel(Frozen):
-    """One EPOS2 axis (see ``drivers.epos2.AxisConfig``).
-
-    ``model`` names the drive (``drivers/epos2/models.toml``): its identity is checked at start-up
-    and its ranges bound the motor limits 0x6410 (a value outside them fails here, naming the
-    field). The encoder fields must match what is stored on the drive (checked at start-up).
-    """
-
-    node_id: int = Field(ge=1, le=127)
-    model: Literal["24/2", "24/5", "50/5", "70/10"] = "70/10"
-    gear_ratio: float = Field(default=100.0, gt=0.0)
-    encoder_lines: int = Field(default=500, ge=16, le=2_500_000, description="0x2210:01 pulses per revolution")
-    sensor_type: Literal[1, 2] = Field(default=1, description="0x2210:02: encoder with (1) / without (2) index")
-    sensor_polarity: int = Field(default=0, ge=0, le=0xFFFF, description="0x2210:04 (bit 0: encoder inverted)")
-    max_velocity_rpm: int = Field(default=8000, ge=1, le=25000)
-    acceleration_rpm_s: int = Field(default=10000, ge=1)
-    deceleration_rpm_s: int = Field(default=10000, ge=1)
-    quick_stop_deceleration_rpm_s: int = Field(default=10000, ge=1)
-    continuous_current_ma: int | None = Field(default=None, description="0x6410:01 [mA], written when given")
-    output_current_ma: int | None = Field(default=None, description="0x6410:02 [mA], written when given")
-    thermal_time_constant_100ms: int | None = Field(default=None, description="0x6410:05 [100 ms], written when given")
-    sign: Literal[1, -1] = Field(
-        default=1,
-        description=(
-            "+1 / -1: q_joint = sign * (encoder angle / gear_ratio) + zero_offset_rad (drivers/epos2/joints.py)"
-        ),
-    )
-    zero_offset_rad: float = Field(
-        default=0.0,
-        ge=-100.0,
-        le=100.0,
-        description=("the joint angle where the encoder reads 0 (power-up position, or the home position found) [rad]"),
-    )
-    homing: HomingModel | None = Field(default=None, description="how this axis homes; none: no reference")
-
-    @field_validator("continuous_current_ma", "output_current_ma", "thermal_time_constant_100ms")
-    @classmethod
-    def _within_model(cls, value: int | None, info: ValidationInfo) -> int | None:
-        name = info.data.get("model")
-        if value is None or name is None or info.field_name is None:
-            return value
-        m = model(name)
-        lim = m.limit(info.field_name)
-        if value not in lim:
-            sub = {f: k for k, f in MODEL_SUBINDEX_FIELDS.items()}[info.field_name]
-            raise ValueError(
-                f"{value} outside {lim.low}..{lim.high}, the range of 0x6410:{sub:02X} on an "
-                f"EPOS2 {m.name} ({m.status})"
-            )
-        return value
-
-    @model_validator(mode="after")
-    def _homing(self) -> AxisModel:
-        h = self.homing
-        if h is None:
-            return self
-        for name in ("speed_switch_rpm", "speed_zero_rpm"):
-            if getattr(h, name) > self.max_velocity_rpm:
-                raise ValueError(
-                    f"homing.{name}: {getattr(h, name)} rpm above max_velocity_rpm = {self.max_velocity_rpm} (0x607F)"
-                )
-        if h.speed_zero_rpm > h.speed_switch_rpm:
-            raise ValueError(
-                f"homing.speed_zero_rpm: {h.speed_zero_rpm} rpm above speed_switch_rpm = "
-                f"{h.speed_switch_rpm} (the edge is searched slower than the switch)"
-            )
-        if h.method in (7, 11, 34, 33) and self.sensor_type != 1:
-            raise ValueError(
-                f"homing.method: {h.method} needs the encoder's index pulse, but sensor_type = "
-                f"{self.sensor_type} (0x2210:02: 1 = encoder with index)"
-            )
-        return self
-
-
-class DrivesConfig(Frozen):
-    """The CAN bus and the EPOS2 axes (one per path joint)."""
-
-    interface: Literal["virtual", "socketcand", "socketcan"] = "virtual"
-    channel: str = Field(
-        default="ebplan0",
-        min_length=1,
-        max_length=64,
-        description=("socketcan: the interface (can0); socketcand: the server's bus; virtual: a name"),
-    )
-    host: str = Field(default="127.0.0.1", min_length=1, description="socketcand server")
-    port: int = Field(default=29536, ge=1, le=65535)
-    connect_timeout_s: float = Field(
-        default=2.0, gt=0.0, le=30.0, description=("socketcand: give up connecting to the server after this long [s]")
-    )
-    bitrate: int = Field(default=1_000_000, ge=10_000, le=1_000_000, description="bit/s")
-    max_bus_load: float = Field(
-        default=0.5,
-        gt=0.0,
-        le=0.9,
-        description=("refuse a configuration whose cyclic frames take more than this fraction of the bitrate"),
-    )
-    axes: list[AxisModel] = Field(default_factory=lambda: [AxisModel(node_id=i) for i in (1, 2, 3, 4)])
-    host_node_id: int = Field(default=0x7F, ge=1, le=127, description="node id of the host's heartbeat")
-    consumer_heartbeat_ms: int = Field(
-        default=250,
-        ge=10,
-        le=65535,
-        description=(
-            "0x1016 of every drive: it stops when the host is silent this long [ms]; must exceed the "
-            "control period by > 5 ms"
-        ),
-    )
-    producer_heartbeat_ms: int = Field(default=100, ge=1, le=65535, description="0x1017: drive heartbeat [ms]")
-    drive_heartbeat_timeout_s: float = Field(
-        default=0.35,
-        gt=0.0,
-        le=10.0,
-        description=("the host declares a drive lost after this silence [s]; must exceed producer_heartbeat_ms"),
-    )
-    master_listen_s: float = Field(
-        default=0.3,
-        ge=0.0,
-        le=10.0,
-        description=(
-            "before taking the bus, listen this long for another master (SYNC or NMT) and refuse if "
-            "one is there [s]; 0 = do not listen"
-        ),
-    )
-
-    @field_validator("channel", "host")
-    @classmethod
-    def _no_space(cls, v: str) -> str:
-        if v.strip() != v or any(c.isspace() for c in v):
-            raise ValueError(f"no whitespace allowed, got {v!r}")
-        return v
-
-    @model_validator(mode="after")
-    def _ids(self) -> DrivesConfig:
-        ids = [a.node_id for a in self.axes]
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        if dup:
-            raise ValueError(f"axes: node ids must be unique, {dup} used twice ({ids})")
-        if self.host_node_id in ids:
-            raise ValueError(
-                f"host_node_id: {self.host_node_id} is also an axis's node id ({ids}); the host "
-                "heartbeat would collide with that drive's"
-            )
-        if self.drive_heartbeat_timeout_s * 1000.0 <= self.producer_heartbeat_ms:
-            raise ValueError(
-                f"drive_heartbeat_timeout_s: {self.drive_heartbeat_timeout_s} s must exceed the "
-                f"drives' heartbeat period producer_heartbeat_ms = {self.producer_heartbeat_ms} ms"
-            )
         return self
 
 
@@ -450,7 +279,8 @@ class ServiceConfig(Frozen):
     control: VelocityControlConfig = VelocityControlConfig()
     limits: LimitsConfig = LimitsConfig()
     budget: BudgetSourceConfig = BudgetSourceConfig()
-    drives: DrivesConfig = DrivesConfig()
+    #: the CAN bus and the EPOS2 axes: the driver's own model (drivers/epos2/config.py)
+    drives: Epos2Config
     sim: SimConfig = SimConfig()
     loops: LoopsConfig = LoopsConfig()
     telemetry: TelemetryConfig = TelemetryConfig()
@@ -516,26 +346,11 @@ class ServiceConfig(Frozen):
         from controller.trace.schema import TraceSchema
 
         dt = self.lifted.dt_s
-        d = self.drives
         if not 0.001 <= dt <= 1.0:
             raise ValueError(f"lifted.dt_s: the service's control (SYNC) period must be in [0.001, 1] s, got {dt}")
-        if d.consumer_heartbeat_ms <= 1000.0 * dt + 5.0:
-            raise ValueError(
-                f"drives.consumer_heartbeat_ms: {d.consumer_heartbeat_ms} ms must exceed the control "
-                f"period lifted.dt_s = {dt * 1000:g} ms by more than 5 ms (the host heartbeat is sent "
-                "once per period)"
-            )
-        if d.drive_heartbeat_timeout_s <= dt:
-            raise ValueError(
-                f"drives.drive_heartbeat_timeout_s: {d.drive_heartbeat_timeout_s} s must exceed the "
-                f"control period lifted.dt_s = {dt} s"
-            )
-        load = cyclic_bus_load(n, dt, d.bitrate, d.producer_heartbeat_ms / 1000.0)
-        if load > d.max_bus_load:
-            raise ValueError(
-                f"drives: the cyclic traffic of {n} axes at lifted.dt_s = {dt} s takes {load:.1%} of "
-                f"drives.bitrate = {d.bitrate} bit/s, above drives.max_bus_load = {d.max_bus_load:.0%}"
-            )
+        problem = timing_problem(self.drives, dt, period="lifted.dt_s")
+        if problem is not None:
+            raise ValueError(f"drives.{problem}")
         if self.sim.enabled and self.sim.step_s > dt:
             raise ValueError(f"sim.step_s: {self.sim.step_s} s must not exceed the control period {dt} s")
         rows = int(self.loops.max_duration_s / dt) + 10

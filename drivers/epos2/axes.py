@@ -8,11 +8,12 @@ choice here are in ``docs/epos2-canopen.md``.
 
 Usage from an asyncio control loop::
 
-    axes = Epos2Axes(Epos2Config(axes=(AxisConfig(node_id=1, gear_ratio=100.0), ...)),
-                     open_bus(BusSpec("socketcan", "can0")))
+    config = Epos2Config(interface="socketcan", channel="can0",
+                         axes=(AxisConfig(node_id=1, gear_ratio=100.0), ...))
+    axes = Epos2Axes(config, open_bus(config), sync_period_s=0.02)
     await axes.start()            # NMT reset, boot-up, SDO configuration in PRE-OP, NMT start
     await axes.enable()           # CiA 402: shutdown → switch on → enable operation
-    while running:                # every config.sync_period_s, e.g. 20 ms
+    while running:                # every sync_period_s
         fb = axes.tick(qd_cmd)    # never blocks; raises DriveError on a fault (after stopping)
         ...                       # fb.q_rad, fb.qd_rad_s, fb.current_a, fb.energy_a_rad
     await axes.disable()          # ramp to 0, shutdown, disable voltage, disarm 0x1016
@@ -73,11 +74,11 @@ import canopen
 import numpy as np
 
 from drivers import od
-from drivers.busload import check_bus_load
+from drivers.busload import cyclic_bus_load
 from drivers.cia402 import Controlword, State, state_from_statusword
 from drivers.energy import EnergyEstimator
 from drivers.epos2 import sequences
-from drivers.epos2.config import Epos2Config, HomingConfig
+from drivers.epos2.config import Epos2Config, HomingConfig, timing_problem
 from drivers.epos2.homing import HomingResult, run_homing
 from drivers.epos2.joints import JointMap
 from drivers.epos2.rx import F64, Feedback, FrameCounter, MasterWatch, Receiver
@@ -107,19 +108,21 @@ class Epos2Axes:
     :param config: the drive set.
     :param bus: an open python-can bus (see :func:`drivers.bus.open_bus`); this object takes
         ownership and shuts it down in :meth:`close`.
+    :param sync_period_s: the control (SYNC) period: one :meth:`tick` per period [s]. Refused
+        with :class:`DriveConfigError` when the drive settings cannot take it
+        (:func:`~drivers.epos2.config.timing_problem`).
     """
 
-    def __init__(self, config: Epos2Config, bus: can.BusABC) -> None:
+    def __init__(self, config: Epos2Config, bus: can.BusABC, sync_period_s: float) -> None:
+        problem = timing_problem(config, sync_period_s)
+        if problem is not None:
+            raise DriveConfigError(f"drive settings at a SYNC period of {sync_period_s:g} s: {problem}")
         self.config = config
+        self.sync_period_s = sync_period_s  #: the control (SYNC) period [s]
         n = len(config.axes)
         self.n_axes = n
-        self.load = check_bus_load(
-            n_axes=n,
-            sync_period_s=config.sync_period_s,
-            bitrate=config.bitrate,
-            drive_heartbeat_s=config.producer_heartbeat_ms / 1000.0,
-            max_load=config.max_bus_load,
-        )  #: bus load of the cyclic traffic, fraction of the bitrate
+        #: bus load of the cyclic traffic, fraction of the bitrate
+        self.load = cyclic_bus_load(n, sync_period_s, config.bitrate, config.producer_heartbeat_ms / 1000.0)
         self._network = canopen.Network(bus)
         # Instance overrides of canopen's class-level tunables: a short receive cycle lets the
         # notifier thread end before the bus is shut down (else it raises on a closed bus).
@@ -516,7 +519,7 @@ class Epos2Axes:
         """End a non-control cycle: RxPDOs with zero velocity, then sleep out the period."""
         for axis, cw in enumerate(controlwords):
             self._send_rpdo(axis, cw, 0)
-        rest = self.config.sync_period_s - (time.monotonic() - t0)
+        rest = self.sync_period_s - (time.monotonic() - t0)
         await asyncio.sleep(max(0.0, rest))
 
     # ------------------------------------------------------------------ the control tick
@@ -560,7 +563,7 @@ class Epos2Axes:
         joints.positions(self._pos, out=fb.q_rad)
         joints.velocities(self._vel, out=fb.qd_rad_s)
         joints.currents(self._cur, out=fb.current_a)
-        self._energy.update(fb.current_a, fb.qd_rad_s, self.config.sync_period_s)
+        self._energy.update(fb.current_a, fb.qd_rad_s, self.sync_period_s)
         fb.energy_a_rad = self._energy.total
 
         verdict = self._supervisor.check(snap, time.monotonic())

@@ -142,7 +142,9 @@ def _sources(text: str) -> dict[tuple[int, int | None], str]:
 
 def _roles() -> dict[str, list[str]]:
     """Who uses which entry, from the driver's start-up plan (every optional write configured)."""
-    axis = AxisConfig(1, continuous_current_ma=1000, output_current_ma=2000, thermal_time_constant_100ms=40)
+    axis = AxisConfig(
+        node_id=1, gear_ratio=100.0, continuous_current_ma=1000, output_current_ma=2000, thermal_time_constant_100ms=40
+    )
     plan = startup_plan(axis, Epos2Config(axes=(axis,)))
     roles: dict[str, list[str]] = {}
 
@@ -162,7 +164,7 @@ def _roles() -> dict[str, list[str]]:
         elif isinstance(step, Log):
             add(step.entry, "D logs")
     add(od.CONSUMER_HEARTBEAT_1, "D writes 0 (disable, close)")
-    homed = AxisConfig(1, homing=HomingConfig(method=23))
+    homed = AxisConfig(node_id=1, gear_ratio=100.0, homing=HomingConfig(method=23))
     for step in homing_plan(homed) + velocity_mode_plan():
         if isinstance(step, Write):
             add(step.entry, "D writes (homing)")

@@ -147,7 +147,7 @@ def test_socketcand_client_reports_the_server_closing_the_connection() -> None:
 
         t = threading.Thread(target=serve, daemon=True)
         t.start()
-        bus = open_bus(BusSpec("socketcand", "can0", port=port))
+        bus = open_bus(BusSpec(interface="socketcand", channel="can0", port=port))
         try:
             bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
             t.join(5)
@@ -166,6 +166,7 @@ def _axes_config() -> Epos2Config:
         consumer_heartbeat_ms=200,
         producer_heartbeat_ms=50,
         drive_heartbeat_timeout_s=0.3,
+        master_listen_s=0.0,
     )
 
 
@@ -186,13 +187,13 @@ def test_in_process_a_silent_bus_is_named_and_disable_and_close_do_not_wait(requ
     """The drives' side of the bus goes (their bus is shut down) while the loop keeps ticking:
     "CAN bus silent" (not one axis), within the heartbeat timeout; disable() and close() return
     at once instead of waiting out the ramp, state and SDO timeouts (3 s + 2 × 1 s + 4 × 0.3 s)."""
-    spec = BusSpec("virtual", f"vcan-bus-silent-{request.node.name}")
+    spec = BusSpec(interface="virtual", channel=f"vcan-bus-silent-{request.node.name}")
     cfg = _axes_config()
 
     async def body() -> None:
         sim = SimEpos2Set(open_bus(spec), [SimAxisConfig(a.node_id, a.gear_ratio) for a in cfg.axes])
         sim.start()
-        axes = Epos2Axes(cfg, open_bus(spec))
+        axes = Epos2Axes(cfg, open_bus(spec), PERIOD_S)
         sim_stopped = False
         try:
             await axes.start()
@@ -227,13 +228,13 @@ def test_in_process_a_stall_of_the_host_is_not_taken_for_a_silent_bus(request: p
     tick, every frame time) under its receive lock, with a GIL switch interval long enough that
     no other thread runs before that tick has checked (a real stall leaves a race: the receive
     thread may handle a queued frame first)."""
-    spec = BusSpec("virtual", f"vcan-host-stall-{request.node.name}")
+    spec = BusSpec(interface="virtual", channel=f"vcan-host-stall-{request.node.name}")
     cfg = _axes_config()
 
     async def body() -> None:
         sim = SimEpos2Set(open_bus(spec), [SimAxisConfig(a.node_id, a.gear_ratio) for a in cfg.axes])
         sim.start()
-        axes = Epos2Axes(cfg, open_bus(spec))
+        axes = Epos2Axes(cfg, open_bus(spec), PERIOD_S)
         try:
             await axes.start()
             await axes.enable()

@@ -18,6 +18,22 @@ from tests.support.processes import CONFIG, ROOT
 
 SHIPPED = ROOT / "controller" / "config" / "demo.toml"
 
+
+def _axes(*extra: str) -> str:
+    """``drives.axes=`` of four axes (node ids 1..4, gear ratio 100); ``extra[k]`` holds TOML fields
+    for axis k (a key given there replaces the default one)."""
+    tables = []
+    for k in range(4):
+        fields = {"node_id": str(k + 1), "gear_ratio": "100"}
+        text = extra[k] if k < len(extra) else ""
+        for item in ([] if not text else [text]) if text.startswith("homing=") else text.split(","):
+            if item.strip():
+                key, value = item.split("=", 1)
+                fields[key.strip()] = value.strip()
+        tables.append("{" + ", ".join(f"{key} = {value}" for key, value in fields.items()) + "}")
+    return "drives.axes=[" + ", ".join(tables) + "]"
+
+
 # (override, the field the message must name): every kind of bad value
 BAD = [
     ("planner.mu=-1", "planner.mu"),
@@ -51,33 +67,21 @@ BAD = [
     ("drives.bitrate=5", "drives.bitrate"),
     ('drives.interface="pcan"', "drives.interface"),
     ("drives.consumer_heartbeat_ms=1", "drives.consumer_heartbeat_ms"),
-    ("drives.axes=[]", "path"),  # a 2-component... 4-component joint path needs 4 axes
-    ("drives.axes=[{node_id=0}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.node_id"),
-    ("drives.axes=[{node_id=200}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.node_id"),
-    ("drives.axes=[{node_id=1, gear_ratio=-100}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.gear_ratio"),
-    (
-        "drives.axes=[{node_id=1, max_velocity_rpm=90000}, {node_id=2}, {node_id=3}, {node_id=4}]",
-        "drives.axes.0.max_velocity_rpm",
-    ),
+    ("drives.axes=[]", "drives.axes"),  # at least one axis
+    ("drives.axes=[{node_id=1}]", "drives.axes.0.gear_ratio"),  # required: no guessed gear ratio
+    (_axes("node_id=0"), "drives.axes.0.node_id"),
+    (_axes("node_id=200"), "drives.axes.0.node_id"),
+    (_axes("gear_ratio=-100"), "drives.axes.0.gear_ratio"),
+    (_axes("max_velocity_rpm=90000"), "drives.axes.0.max_velocity_rpm"),
     # motor limits bounded by the model's 0x6410 ranges (drivers/epos2/models.toml)
-    (
-        "drives.axes=[{node_id=1}, {node_id=2, continuous_current_ma=10001}, {node_id=3}, {node_id=4}]",
-        "drives.axes.1.continuous_current_ma",
-    ),
-    (
-        'drives.axes=[{node_id=1, model="24/5", output_current_ma=10001}, {node_id=2}, {node_id=3}, {node_id=4}]',
-        "drives.axes.0.output_current_ma",
-    ),
-    (
-        "drives.axes=[{node_id=1, thermal_time_constant_100ms=0}, {node_id=2}, {node_id=3}, {node_id=4}]",
-        "drives.axes.0.thermal_time_constant_100ms",
-    ),
-    ('drives.axes=[{node_id=1, model="70/5"}, {node_id=2}, {node_id=3}, {node_id=4}]', "drives.axes.0.model"),
-    ("drives.axes=[{node_id=1, sensor_type=3}, {node_id=2}, {node_id=3}, {node_id=4}]", "drives.axes.0.sensor_type"),
-    (
-        "drives.axes=[{node_id=1, encoder_lines=8}, {node_id=2}, {node_id=3}, {node_id=4}]",
-        "drives.axes.0.encoder_lines",
-    ),
+    (_axes("", "continuous_current_ma=10001"), "drives.axes.1.continuous_current_ma"),
+    (_axes('model="24/5", output_current_ma=10001'), "drives.axes.0.output_current_ma"),
+    (_axes("thermal_time_constant_100ms=0"), "drives.axes.0.thermal_time_constant_100ms"),
+    (_axes('model="70/5"'), "drives.axes.0.model"),
+    (_axes("sensor_type=3"), "drives.axes.0.sensor_type"),
+    (_axes("encoder_lines=8"), "drives.axes.0.encoder_lines"),
+    (_axes("homing={method=23, speed_switch_rpm=10, speed_zero_rpm=50}"), "drives.axes.0.homing"),
+    ("drives.master_listen_s=0.1", "drives: master_listen_s"),  # hears an idle host (100 ms) once at most
     ('path.kind="zigzag"', "path.kind"),
     ("path.grid_n=1", "path.grid_n"),
     ("path.offset=[0.0, 1.0]", "path"),

@@ -45,7 +45,7 @@ def _wait(pred: Callable[[], bool], timeout_s: float) -> bool:
     ids=["driver-configured", "forced-no-action", "forced-quick-stop"],
 )
 def test_host_silence_does_what_0x6007_says(request: pytest.FixtureRequest, forced: int | None, after: State) -> None:
-    spec = BusSpec("virtual", f"vcan-hb-reaction-{request.node.callspec.id}")
+    spec = BusSpec(interface="virtual", channel=f"vcan-hb-reaction-{request.node.callspec.id}")
     cfg = axes_config(
         axes=tuple(
             a
@@ -92,7 +92,7 @@ def test_host_silence_does_what_0x6007_says(request: pytest.FixtureRequest, forc
 def test_the_fault_reaction_ramps_with_the_quick_stop_deceleration(request: pytest.FixtureRequest) -> None:
     """0x605E = 2 (the driver's): from 1910 rpm at 8000 rpm/s the drive needs ~0.24 s to reach 0
     and FAULT; with the profile deceleration (30000 rpm/s, 0x605E = 1) it would take ~0.06 s."""
-    spec = BusSpec("virtual", f"vcan-hb-ramp-{request.node.name}")
+    spec = BusSpec(interface="virtual", channel=f"vcan-hb-ramp-{request.node.name}")
     cfg = axes_config(
         axes=tuple(
             a

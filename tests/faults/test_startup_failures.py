@@ -42,7 +42,7 @@ CASES = [
     # --- configuration: exit 2, nothing started ----------------------------------------------
     Case(
         "duplicate-node-ids",
-        ("drives.axes=[{node_id=1},{node_id=1},{node_id=3},{node_id=4}]",),
+        ("drives.axes=[{node_id=1, gear_ratio=100}, {node_id=1, gear_ratio=100}, {node_id=3, gear_ratio=100}]",),
         2,
         "node ids must be unique",
     ),
@@ -144,7 +144,7 @@ class _Master:
         self.port = int(self.hub.stdout.readline().split()[2])
         from drivers.bus import BusSpec, open_bus
 
-        self.bus = open_bus(BusSpec("socketcand", "can0", port=self.port))
+        self.bus = open_bus(BusSpec(interface="socketcand", channel="can0", port=self.port))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()

@@ -25,9 +25,9 @@ def bus_kind(request: pytest.FixtureRequest) -> str:
 def spec(bus_kind: str, request: pytest.FixtureRequest) -> BusSpec:
     """Bus spec with a channel name unique to the test (virtual) or vcan0."""
     if bus_kind == "vcan0":
-        return BusSpec("socketcan", "vcan0")
+        return BusSpec(interface="socketcan", channel="vcan0")
     name = re.sub(r"[^A-Za-z0-9_.-]", "_", request.node.name)
-    return BusSpec("virtual", f"vcan-{name}")
+    return BusSpec(interface="virtual", channel=f"vcan-{name}")
 
 
 @pytest.fixture(autouse=True)

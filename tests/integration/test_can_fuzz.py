@@ -22,7 +22,7 @@ DRIVER_IDS = [base + n for n in NODE_IDS for base in (0x180, 0x280, 0x80, od.HEA
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_malformed_frames_do_not_crash_the_driver(seed: int) -> None:
-    spec = BusSpec("virtual", f"vcan-fuzz-{seed}")
+    spec = BusSpec(interface="virtual", channel=f"vcan-fuzz-{seed}")
     rnd = random.Random(seed)
 
     async def body() -> None:

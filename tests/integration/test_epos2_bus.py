@@ -244,8 +244,13 @@ def test_emcy_on_one_axis_raises_typed_fault_and_stops_the_others(spec: BusSpec)
 
 
 def test_sdo_abort_names_object_and_code(spec: BusSpec) -> None:
+    cfg = axes_config()
+    # past the configuration's own bound (model_copy does not validate): the drive's abort is the news
+    too_fast = cfg.axes[0].model_copy(update={"max_velocity_rpm": 30000})
+    cfg = cfg.model_copy(update={"axes": (too_fast, *cfg.axes[1:])})
+
     async def body() -> None:
-        async with rig(spec, axes_config(axis_max_velocity_rpm=30000)) as r:
+        async with rig(spec, cfg) as r:
             with pytest.raises(SdoAbortError) as info:
                 await r.axes.start()
             err = info.value
@@ -320,7 +325,7 @@ def test_wire_transcript_of_enable_sequence_and_one_tick(spec: BusSpec) -> None:
     """Pins the exact bytes the driver puts on the bus, and the drive's answers."""
     from drivers.epos2 import AxisConfig, Epos2Config
 
-    cfg = Epos2Config(axes=(AxisConfig(1, gear_ratio=100.0),), consumer_heartbeat_ms=100)
+    cfg = Epos2Config(axes=(AxisConfig(node_id=1, gear_ratio=100.0),), consumer_heartbeat_ms=100, master_listen_s=0.0)
 
     async def body() -> None:
         sniffer = Sniffer()

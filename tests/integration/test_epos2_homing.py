@@ -23,7 +23,13 @@ QPR = 2000.0  # 500 lines
 
 
 def config(*axes: AxisConfig) -> Epos2Config:
-    return Epos2Config(axes=axes, consumer_heartbeat_ms=200, producer_heartbeat_ms=50, drive_heartbeat_timeout_s=0.3)
+    return Epos2Config(
+        axes=axes,
+        consumer_heartbeat_ms=200,
+        producer_heartbeat_ms=50,
+        drive_heartbeat_timeout_s=0.3,
+        master_listen_s=0.0,
+    )
 
 
 async def ticks(axes: Epos2Axes, velocities: list[float], n: int) -> None:
@@ -37,7 +43,9 @@ async def ticks(axes: Epos2Axes, velocities: list[float], n: int) -> None:
 def test_sign_and_offset_map_motor_to_joint_both_ways(spec: BusSpec) -> None:
     """Axis 1 inverted with an offset, axis 2 plain: the same joint command turns the motors
     opposite ways, and both joints read (and move) as commanded."""
-    cfg = config(AxisConfig(1, gear_ratio=GEAR, sign=-1, zero_offset_rad=0.5), AxisConfig(2, gear_ratio=GEAR))
+    cfg = config(
+        AxisConfig(node_id=1, gear_ratio=GEAR, sign=-1, zero_offset_rad=0.5), AxisConfig(node_id=2, gear_ratio=GEAR)
+    )
 
     async def body() -> None:
         async with rig(spec, cfg) as r:
@@ -68,7 +76,10 @@ def test_home_switch_then_back_to_profile_velocity(spec: BusSpec) -> None:
     h = HomingConfig(
         method=23, speed_switch_rpm=600, speed_zero_rpm=60, acceleration_rpm_s=5000, home_offset_qc=100, timeout_s=10
     )
-    cfg = config(AxisConfig(1, gear_ratio=GEAR, sign=-1, zero_offset_rad=0.5, homing=h), AxisConfig(2, gear_ratio=GEAR))
+    cfg = config(
+        AxisConfig(node_id=1, gear_ratio=GEAR, sign=-1, zero_offset_rad=0.5, homing=h),
+        AxisConfig(node_id=2, gear_ratio=GEAR),
+    )
     drives = [SimAxisConfig(1, GEAR, home=HomeReference(switch_qc=3000.0)), SimAxisConfig(2, GEAR)]
 
     async def body() -> None:
@@ -100,7 +111,9 @@ def test_homing_error_and_timeout_halt_and_restore_profile_velocity(spec: BusSpe
     a HomingTimeoutError after the axis's timeout; both leave the axis halted, in PVM."""
     fail = HomingConfig(method=23, speed_switch_rpm=600, speed_zero_rpm=60, acceleration_rpm_s=5000, timeout_s=10)
     slow = HomingConfig(method=27, speed_switch_rpm=300, speed_zero_rpm=30, acceleration_rpm_s=5000, timeout_s=0.5)
-    cfg = config(AxisConfig(1, gear_ratio=GEAR, homing=fail), AxisConfig(2, gear_ratio=GEAR, homing=slow))
+    cfg = config(
+        AxisConfig(node_id=1, gear_ratio=GEAR, homing=fail), AxisConfig(node_id=2, gear_ratio=GEAR, homing=slow)
+    )
     drives = [
         SimAxisConfig(1, GEAR, home=HomeReference(switch_qc=-5000.0, travel_limit_qc=1000.0)),
         SimAxisConfig(2, GEAR),

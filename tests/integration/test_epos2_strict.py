@@ -17,6 +17,7 @@ import time
 
 import can
 import pytest
+from pydantic import ValidationError
 
 from drivers import od
 from drivers.bus import BusSpec, open_bus
@@ -202,7 +203,7 @@ def test_event_driven_tpdo_respects_the_inhibit_time(request: pytest.FixtureRequ
     sooner than 50 ms after the previous one, the last change not lost."""
     channel = _channel(request)
     sniffer = Sniffer()
-    with open_bus(BusSpec("virtual", channel)) as bus:
+    with open_bus(BusSpec(interface="virtual", channel=channel)) as bus:
         notifier = can.Notifier(bus, [sniffer], timeout=0.02)
         try:
             with sdo_rig(channel) as r:
@@ -272,8 +273,8 @@ def test_the_driver_refuses_a_drive_set_up_differently(
     stored: tuple[od.Entry, int] | None,
     message: str,
 ) -> None:
-    spec = BusSpec("virtual", _channel(request))
-    cfg = Epos2Config(axes=(AxisConfig(1, gear_ratio=100.0),), consumer_heartbeat_ms=100)
+    spec = BusSpec(interface="virtual", channel=_channel(request))
+    cfg = Epos2Config(axes=(AxisConfig(node_id=1, gear_ratio=100.0),), consumer_heartbeat_ms=100, master_listen_s=0.0)
     drives = [dataclasses.replace(sim_axes(cfg)[0], **drive)]  # type: ignore[arg-type]
 
     async def body() -> None:
@@ -288,27 +289,35 @@ def test_the_driver_refuses_a_drive_set_up_differently(
 
 
 def test_motor_limits_are_bounded_per_model_before_anything_starts() -> None:
-    AxisConfig(1, model="70/10", continuous_current_ma=10000, output_current_ma=25000, thermal_time_constant_100ms=5400)
+    AxisConfig(
+        node_id=1,
+        gear_ratio=100.0,
+        model="70/10",
+        continuous_current_ma=10000,
+        output_current_ma=25000,
+        thermal_time_constant_100ms=5400,
+    )
     with pytest.raises(
-        DriveConfigError,
-        match=r"node 1: continuous_current_ma = 5001 \(0x6410:01\) outside 0..5000 "
-        r"of the EPOS2 24/5",
+        ValidationError,
+        match=r"continuous_current_ma\n  Value error, 5001 outside 0..5000, the range of 0x6410:01 on an EPOS2 24/5",
     ):
-        AxisConfig(1, model="24/5", continuous_current_ma=5001)
-    with pytest.raises(DriveConfigError, match=r"thermal_time_constant_100ms = 0 \(0x6410:05\) outside 1..5400"):
-        AxisConfig(1, thermal_time_constant_100ms=0)
-    with pytest.raises(DriveConfigError, match="model '70/5' not supported"):
-        AxisConfig(1, model="70/5")
-    with pytest.raises(DriveConfigError, match=r"sensor type 3 \(0x2210:02"):
-        AxisConfig(1, sensor_type=3)
+        AxisConfig(node_id=1, gear_ratio=100.0, model="24/5", continuous_current_ma=5001)
+    with pytest.raises(
+        ValidationError, match=r"thermal_time_constant_100ms\n.*0 outside 1..5400, the range of 0x6410:05"
+    ):
+        AxisConfig(node_id=1, gear_ratio=100.0, thermal_time_constant_100ms=0)
+    with pytest.raises(ValidationError, match=r"model\n  Input should be '24/2', '24/5', '50/5' or '70/10'"):
+        AxisConfig(node_id=1, gear_ratio=100.0, model="70/5")
+    with pytest.raises(ValidationError, match=r"sensor_type\n  Input should be 1 or 2"):
+        AxisConfig(node_id=1, gear_ratio=100.0, sensor_type=3)
 
 
 def test_a_valid_start_with_every_setting_configured(request: pytest.FixtureRequest) -> None:
     """Motor limits at the top of the 24/5 ranges, another encoder and an inverted one: accepted
     by the strict drive, written and read back as configured."""
-    spec = BusSpec("virtual", _channel(request))
+    spec = BusSpec(interface="virtual", channel=_channel(request))
     ax = AxisConfig(
-        1,
+        node_id=1,
         gear_ratio=50.0,
         model="24/5",
         encoder_lines=1024,
@@ -318,7 +327,7 @@ def test_a_valid_start_with_every_setting_configured(request: pytest.FixtureRequ
         output_current_ma=10000,
         thermal_time_constant_100ms=5400,
     )
-    cfg = Epos2Config(axes=(ax,), consumer_heartbeat_ms=100)
+    cfg = Epos2Config(axes=(ax,), consumer_heartbeat_ms=100, master_listen_s=0.0)
 
     async def body() -> None:
         async with rig(spec, cfg) as r:

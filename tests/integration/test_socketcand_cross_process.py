@@ -18,7 +18,7 @@ from drivers.bus import BusSpec, open_bus
 from drivers.cia402 import State
 from drivers.epos2 import Epos2Axes
 from sim.devices.socketcand_hub import SocketcandHub
-from tests.support.can_rig import NODE_IDS, axes_config, run
+from tests.support.can_rig import NODE_IDS, SYNC_S, axes_config, run
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
@@ -63,8 +63,8 @@ def test_driver_and_simulated_drives_in_separate_processes(hub_port: int) -> Non
         assert sim.stdout.readline().strip() == "ready"
 
         async def body() -> None:
-            bus = open_bus(BusSpec("socketcand", "can0", port=hub_port))
-            axes = Epos2Axes(axes_config(consumer_heartbeat_ms=200), bus)
+            bus = open_bus(BusSpec(interface="socketcand", channel="can0", port=hub_port))
+            axes = Epos2Axes(axes_config(consumer_heartbeat_ms=200), bus, SYNC_S)
             try:
                 await axes.start()
                 await axes.enable()
@@ -106,9 +106,13 @@ def test_hub_relays_frames_between_clients_in_process() -> None:
     t = threading.Thread(target=serve, daemon=True)
     t.start()
     assert ready.wait(5)
-    spec = BusSpec("socketcand", "can0", port=port_box[0])
+    spec = BusSpec(interface="socketcand", channel="can0", port=port_box[0])
     try:
-        with open_bus(spec) as a, open_bus(spec) as b, open_bus(BusSpec("socketcand", "other", port=port_box[0])) as c:
+        with (
+            open_bus(spec) as a,
+            open_bus(spec) as b,
+            open_bus(BusSpec(interface="socketcand", channel="other", port=port_box[0])) as c,
+        ):
             a.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
             a.send(can.Message(arbitration_id=0x1ABCDE, data=b"\x01\xff", is_extended_id=True))
             m1 = b.recv(2.0)

@@ -16,6 +16,7 @@ from sim.devices.epos2 import SimAxisConfig, SimEpos2Set
 
 NODE_IDS = (1, 2, 3, 4)
 GEAR = 100.0
+SYNC_S = 0.02  #: the control (SYNC) period of the bus tests [s]
 VCAN_OK, VCAN_WHY = socketcan_available("vcan0")
 
 
@@ -30,7 +31,8 @@ def run(coro: Coroutine[Any, Any, None], timeout_s: float = 20.0) -> None:
 
 
 def axes_config(**overrides: Any) -> Epos2Config:
-    """Four axes, gear 100, consumer heartbeat 200 ms, SYNC 20 ms."""
+    """Four axes, gear 100, consumer heartbeat 200 ms, no listen for another master (the tests of
+    that set ``master_listen_s``)."""
     axis_kw = {k[5:]: overrides.pop(k) for k in list(overrides) if k.startswith("axis_")}
     axes = tuple(AxisConfig(node_id=n, gear_ratio=GEAR, **axis_kw) for n in NODE_IDS)
     kw: dict[str, Any] = {
@@ -38,6 +40,7 @@ def axes_config(**overrides: Any) -> Epos2Config:
         "consumer_heartbeat_ms": 200,
         "producer_heartbeat_ms": 50,
         "drive_heartbeat_timeout_s": 0.3,
+        "master_listen_s": 0.0,
     }
     kw.update(overrides)
     return Epos2Config(**kw)
@@ -75,7 +78,7 @@ async def rig(
     config = config or axes_config()
     sim = SimEpos2Set(open_bus(spec), drives or sim_axes(config))
     sim.start()
-    axes = Epos2Axes(config, open_bus(spec))
+    axes = Epos2Axes(config, open_bus(spec), SYNC_S)
     try:
         yield Rig(sim, axes)
     finally:

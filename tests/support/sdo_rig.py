@@ -53,7 +53,7 @@ def sdo_rig(channel: str, axis: SimAxisConfig | None = None) -> Iterator[SdoRig]
     """A simulated EPOS2 (default node 1, a 70/10) in PRE-OPERATIONAL and an SDO client, on the
     virtual channel ``channel``; both buses shut down on exit."""
     axis = axis or SimAxisConfig(1)
-    spec = BusSpec("virtual", channel)
+    spec = BusSpec(interface="virtual", channel=channel)
     sim = SimEpos2Set(open_bus(spec), [axis])
     sim.start()
     client = canopen.Network(open_bus(spec))

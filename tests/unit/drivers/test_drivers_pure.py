@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 from can.interfaces import virtual
+from pydantic import ValidationError
 
 from drivers import od
 from drivers.bus import BusSpec, open_bus, socketcan_available
-from drivers.busload import check_bus_load, frame_bits
+from drivers.busload import cyclic_bus_load, frame_bits
 from drivers.cia402 import (
     Command,
     Controlword,
@@ -23,7 +24,8 @@ from drivers.cia402 import (
 )
 from drivers.energy import EnergyEstimator
 from drivers.epos2 import AxisConfig, Epos2Config, rpm_from_rad_s
-from drivers.errors import BusLoadError, DriveConfigError, DriveFaultError, SdoAbortError
+from drivers.epos2.config import timing_problem
+from drivers.errors import DriveFaultError, SdoAbortError
 
 
 @pytest.mark.parametrize(
@@ -104,12 +106,17 @@ def test_error_messages_name_axis_object_and_code() -> None:
 def test_frame_bits_and_bus_load_check() -> None:
     assert frame_bits(0) == 47 + 8
     assert frame_bits(8) == 64 + 47 + 24
-    load = check_bus_load(n_axes=4, sync_period_s=0.02, bitrate=1_000_000, drive_heartbeat_s=0.1)
+    load = cyclic_bus_load(4, 0.02, 1_000_000, 0.1)
     # 1 SYNC + 1 host heartbeat + 4 × (RxPDO + 2 TxPDO of 6 B) + drive heartbeats = 1552 bit
     # per 20 ms at worst-case stuffing: 7.8 % (the notes' "about 2.5 %" undercounts).
     assert load == pytest.approx(1552 / 20_000)
-    with pytest.raises(BusLoadError, match="exceeds"):
-        check_bus_load(n_axes=8, sync_period_s=0.001, bitrate=125_000, drive_heartbeat_s=0.1)
+    axes = tuple(AxisConfig(node_id=n, gear_ratio=100.0) for n in range(1, 9))
+    slow = Epos2Config(axes=axes, bitrate=125_000, consumer_heartbeat_ms=10)
+    problem = timing_problem(slow, 0.001)
+    assert problem is not None
+    assert problem.field == "max_bus_load"
+    assert "8 axes" in problem.text
+    assert timing_problem(Epos2Config(axes=axes[:4]), 0.02) is None
 
 
 def test_energy_estimate_of_eq_5_1() -> None:
@@ -121,14 +128,20 @@ def test_energy_estimate_of_eq_5_1() -> None:
 
 
 def test_config_validation_and_unit_conversion() -> None:
-    with pytest.raises(DriveConfigError):
-        Epos2Config(axes=(AxisConfig(1), AxisConfig(1)))
-    with pytest.raises(DriveConfigError):
-        Epos2Config(axes=(AxisConfig(1),), consumer_heartbeat_ms=20)
-    with pytest.raises(DriveConfigError):
-        AxisConfig(1, gear_ratio=math.nan)
-    with pytest.raises(DriveConfigError):
-        Epos2Config(axes=(AxisConfig(127),))  # host id 127 taken
+    one = AxisConfig(node_id=1, gear_ratio=100.0)
+    with pytest.raises(ValidationError, match="node ids must be unique"):
+        Epos2Config(axes=(one, one))
+    problem = timing_problem(Epos2Config(axes=(one,), consumer_heartbeat_ms=20), 0.02)
+    assert problem is not None
+    assert problem.field == "consumer_heartbeat_ms"
+    with pytest.raises(ValidationError, match="gear_ratio"):
+        AxisConfig(node_id=1, gear_ratio=math.nan)
+    with pytest.raises(ValidationError, match="gear_ratio"):
+        AxisConfig(node_id=1)  # type: ignore[call-arg]  # required: no guessed gear
+    with pytest.raises(ValidationError, match="host_node_id"):
+        Epos2Config(axes=(AxisConfig(node_id=127, gear_ratio=1.0),))  # host id 127 taken
+    with pytest.raises(ValidationError, match="master_listen_s"):
+        Epos2Config(axes=(one,), master_listen_s=0.1)  # hears an idle host (every 100 ms) once at most
     assert rpm_from_rad_s(1.0, 100.0) == 955
     assert rpm_from_rad_s(-2 * math.pi, 1.0) == -60
 
@@ -136,7 +149,7 @@ def test_config_validation_and_unit_conversion() -> None:
 def test_bus_factory_opens_virtual_ignoring_config(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CAN_INTERFACE", "socketcan")  # must be ignored
     monkeypatch.setenv("CAN_CHANNEL", "can9")
-    with open_bus(BusSpec("virtual", "unit-bus-factory")) as bus:
+    with open_bus(BusSpec(interface="virtual", channel="unit-bus-factory")) as bus:
         assert bus.channel_info.startswith("Virtual bus channel unit-bus-factory")
     assert "unit-bus-factory" not in virtual.channels
     ok, why = socketcan_available("vcan0")

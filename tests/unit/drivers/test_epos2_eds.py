@@ -11,12 +11,18 @@ import canopen
 import pytest
 from canopen import objectdictionary as cod
 
-from controller.config.service import AxisModel
 from drivers import od
 from drivers.epos2 import eds_table
-from drivers.epos2.config import AxisConfig, Epos2Config
+from drivers.epos2.config import AxisConfig, Epos2Config, HomingConfig
 from drivers.epos2.eds import eds_path, entries, load_od
-from drivers.epos2.models import MODEL_SUBINDEX_FIELDS, MODELS, TEMPLATE_MODEL, VALUE_SET_OBJECTS, VALUE_SETS
+from drivers.epos2.models import (
+    HOMING_METHODS,
+    MODEL_SUBINDEX_FIELDS,
+    MODELS,
+    TEMPLATE_MODEL,
+    VALUE_SET_OBJECTS,
+    VALUE_SETS,
+)
 from drivers.epos2.setup import Check, Log, Write, startup_plan
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -59,10 +65,10 @@ def test_pdo_contents_are_mappable_in_their_direction() -> None:
 
 
 def _plans() -> list[tuple[str, AxisConfig]]:
-    out = [("defaults", AxisConfig(1))]
+    out = [("defaults", AxisConfig(node_id=1, gear_ratio=100.0))]
     for m in MODELS.values():  # every model at the top of its motor-limit ranges
         kw = {f: m.limit(f).high for f in MODEL_SUBINDEX_FIELDS.values()}
-        out.append((m.name, AxisConfig(1, model=m.name, **kw)))  # type: ignore[arg-type]
+        out.append((m.name, AxisConfig(node_id=1, gear_ratio=100.0, model=m.name, **kw)))
     return out
 
 
@@ -110,12 +116,16 @@ def test_the_template_eds_is_the_70_10_row_of_models_toml() -> None:
     assert abort_action.default == 0  # no action until written
 
 
-def test_the_service_config_offers_exactly_the_supported_models() -> None:
-    assert set(typing.get_args(AxisModel.model_fields["model"].annotation)) == set(MODELS)
+def test_the_config_offers_exactly_the_supported_models_and_homing_methods() -> None:
+    assert set(typing.get_args(AxisConfig.model_fields["model"].annotation)) == set(MODELS)
+    assert set(typing.get_args(HomingConfig.model_fields["method"].annotation)) == set(HOMING_METHODS)
 
 
 def test_identity_check_of_a_model_without_a_known_product_code() -> None:
-    plan = startup_plan(AxisConfig(1, model="24/2"), Epos2Config(axes=(AxisConfig(1, model="24/2"),)))
+    plan = startup_plan(
+        AxisConfig(node_id=1, gear_ratio=100.0, model="24/2"),
+        Epos2Config(axes=(AxisConfig(node_id=1, gear_ratio=100.0, model="24/2"),)),
+    )
     product = next(s for s in plan if isinstance(s, Check) and s.entry == od.PRODUCT_CODE)
     assert product.accepts(0x61200000)  # an EPOS2 (Module 36/2 hardware 0x6120)
     assert not product.accepts(0x60500000)  # an EPOS4

@@ -16,7 +16,7 @@ SW_ENABLED, SW_FAULT = 0x1737, 0x0108
 
 
 def test_startup_plan_order_and_values() -> None:
-    cfg = Epos2Config(axes=(AxisConfig(1, gear_ratio=100.0),), consumer_heartbeat_ms=100)
+    cfg = Epos2Config(axes=(AxisConfig(node_id=1, gear_ratio=100.0),), consumer_heartbeat_ms=100)
     plan = startup_plan(cfg.axes[0], cfg)
     assert plan[0] == Write(od.MODES_OF_OPERATION, 3)
     assert plan[1] == Check(od.MODES_OF_OPERATION_DISPLAY, 3, "Profile Velocity Mode")
@@ -32,7 +32,9 @@ def test_startup_plan_order_and_values() -> None:
     assert (0x1600, 2, 0x60FF0020) in writes
     assert writes[-2:] == [(0x1016, 1, 0x007F0064), (0x1017, 0, 100)]
     # the motor data only when configured, after the ramps
-    with_motor = AxisConfig(1, continuous_current_ma=2000, output_current_ma=4000, thermal_time_constant_100ms=70)
+    with_motor = AxisConfig(
+        node_id=1, gear_ratio=100.0, continuous_current_ma=2000, output_current_ma=4000, thermal_time_constant_100ms=70
+    )
     extra = [s for s in startup_plan(with_motor, cfg) if s not in plan]
     assert extra == [
         Write(od.MOTOR_CONTINUOUS_CURRENT, 2000),

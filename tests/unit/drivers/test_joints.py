@@ -7,17 +7,17 @@ import math
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from drivers.epos2.config import AxisConfig
 from drivers.epos2.joints import JointMap
-from drivers.errors import DriveConfigError
 from sim.devices.plant import FirstOrderVelocityPlant, MountedPlant
 
 AXES = (
-    AxisConfig(1, gear_ratio=100.0, encoder_lines=500),
-    AxisConfig(2, gear_ratio=50.0, encoder_lines=1024, sign=-1, zero_offset_rad=0.7),
-    AxisConfig(3, gear_ratio=1.0, sign=-1, zero_offset_rad=-2.5),
-    AxisConfig(4, gear_ratio=160.0, encoder_lines=2048, sign=1, zero_offset_rad=1.25),
+    AxisConfig(node_id=1, gear_ratio=100.0, encoder_lines=500),
+    AxisConfig(node_id=2, gear_ratio=50.0, encoder_lines=1024, sign=-1, zero_offset_rad=0.7),
+    AxisConfig(node_id=3, gear_ratio=1.0, sign=-1, zero_offset_rad=-2.5),
+    AxisConfig(node_id=4, gear_ratio=160.0, encoder_lines=2048, sign=1, zero_offset_rad=1.25),
 )
 
 
@@ -51,7 +51,7 @@ def test_round_trips_positions_velocities_commands() -> None:
 
 def test_sign_plus_one_offset_zero_is_the_plain_gear_conversion() -> None:
     """The default mapping is the one the wire transcripts were written with."""
-    m = JointMap.of((AxisConfig(1, gear_ratio=100.0),))
+    m = JointMap.of((AxisConfig(node_id=1, gear_ratio=100.0),))
     assert m.joint_rad(0, 2000) == pytest.approx(2 * math.pi / 100)
     assert m.command_rpm(0, 1.0) == round(100 * 60 / (2 * math.pi))
 
@@ -79,7 +79,7 @@ def test_the_simulated_mounting_is_what_the_driver_inverts() -> None:
     assert m.velocities(motor_rpm, out=np.empty(4)) == pytest.approx(commanded, rel=1e-3)
 
 
-@pytest.mark.parametrize(("kw", "match"), [({"sign": 0}, "sign must be"), ({"zero_offset_rad": math.inf}, "finite")])
+@pytest.mark.parametrize(("kw", "match"), [({"sign": 0}, "sign"), ({"zero_offset_rad": math.inf}, "finite")])
 def test_axis_config_refuses_a_bad_mapping(kw: dict[str, float], match: str) -> None:
-    with pytest.raises(DriveConfigError, match=match):
-        AxisConfig(1, **kw)  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=match):
+        AxisConfig(node_id=1, gear_ratio=100.0, **kw)
