@@ -8,7 +8,7 @@ Hierarchy::
 
     DriveError
     ├── BusError                  the CAN bus could not be opened or written
-    │   └── OtherMasterError      another CANopen master (SYNC, NMT) is on the bus
+    │   └── OtherMasterError      another CANopen master (NMT, SYNC, PDO, SDO, heartbeat) is on the bus
     ├── DriveConfigError          a configuration the drive or the bus cannot take
     ├── SdoAbortError             the drive answered an SDO with an abort code
     ├── DriveTimeoutError         no answer in time (SDO, boot-up, state change)
@@ -24,6 +24,7 @@ from __future__ import annotations
 from typing import Final
 
 from drivers.od import emcy_text
+from drivers.status import ForeignTraffic
 
 #: SDO abort codes (CiA 301 Table 22 and maxon additions) → meaning.
 SDO_ABORT_TEXT: Final[dict[int, str]] = {
@@ -79,8 +80,14 @@ class BusError(DriveError):
 
 
 class OtherMasterError(BusError):
-    """Another master is on the bus (SYNC or NMT frames from elsewhere): taking it too would
-    reset and command the other master's drives, and it ours."""
+    """Another master is on the bus (frames only a master sends, from another process or host):
+    taking it too would reset and command the other master's drives, and it ours.
+
+    :attr:`traffic` holds what was heard: per COB-ID its kind, count and first/last time."""
+
+    def __init__(self, message: str, traffic: tuple[ForeignTraffic, ...] = ()) -> None:
+        super().__init__(message)
+        self.traffic = traffic
 
 
 class DriveConfigError(DriveError):
@@ -140,3 +147,14 @@ class HomingError(DriveError):
 
 class HomingTimeoutError(HomingError):
     """The home position was not attained within the axis's homing timeout."""
+
+
+def cause_text(exc: BaseException) -> str:
+    """The root cause of a chained bus exception, as ``Type: first line`` (python-can puts a whole
+    traceback into some of its messages)."""
+    root = exc
+    while root.__cause__ is not None:
+        root = root.__cause__
+    text = str(root).split("  Traceback")[0].strip()
+    text = text.splitlines()[0] if text else ""
+    return f"{type(root).__name__}: {text}" if text else type(root).__name__

@@ -18,6 +18,9 @@ import numpy.typing as npt
 if TYPE_CHECKING:
     from controller.config import ServiceConfig
     from controller.service.motion import Motion
+    from drivers.cia402 import State
+    from drivers.od import Entry
+    from drivers.status import DriveStatus, ForeignTraffic, ResetReport, WatchReport
 
 F64 = npt.NDArray[np.float64]
 
@@ -36,25 +39,52 @@ class Feedback(Protocol):
 
 
 class DriveSet(Protocol):
-    """The axes of the robot as the control loop drives them (``drivers.epos2.Epos2Axes``)."""
+    """The axes of the robot as the control loop drives them (``drivers.epos2.Epos2Axes``).
+
+    What the drives are is the drive set's to tell (``drivers.status``): a caller never decodes a
+    statusword or an EMCY frame itself.
+    """
 
     @property
     def faulted_axes(self) -> tuple[int, ...]: ...
     @property
     def stopping(self) -> bool: ...
+    @property
+    def boot_faults(self) -> tuple[DriveStatus, ...]:
+        """The drives ``start`` found in FAULT, with their error codes."""
+        ...
 
     async def start(self) -> None: ...
     async def enable(self) -> None: ...
     async def disable(self) -> None: ...
     async def close(self) -> None: ...
     async def fault_reset(self) -> None: ...
-    async def read_object(self, axis: int, entry: Any) -> int: ...
+    async def reset(self) -> ResetReport:
+        """Reset the faults, configure again what lost its configuration, disable, read every drive back."""
+        ...
+
+    async def read_object(self, axis: int, entry: Entry) -> int: ...
+    async def read_statuses(self) -> tuple[DriveStatus, ...]:
+        """Every drive's statusword read from the drive (SDO)."""
+        ...
+
+    def statuses(self) -> tuple[DriveStatus, ...]:
+        """Every drive as last heard (cheap, sends nothing)."""
+        ...
+
+    def watch(self) -> WatchReport:
+        """What changed since the previous call (EMCY, heartbeat lost/back, reboot, another master)."""
+        ...
+
+    def other_master(self) -> tuple[ForeignTraffic, ...]:
+        """Another master's frames heard within ``master_listen_s``."""
+        ...
 
     def quick_stop(self) -> None:
         """Quick stop every axis from the next tick on (until ``enable``)."""
         ...
 
-    def states(self) -> tuple[Any, ...]:
+    def states(self) -> tuple[State, ...]:
         """The CiA 402 state of every axis from the latest statusword."""
         ...
 

@@ -63,10 +63,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import struct
-import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import cast
 
 import can
@@ -81,9 +79,11 @@ from drivers.epos2 import sequences
 from drivers.epos2.config import Epos2Config, HomingConfig, timing_problem
 from drivers.epos2.homing import HomingResult, run_homing
 from drivers.epos2.joints import JointMap
-from drivers.epos2.rx import F64, Feedback, FrameCounter, MasterWatch, Receiver
-from drivers.epos2.setup import Check, Log, Write, homing_plan, startup_plan, velocity_mode_plan
+from drivers.epos2.rx import F64, Feedback, FrameCounter, Receiver
+from drivers.epos2.sdo import SdoPort
+from drivers.epos2.setup import homing_plan, startup_plan, velocity_mode_plan
 from drivers.epos2.supervision import Snapshot, Supervisor
+from drivers.epos2.watch import DriveWatcher, HostBeat, MasterWatch, describe_masters
 from drivers.errors import (
     BusError,
     DriveCommandError,
@@ -94,12 +94,17 @@ from drivers.errors import (
     DriveTimeoutError,
     OtherMasterError,
     SdoAbortError,
+    cause_text,
 )
+from drivers.status import DriveStatus, ForeignTraffic, NmtState, ResetReport, WatchReport
 
 logger = logging.getLogger("drivers.epos2")
 
 _TWO_PI = 2.0 * math.pi
 _HEARTBEAT_OPERATIONAL = bytes([od.NMT_STATE_OPERATIONAL])
+_FAULTY = (State.FAULT, State.FAULT_REACTION_ACTIVE)
+#: what a drive that cannot be read or configured raises (a bus that is gone raises on)
+_UNREACHABLE = (DriveTimeoutError, SdoAbortError, DriveConfigError)
 
 
 class Epos2Axes:
@@ -128,15 +133,19 @@ class Epos2Axes:
         # notifier thread end before the bus is shut down (else it raises on a closed bus).
         self._network.NOTIFIER_CYCLE = config.notifier_cycle_s
         self._network.NOTIFIER_SHUTDOWN_TIMEOUT = 4 * config.notifier_cycle_s + 0.1
-        self._receiver = Receiver(n)
+        node_ids = tuple(a.node_id for a in config.axes)
+        self._receiver = Receiver(node_ids)
         self._rx_lock = self._receiver.lock
         self._rx = self._receiver.state
         cast("list[can.Listener]", self._network.listeners).append(FrameCounter(self._rx, self._network.subscribers))
-        self._master_watch = MasterWatch([a.node_id for a in config.axes], config.host_node_id)
+        self._master_watch = MasterWatch(node_ids, config.host_node_id)
         cast("list[can.Listener]", self._network.listeners).append(self._master_watch)
-        self._nodes: list[canopen.RemoteNode] = []
-        self._sdo_locks = [threading.Lock() for _ in range(n)]
-        self._supervisor = Supervisor(tuple(a.node_id for a in config.axes), config.drive_heartbeat_timeout_s)
+        self._sdo = SdoPort(node_ids)
+        self._supervisor = Supervisor(node_ids, config.drive_heartbeat_timeout_s)
+        self._watcher = DriveWatcher(node_ids, config.drive_heartbeat_timeout_s, config.master_listen_s)
+        #: the host's heartbeat while the drives are disabled (another host hears this one)
+        self._host_beat = HostBeat(self._send_host_heartbeat, config.producer_heartbeat_ms / 1000.0)
+        self._boot_faults: tuple[DriveStatus, ...] = ()
         self._snap = Snapshot.empty(n)
         self._cycle = sequences.CycleIO(
             config=config,
@@ -200,12 +209,100 @@ class Epos2Axes:
         """CiA 402 state of every axis from the latest statusword."""
         return tuple(state_from_statusword(sw) for sw in self._receiver.statuswords())
 
+    # ------------------------------------------------------------------ what the drives are
+    @property
+    def boot_faults(self) -> tuple[DriveStatus, ...]:
+        """The drives :meth:`start` found in FAULT (statusword and error history read by SDO),
+        before anything was reset; e.g. EMCY 0x8130 left by a host that stopped beating."""
+        return self._boot_faults
+
+    def statuses(self) -> tuple[DriveStatus, ...]:
+        """Every drive as last heard (TxPDO1 statusword, heartbeat, EMCYs); cheap, sends nothing.
+
+        While the drives are disabled no SYNC goes out, so the statusword is the last one of the
+        previous control cycles: :meth:`read_statuses` reads it from the drives."""
+        now = time.monotonic()
+        with self._rx_lock:
+            words = [sw if self._rx.tpdo1_count[k] else None for k, sw in enumerate(self._rx.statusword)]
+        return tuple(self._status(k, now, words[k]) for k in range(self.n_axes))
+
+    async def read_statuses(self) -> tuple[DriveStatus, ...]:
+        """Every drive's statusword 0x6041 read by SDO (and, for a drive in FAULT, its newest error
+        0x1003:01); a drive that does not answer is reported with the reason, not raised."""
+        self._require_started()
+        return await asyncio.to_thread(self._read_statuses_blocking, {})
+
+    def other_master(self) -> tuple[ForeignTraffic, ...]:
+        """Frames only a master sends, from another process or host, within the last
+        ``master_listen_s`` (empty when ``master_listen_s`` is 0: not looked for)."""
+        window = self.config.master_listen_s
+        if window <= 0:
+            return ()
+        return self._master_watch.heard(time.monotonic() - window)
+
+    def watch(self) -> WatchReport:
+        """What changed since the previous call, cheap and non-blocking (for a hold cycle or a
+        thread while the drives are idle): new EMCYs, a heartbeat lost or back, a drive that
+        booted again (a power cycle: it is configured again on the next :meth:`enable` or
+        :meth:`reset`) or left NMT OPERATIONAL, another master appearing."""
+        now = time.monotonic()
+        if not self._started:
+            return WatchReport(now)
+        events, dropped = self._receiver.take_events()
+        with self._rx_lock:
+            expected, seen = list(self._rx.heartbeat_t), list(self._rx.heartbeat_seen_t)
+        beats = self._watcher.heartbeats(expected, seen, now)
+        found = [*events, *beats, *self._watcher.masters(self._master_watch, now)]
+        found.sort(key=lambda e: e.t)
+        return WatchReport(now, tuple(found), dropped)
+
+    def _status(
+        self, axis: int, now: float, statusword: int | None, error_code: int = 0, problem: str = ""
+    ) -> DriveStatus:
+        with self._rx_lock:
+            rx = self._rx
+            seen = rx.heartbeat_seen_t[axis]
+            nmt = NmtState.of(rx.heartbeat_state[axis]) if rx.heartbeat_state[axis] >= 0 else None
+            emcy = tuple(rx.emcy_log[axis])
+            stale = rx.needs_configuration(axis, now, self.config.drive_heartbeat_timeout_s)
+        return DriveStatus(
+            axis=axis,
+            node_id=self.config.axes[axis].node_id,
+            statusword=statusword,
+            nmt=nmt,
+            heartbeat_age_s=None if nmt is None else now - seen,
+            emcy=emcy,
+            error_code=error_code,
+            needs_configuration=stale,
+            problem=problem,
+        )
+
+    def _read_statuses_blocking(self, problems: dict[int, str]) -> tuple[DriveStatus, ...]:
+        """SDO read-back of every axis (worker thread); ``problems`` names axes known unreachable."""
+        out = []
+        for k in range(self.n_axes):
+            problem, sw, code = problems.get(k, ""), None, 0
+            if not problem:
+                try:
+                    sw = self._sdo.read(k, od.STATUSWORD)
+                    if state_from_statusword(sw) in _FAULTY:
+                        try:  # an empty history may abort the read (CiA 301: 0x08000024)
+                            code = self._sdo.read(k, od.ERROR_HISTORY_NEWEST) & 0xFFFF
+                        except SdoAbortError:
+                            code = 0
+                except _UNREACHABLE as exc:
+                    problem = f"not read back: {exc}"
+            out.append(self._status(k, time.monotonic(), sw, code, problem))
+        return tuple(out)
+
     # ------------------------------------------------------------------ startup
     async def start(self) -> None:
-        """Connect, reset and configure every drive in PRE-OPERATIONAL, then NMT start.
+        """Connect, listen for another master, reset and configure every drive in
+        PRE-OPERATIONAL, read every statusword (:attr:`boot_faults`), then NMT start.
 
-        Raises :class:`SdoAbortError` naming object and code when a drive refuses a value,
-        :class:`DriveConfigError` when a drive reads back a value that differs from the
+        Raises :class:`OtherMasterError` naming what was heard when another master is on the bus
+        (nothing is sent then), :class:`SdoAbortError` naming object and code when a drive refuses
+        a value, :class:`DriveConfigError` when a drive reads back a value that differs from the
         configuration, :class:`DriveTimeoutError` on a missing boot-up or SDO answer.
         """
         await asyncio.to_thread(self._start_blocking)
@@ -213,9 +310,11 @@ class Epos2Axes:
     def _start_blocking(self) -> None:
         net = self._network
         rcv = self._receiver
+        connected = time.monotonic()
         net.connect()
         if self.config.master_listen_s > 0:
-            self._check_single_master(self.config.master_listen_s)
+            time.sleep(self.config.master_listen_s)
+            self._refuse_other_master("refusing to take the bus", since=connected)
         for axis, ac in enumerate(self.config.axes):
             node = canopen.RemoteNode(ac.node_id, canopen.ObjectDictionary())
             net.add_node(node)
@@ -223,7 +322,7 @@ class Epos2Axes:
             net.unsubscribe(od.HEARTBEAT_BASE + ac.node_id, node.nmt.on_heartbeat)
             net.unsubscribe(od.EMCY_BASE + ac.node_id, node.emcy.on_emcy)
             node.sdo.RESPONSE_TIMEOUT = self.config.sdo_timeout_s
-            self._nodes.append(node)
+            self._sdo.attach(axis, node)
             rcv.axis_of[ac.node_id] = axis
             net.subscribe(od.HEARTBEAT_BASE + ac.node_id, rcv.on_heartbeat)
             net.subscribe(od.EMCY_BASE + ac.node_id, rcv.on_emcy)
@@ -244,115 +343,101 @@ class Epos2Axes:
                         axis,
                     )
         for axis in range(self.n_axes):
-            self._configure(axis)
+            self._configure(axis, arm_consumer=True)
         self._consumer_armed = True
+        self._boot_faults = tuple(s for s in self._read_statuses_blocking({}) if s.faulted)
+        for status in self._boot_faults:
+            logger.warning("in FAULT at start: %s", status.line())
         now = time.monotonic()
         with self._rx_lock:
-            for axis in range(self.n_axes):
-                self._rx.heartbeat_t[axis] = max(self._rx.heartbeat_t[axis], now)
-                self._rx.operational_seen[axis] = False
             self._rx.last_frame_t = max(self._rx.last_frame_t, now)
         for ac in self.config.axes:
             self._send(od.NMT_COB, bytes([od.NMT_START, ac.node_id]))
         self._started = True
 
-    def _check_single_master(self, listen_s: float) -> None:
-        """Listen ``listen_s`` before sending anything; :class:`OtherMasterError` naming what was
-        heard if another master is there (SYNC or NMT frames, or a heartbeat with our host id)."""
-        watch = self._master_watch
-        watch.active = True
-        time.sleep(listen_s)
-        watch.active = False
-        if not (watch.sync or watch.nmt or watch.host_id_seen):
+    def _refuse_other_master(self, what: str, since: float) -> None:
+        """:class:`OtherMasterError` naming what was heard since ``since`` (monotonic), if anything."""
+        heard = self._master_watch.heard(since)
+        if not heard:
             return
-        heard = []
-        if watch.sync:
-            heard.append(f"{watch.sync} SYNC (0x080)")
-        if watch.nmt:
-            heard.append(f"{watch.nmt} NMT command(s) (0x000)")
-        others = sorted(watch.others)
-        who = f"heartbeat from node(s) {others} (not an axis of this host)" if others else "no heartbeat naming it"
-        if watch.host_id_seen:
-            who += f"; node {self.config.host_node_id} (this host's node id) is already beating"
+        now = time.monotonic()
+        others = self._master_watch.other_nodes
+        beating = f"; heartbeats of node(s) {list(others)}, not axes of this host" if others else ""
         raise OtherMasterError(
-            f"another CANopen master is on the bus: {', '.join(heard) or 'a heartbeat'} in {listen_s:g} s, {who}; "
-            "refusing to take the bus (two masters would reset and command each other's drives)"
+            f"another CANopen master is on the bus: {describe_masters(heard, now)}{beating}; {what} (two "
+            "masters would reset and command each other's drives)",
+            heard,
         )
 
-    def _configure(self, axis: int) -> None:
-        """Run the start-up plan of one axis in PRE-OPERATIONAL (:func:`~drivers.epos2.setup.startup_plan`)."""
-        ac = self.config.axes[axis]
-        for step in startup_plan(ac, self.config):
-            if isinstance(step, Write):
-                self._sdo_write(axis, step.entry, step.value)
-            elif isinstance(step, Check):
-                value = self._sdo_read(axis, step.entry)
-                if not step.accepts(value):
-                    raise DriveConfigError(f"axis {axis} (node {ac.node_id}): {step.refusal(value)}")
-            else:
-                value = self._sdo_read(axis, step.entry)
-                logger.info("axis %d (node %d): %s = %s", axis, ac.node_id, step.entry, format(value, step.fmt))
+    def _configure(self, axis: int, *, arm_consumer: bool) -> None:
+        """Run the start-up plan of one axis in PRE-OPERATIONAL (:func:`~drivers.epos2.setup.startup_plan`);
+        from then on a boot-up, a heartbeat out of OPERATIONAL or silence mark it as lost again."""
+        self._sdo.run(axis, startup_plan(self.config.axes[axis], self.config, arm_consumer=arm_consumer))
+        now = time.monotonic()
+        with self._rx_lock:
+            rx = self._rx
+            rx.heartbeat_t[axis] = max(rx.heartbeat_t[axis], now)  # its (new) producer heartbeat's grace
+            rx.operational_seen[axis] = False
+            rx.configured[axis] = True
+            rx.rebooted[axis] = rx.left_operational[axis] = False
 
-    # ------------------------------------------------------------------ SDO
-    def _sdo_write(self, axis: int, entry: od.Entry, value: int) -> None:
-        node = self._nodes[axis]
-        try:
-            data = entry.encode(value)
-        except struct.error as exc:
-            raise DriveConfigError(f"axis {axis} (node {node.id}): {value} does not fit {entry}") from exc
-        with self._sdo_locks[axis]:
-            try:
-                node.sdo.download(entry.index, entry.subindex, data)
-            except canopen.SdoAbortedError as exc:
-                raise SdoAbortError(
-                    axis, self.config.axes[axis].node_id, entry.index, entry.subindex, exc.code, entry.name
-                ) from exc
-            except canopen.SdoCommunicationError as exc:
-                raise DriveTimeoutError(
-                    f"axis {axis} (node {node.id}): SDO write {entry} got no answer: {exc}",
-                    axis,
-                ) from exc
-            except (can.CanError, OSError) as exc:
-                raise BusError(f"axis {axis}: cannot send SDO: {_cause(exc)}") from exc
+    def _stale_axes(self) -> list[int]:
+        """The axes that lost their configuration (booted again, silent, out of OPERATIONAL)."""
+        now = time.monotonic()
+        timeout = self.config.drive_heartbeat_timeout_s
+        with self._rx_lock:
+            return [k for k in range(self.n_axes) if self._rx.needs_configuration(k, now, timeout)]
 
-    def _sdo_read(self, axis: int, entry: od.Entry) -> int:
-        node = self._nodes[axis]
-        with self._sdo_locks[axis]:
-            try:
-                data = node.sdo.upload(entry.index, entry.subindex)
-            except canopen.SdoAbortedError as exc:
-                raise SdoAbortError(
-                    axis, self.config.axes[axis].node_id, entry.index, entry.subindex, exc.code, entry.name
-                ) from exc
-            except canopen.SdoCommunicationError as exc:
-                raise DriveTimeoutError(
-                    f"axis {axis} (node {node.id}): SDO read {entry} got no answer: {exc}",
-                    axis,
-                ) from exc
-            except (can.CanError, OSError) as exc:
-                raise BusError(f"axis {axis}: cannot send SDO: {_cause(exc)}") from exc
-        if len(data) != entry.size:
-            raise DriveConfigError(
-                f"axis {axis} (node {node.id}): {entry} returned {len(data)} bytes, expected {entry.size}"
+    def _reconfigure_blocking(self, axes: Sequence[int], problems: dict[int, str] | None) -> list[int]:
+        """Configure ``axes`` again (worker thread): NMT PRE-OPERATIONAL (PDO mappings are refused
+        in OPERATIONAL), the start-up plan, NMT start. A drive that does not answer raises, or with
+        ``problems`` is named there and skipped. Returns the axes configured."""
+        done = []
+        for k in axes:
+            node = self.config.axes[k].node_id
+            logger.warning(
+                "axis %d (node %d): configuring it again (booted again, silent or out of OPERATIONAL)", k, node
             )
-        return entry.decode(data)
+            with self._rx_lock:
+                self._rx.configured[k] = False
+            try:
+                self._send(od.NMT_COB, bytes([od.NMT_PRE_OPERATIONAL, node]))
+                self._configure(k, arm_consumer=self._consumer_armed)
+            except _UNREACHABLE as exc:
+                if problems is None:
+                    raise
+                problems[k] = f"not configured again: {exc}"
+                continue
+            self._send(od.NMT_COB, bytes([od.NMT_START, node]))
+            done.append(k)
+        return done
 
     async def write_object(self, axis: int, entry: od.Entry, value: int) -> None:
         """SDO download of ``value`` to ``entry`` on ``axis`` (in a worker thread)."""
-        await asyncio.to_thread(self._sdo_write, axis, entry, value)
+        await asyncio.to_thread(self._sdo.write, axis, entry, value)
 
     async def read_object(self, axis: int, entry: od.Entry) -> int:
         """SDO upload of ``entry`` from ``axis`` (in a worker thread)."""
-        return await asyncio.to_thread(self._sdo_read, axis, entry)
+        return await asyncio.to_thread(self._sdo.read, axis, entry)
 
     # ------------------------------------------------------------------ CiA 402 sequences
     async def enable(self) -> None:
         """Bring every axis to OPERATION ENABLED with zero target velocity.
 
-        Axes in QUICK STOP ACTIVE are re-enabled (transition 16). An axis in FAULT makes this
-        raise :class:`DriveFaultError`; call :meth:`fault_reset` first.
+        Refused with :class:`OtherMasterError` (nothing sent) when another master was heard within
+        the last ``master_listen_s``. A drive that lost its configuration (booted again after a
+        power cycle, silent, or out of NMT OPERATIONAL) is configured again first. Axes in QUICK
+        STOP ACTIVE are re-enabled (transition 16). An axis in FAULT makes this raise
+        :class:`DriveFaultError`; call :meth:`reset` first.
         """
         self._require_started()
+        window = self.config.master_listen_s
+        if window > 0:
+            self._refuse_other_master("refusing to enable", since=time.monotonic() - window)
+        self._host_beat.stop()  # from here on the control loop's heartbeat is the one the drives watch
+        stale = self._stale_axes()
+        if stale:
+            await asyncio.to_thread(self._reconfigure_blocking, stale, None)
         if not self._consumer_armed:
             for axis in range(self.n_axes):
                 await self.write_object(axis, od.CONSUMER_HEARTBEAT_1, self.config.consumer_heartbeat_value)
@@ -366,32 +451,84 @@ class Epos2Axes:
     async def disable(self) -> None:
         """Ramp every axis to standstill, then shutdown and disable voltage; disarm 0x1016.
 
-        After this the host may stop ticking without faulting the drives. After a fault (the axes
-        were commanded to quick stop) no axis is re-enabled on the way; axes in FAULT stay there
-        (power stage off) while the others are disabled.
+        After this the host may stop ticking without faulting the drives; it beats from a thread
+        instead (another host hears it). After a fault (the axes were commanded to quick stop) no
+        axis is re-enabled on the way; axes in FAULT stay there (power stage off) while the others
+        are disabled.
         """
+        await self._disable(())
+
+    async def _disable(self, ignore: Collection[int]) -> None:
         self._require_started()
         self._enabled = False
-        await sequences.ramp_to_standstill(self._cycle, stopping=self._stopping)
-        await sequences.drive_to(self._cycle, State.READY_TO_SWITCH_ON, "shutdown", leave_faulted=True)
-        await sequences.drive_to(self._cycle, State.SWITCH_ON_DISABLED, "disable voltage", leave_faulted=True)
+        await sequences.ramp_to_standstill(self._cycle, stopping=self._stopping, ignore=ignore)
+        await sequences.drive_to(self._cycle, State.READY_TO_SWITCH_ON, "shutdown", leave_faulted=True, ignore=ignore)
+        await sequences.drive_to(
+            self._cycle, State.SWITCH_ON_DISABLED, "disable voltage", leave_faulted=True, ignore=ignore
+        )
+        failed: DriveError | None = None
         for axis in range(self.n_axes):
-            await self.write_object(axis, od.CONSUMER_HEARTBEAT_1, 0)
+            if axis in ignore:
+                continue
+            try:
+                await self.write_object(axis, od.CONSUMER_HEARTBEAT_1, 0)
+            except DriveError as exc:
+                failed = failed or exc
+        if failed is not None:
+            raise failed
         self._consumer_armed = False
+        self._host_beat.start()
 
-    async def fault_reset(self) -> None:
-        """Reset every faulted axis to SWITCH ON DISABLED (controlword 0x0000 then 0x0080).
+    async def reset(self) -> ResetReport:
+        """Bring every drive back to a state it can be enabled from, and report what it found.
 
-        Clears the latched faults; call :meth:`enable` afterwards. Raises
-        :class:`DriveTimeoutError` if a drive stays in FAULT (its cause is still present).
-        Axes not in FAULT are held with quick stop meanwhile.
+        1. drives that lost their configuration (booted again after a power cycle, silent, out of
+           NMT OPERATIONAL) are configured again (a drive that does not answer is named, skipped);
+        2. every axis in FAULT is fault-reset (controlword 0x0000 then 0x0080), the others held in
+           quick stop;
+        3. every axis is disabled (SWITCH ON DISABLED, consumer heartbeat disarmed: nobody needs
+           to tick);
+        4. every drive's statusword is read back by SDO (and a faulted one's error history).
+
+        A drive still in FAULT (its cause is present), unreachable or not configured is in
+        :attr:`ResetReport.not_ready`, with its EMCY; nothing is raised for it. Raises only when
+        the bus itself is gone (:class:`BusError`, or :class:`DriveLostError` "CAN bus silent").
         """
         self._require_started()
+        self._require_bus("reset")
         self._enabled = False
-        await sequences.reset_faults(self._cycle)
+        problems: dict[int, str] = {}
+        notes: list[str] = []
+        stale = self._stale_axes()
+        again = await asyncio.to_thread(self._reconfigure_blocking, stale, problems) if stale else []
+        try:
+            await sequences.reset_faults(self._cycle, ignore=problems.keys())
+        except DriveTimeoutError as exc:
+            notes.append(str(exc))  # the read-back names the drives still in FAULT
         with self._rx_lock:
             self._rx.emcy.clear()
         self._supervisor.clear_faults()
+        try:
+            await self._disable(problems.keys())
+        except DriveLostError:
+            raise  # the bus went silent: nothing can be confirmed
+        except (DriveTimeoutError, DriveFaultError, SdoAbortError) as exc:
+            notes.append(f"disable: {exc}")
+        statuses = await asyncio.to_thread(self._read_statuses_blocking, problems)
+        report = ResetReport(statuses, tuple(again), tuple(notes))
+        logger.info("reset: %s", report.summary())
+        return report
+
+    async def fault_reset(self) -> None:
+        """:meth:`reset`, raising when a drive is not ready afterwards: :class:`DriveFaultError`
+        for a drive still in FAULT (its EMCY named), else :class:`DriveTimeoutError` naming why."""
+        report = await self.reset()
+        if report.ok:
+            return
+        bad = report.not_ready[0]
+        if bad.faulted:
+            raise DriveFaultError(bad.axis, bad.node_id, bad.fault_code)
+        raise DriveTimeoutError(f"fault reset: {report.summary()}", bad.axis)
 
     def homing_axes(self) -> tuple[int, ...]:
         """The axes that have a homing configuration (``AxisConfig.homing``)."""
@@ -428,7 +565,7 @@ class Epos2Axes:
         failed = True
         try:
             for k in plans:
-                await asyncio.to_thread(self._run_plan, k, homing_plan(self.config.axes[k]))
+                await asyncio.to_thread(self._sdo.run, k, homing_plan(self.config.axes[k]))
             durations = await run_homing(
                 self._cycle, self._receiver.statuswords, plans, [a.node_id for a in self.config.axes]
             )
@@ -437,7 +574,7 @@ class Epos2Axes:
             if self._bus_lost is None and self._supervisor.bus_silent is None:
                 for k in plans:
                     try:
-                        await asyncio.to_thread(self._run_plan, k, velocity_mode_plan())
+                        await asyncio.to_thread(self._sdo.run, k, velocity_mode_plan())
                     except DriveError as exc:
                         logger.error("axis %d: back to Profile Velocity Mode after homing failed: %s", k, exc)
                         if not failed:  # else the homing failure is the news
@@ -457,17 +594,6 @@ class Epos2Axes:
             logger.info("%s", r.line(), extra={"EBPLAN_AXIS": k, "EBPLAN_NODE_ID": r.node_id})
             results.append(r)
         return results
-
-    def _run_plan(self, axis: int, steps: Sequence[Write | Check | Log]) -> None:
-        """Run SDO steps (writes, checks) on ``axis`` (worker thread)."""
-        ac = self.config.axes[axis]
-        for step in steps:
-            if isinstance(step, Write):
-                self._sdo_write(axis, step.entry, step.value)
-            elif isinstance(step, Check):
-                value = self._sdo_read(axis, step.entry)
-                if not step.accepts(value):
-                    raise DriveConfigError(f"axis {axis} (node {ac.node_id}): {step.refusal(value)}")
 
     def quick_stop(self) -> None:
         """Command every axis to quick stop (controlword 0x0002, the quick-stop deceleration) from
@@ -602,7 +728,7 @@ class Epos2Axes:
         except (can.CanError, OSError) as exc:
             # socket closed/reset (OSError from the socketcand client's sendall), or the receive
             # thread stopped by an error (canopen re-raises it on every send): the bus is gone.
-            cause = _cause(exc)
+            cause = cause_text(exc)
             if self._bus_lost is None:
                 self._bus_lost = f"cannot send 0x{cob:03X}: {cause}"
             self._stopping = True
@@ -611,6 +737,9 @@ class Epos2Axes:
     def _send_sync_and_heartbeat(self) -> None:
         self._send(od.SYNC_COB, b"")
         self._sync_count += 1
+        self._send(self._hb_cob, _HEARTBEAT_OPERATIONAL)
+
+    def _send_host_heartbeat(self) -> None:
         self._send(self._hb_cob, _HEARTBEAT_OPERATIONAL)
 
     def _send_rpdo(self, axis: int, controlword: int, rpm: int) -> None:
@@ -628,6 +757,7 @@ class Epos2Axes:
 
         With the bus lost or found silent the disarm is skipped (it cannot arrive; the drives are
         or will be stopped by that very heartbeat)."""
+        self._host_beat.stop()
         if self._started and self._consumer_armed:
             try:
                 self._require_bus("close")
@@ -649,20 +779,9 @@ class Epos2Axes:
             self._network.disconnect()  # stops the receive thread, shuts the bus down, then
         except (can.CanError, OSError) as exc:  # re-raises what stopped that thread, if anything
             if self._bus_lost is not None:
-                logger.info("disconnect after the bus was lost: %s", _cause(exc))
+                logger.info("disconnect after the bus was lost: %s", cause_text(exc))
                 return
-            raise BusError(f"disconnect: {_cause(exc)}") from exc
-
-
-def _cause(exc: BaseException) -> str:
-    """The root cause of a chained bus exception, as ``Type: first line`` (python-can puts a whole
-    traceback into some of its messages)."""
-    root = exc
-    while root.__cause__ is not None:
-        root = root.__cause__
-    text = str(root).split("  Traceback")[0].strip()
-    text = text.splitlines()[0] if text else ""
-    return f"{type(root).__name__}: {text}" if text else type(root).__name__
+            raise BusError(f"disconnect: {cause_text(exc)}") from exc
 
 
 def rpm_from_rad_s(qd_rad_s: float, gear_ratio: float) -> int:

@@ -24,11 +24,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers import od
+from drivers.status import EMCY_LOG, DriveEvent, Emcy, EventKind, NmtState
 
 logger = logging.getLogger("drivers.epos2")
 
 F64 = NDArray[np.float64]
 EMCY_FRAME = struct.Struct("<HB5s")  #: error code, error register, 5 bytes manufacturer field
+EVENT_QUEUE = 256  #: events kept for the next look
 
 
 @dataclass(slots=True)
@@ -62,11 +64,20 @@ class RxState:
     position_qc: list[int]
     current_ma: list[int]
     tpdo1_count: list[int]
-    heartbeat_t: list[float]
+    heartbeat_t: list[float]  #: the latest heartbeat, or the grace given at configuration (supervision)
+    heartbeat_seen_t: list[float]  #: the latest heartbeat's arrival (monotonic), 0: none
     heartbeat_state: list[int]
     booted: list[threading.Event]
     operational_seen: list[bool]
     emcy: collections.deque[tuple[int, int, int]] = field(default_factory=collections.deque)
+    #: per axis the last EMCYs (what a status reports; the tick consumes ``emcy`` instead)
+    emcy_log: list[collections.deque[Emcy]] = field(default_factory=list)
+    #: what changed, for the next look (Epos2Axes.watch); bounded: the oldest go when nobody looks
+    events: collections.deque[DriveEvent] = field(default_factory=lambda: collections.deque(maxlen=EVENT_QUEUE))
+    events_dropped: int = 0
+    configured: list[bool] = field(default_factory=list)  #: configured by this host (and not lost since)
+    rebooted: list[bool] = field(default_factory=list)  #: a boot-up since configured
+    left_operational: list[bool] = field(default_factory=list)  #: OPERATIONAL, then another NMT state
     malformed: int = 0
     unknown: int = 0
     error_frames: int = 0
@@ -82,22 +93,46 @@ class RxState:
             current_ma=[0] * n_axes,
             tpdo1_count=[0] * n_axes,
             heartbeat_t=[0.0] * n_axes,
+            heartbeat_seen_t=[0.0] * n_axes,
             heartbeat_state=[-1] * n_axes,
             booted=[threading.Event() for _ in range(n_axes)],
             operational_seen=[False] * n_axes,
+            emcy_log=[collections.deque(maxlen=EMCY_LOG) for _ in range(n_axes)],
+            configured=[False] * n_axes,
+            rebooted=[False] * n_axes,
+            left_operational=[False] * n_axes,
+        )
+
+    def needs_configuration(self, axis: int, now: float, timeout_s: float) -> bool:
+        """Whether ``axis`` lost what this host configured: it booted again, left OPERATIONAL or has
+        been silent for ``timeout_s`` (a drive that rebooted without its heartbeat, 0x1017 = 0)."""
+        return (
+            not self.configured[axis]
+            or self.rebooted[axis]
+            or self.left_operational[axis]
+            or now - self.heartbeat_t[axis] > timeout_s
         )
 
 
 class Receiver:
     """Frame handlers of the receive thread and the state they write.
 
-    :param n_axes: number of drives; :attr:`axis_of` maps a node id to its axis.
+    :param node_ids: node id of every drive, in axis order; :attr:`axis_of` maps a node id to its
+        axis once the driver subscribed it.
     """
 
-    def __init__(self, n_axes: int) -> None:
+    def __init__(self, node_ids: Sequence[int]) -> None:
+        self.node_ids = tuple(node_ids)
         self.lock = threading.Lock()  #: guards :attr:`state`
-        self.state = RxState.empty(n_axes)  #: what the drives last sent
+        self.state = RxState.empty(len(self.node_ids))  #: what the drives last sent
         self.axis_of: dict[int, int] = {}  #: node id → axis
+
+    def _event(self, event: DriveEvent) -> None:
+        """Queue ``event`` for the next look (lock held)."""
+        q = self.state.events
+        if q.maxlen is not None and len(q) == q.maxlen:
+            self.state.events_dropped += 1
+        q.append(event)
 
     def _axis(self, can_id: int) -> int | None:
         return self.axis_of.get(can_id & 0x7F)
@@ -135,9 +170,14 @@ class Receiver:
             return
         code, register, _ = EMCY_FRAME.unpack(data)
         logger.warning("axis %d: EMCY 0x%04X register 0x%02X", axis, code, register)
+        now = time.monotonic()
+        emcy = Emcy(code, register, now)
+        node = self.node_ids[axis]
         with self.lock:
-            self.state.last_frame_t = time.monotonic()
+            self.state.last_frame_t = now
             self.state.emcy.append((axis, code, register))
+            self.state.emcy_log[axis].append(emcy)
+            self._event(DriveEvent(EventKind.EMCY, now, f"axis {axis} (node {node}): {emcy}", axis, node, emcy))
 
     def on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         """Drive heartbeat / boot-up: NMT state and arrival time."""
@@ -146,13 +186,40 @@ class Receiver:
             self.state.malformed += 1
             return
         state = data[0] & 0x7F  # bit 7 is the guarding toggle bit
+        now = time.monotonic()
+        node = self.node_ids[axis]
         with self.lock:
-            self.state.heartbeat_t[axis] = self.state.last_frame_t = time.monotonic()
-            self.state.heartbeat_state[axis] = state
+            rx = self.state
+            rx.heartbeat_t[axis] = rx.heartbeat_seen_t[axis] = rx.last_frame_t = now
+            previous, rx.heartbeat_state[axis] = rx.heartbeat_state[axis], state
             if state == od.NMT_STATE_OPERATIONAL:
-                self.state.operational_seen[axis] = True
+                rx.operational_seen[axis] = True
+            elif rx.configured[axis] and state == od.NMT_STATE_BOOTUP and not rx.rebooted[axis]:
+                rx.rebooted[axis] = True
+                self._event(
+                    DriveEvent(
+                        EventKind.REBOOTED,
+                        now,
+                        f"axis {axis} (node {node}): booted again (a boot-up frame: power cycle or reset), its "
+                        "configuration is lost: it is configured again on the next enable or reset",
+                        axis,
+                        node,
+                    )
+                )
+            elif rx.configured[axis] and previous == od.NMT_STATE_OPERATIONAL and not rx.left_operational[axis]:
+                rx.left_operational[axis] = True
+                self._event(
+                    DriveEvent(
+                        EventKind.LEFT_OPERATIONAL,
+                        now,
+                        f"axis {axis} (node {node}): left NMT OPERATIONAL ({NmtState.of(state).name}): it is "
+                        "configured again on the next enable or reset",
+                        axis,
+                        node,
+                    )
+                )
         if state == od.NMT_STATE_BOOTUP:
-            self.state.booted[axis].set()
+            rx.booted[axis].set()
 
     def statuswords(self) -> list[int]:
         """Copy of the latest statusword of every axis."""
@@ -173,6 +240,14 @@ class Receiver:
         """Seconds since the last frame from *any* of the drives (TPDO, heartbeat, EMCY)."""
         with self.lock:
             return now - self.state.last_frame_t
+
+    def take_events(self) -> tuple[tuple[DriveEvent, ...], int]:
+        """The queued events, oldest first, and how many were dropped since the previous call."""
+        with self.lock:
+            events = tuple(self.state.events)
+            self.state.events.clear()
+            dropped, self.state.events_dropped = self.state.events_dropped, 0
+        return events, dropped
 
     def last_emcy(self, axis: int) -> tuple[int, int]:
         """Code and register of the newest queued EMCY of ``axis`` (0, 0 if none); that axis's
@@ -200,38 +275,6 @@ class FrameCounter(can.Listener):
             self._state.error_frames += 1
         elif msg.arbitration_id not in self._subscribers:
             self._state.unknown += 1
-
-    def stop(self) -> None:
-        """Nothing to release."""
-
-
-class MasterWatch(can.Listener):
-    """Counts what only a master sends (SYNC 0x080, NMT 0x000) and the heartbeats of nodes that are
-    not our axes, while :attr:`active` (the listen before the bus is taken)."""
-
-    def __init__(self, axes_ids: Sequence[int], host_id: int) -> None:
-        self.active = False
-        self.sync = 0
-        self.nmt = 0
-        self.others: set[int] = set()  #: node ids of foreign heartbeats (0x700 + id)
-        self.host_id_seen = False  #: a heartbeat with our own host node id
-        self._axes = set(axes_ids)
-        self._host = host_id
-
-    def on_message_received(self, msg: can.Message) -> None:
-        if not self.active or msg.is_error_frame or msg.is_extended_id:
-            return
-        cob = msg.arbitration_id
-        if cob == od.SYNC_COB:
-            self.sync += 1
-        elif cob == od.NMT_COB:
-            self.nmt += 1
-        elif od.HEARTBEAT_BASE < cob <= od.HEARTBEAT_BASE + 0x7F:
-            node = cob - od.HEARTBEAT_BASE
-            if node == self._host:
-                self.host_id_seen = True
-            if node not in self._axes:
-                self.others.add(node)
 
     def stop(self) -> None:
         """Nothing to release."""

@@ -1,7 +1,7 @@
 """Who is on the bus: a commissioning scan for EPOS2 drives (``ebplan drives scan``).
 
-:func:`scan` listens first, like the driver's start-up (another master — SYNC or NMT frames —
-refuses the scan: resetting its drives would stop its robot), then sends NMT *reset
+:func:`scan` listens first, like the driver's start-up (another master — what only a master sends,
+:mod:`~drivers.epos2.watch` — refuses the scan: resetting its drives would stop its robot), then sends NMT *reset
 communication* to all nodes (unless ``reset=False``): every CANopen node answers with its
 boot-up frame (0x700 + id, data 00), whatever heartbeat it has stored (an EPOS2 fresh from the
 factory sends none). Then, for every node heard (boot-up or heartbeat), it reads the identity by
@@ -23,7 +23,7 @@ import canopen
 
 from drivers import od
 from drivers.epos2.models import MODELS, VENDOR_ID, is_epos2
-from drivers.epos2.rx import MasterWatch
+from drivers.epos2.watch import MasterWatch, describe_masters
 from drivers.errors import BusError, OtherMasterError
 
 _IDENTITY = (
@@ -123,17 +123,17 @@ def scan(
     net.NOTIFIER_SHUTDOWN_TIMEOUT = 0.5
     heard, watch = _Heard(), MasterWatch([], host_node_id)
     cast("list[can.Listener]", net.listeners).extend([heard, watch])
+    connected = time.monotonic()
     net.connect()
     try:
         if master_listen_s > 0:
-            watch.active = True
             time.sleep(master_listen_s)
-            watch.active = False
-            if watch.sync or watch.nmt:
+            masters = watch.heard(connected)
+            if masters:
                 raise OtherMasterError(
-                    f"another CANopen master is on the bus ({watch.sync} SYNC, {watch.nmt} "
-                    f"NMT frames in {master_listen_s:g} s): not scanning (a reset would stop "
-                    "its drives)"
+                    f"another CANopen master is on the bus: {describe_masters(masters, time.monotonic())}: not "
+                    "scanning (a reset would stop its drives)",
+                    masters,
                 )
         heard.active = True
         if reset:

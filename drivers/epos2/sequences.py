@@ -11,7 +11,7 @@ only the controlwords; the frames, the bus state and the latches stay with the d
 from __future__ import annotations
 
 import time
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Callable, Collection, Sequence
 from dataclasses import dataclass
 
 from drivers.cia402 import Controlword, State, next_controlword
@@ -49,12 +49,15 @@ def hold_word(state: State) -> int:
     }.get(state, Controlword.DISABLE_VOLTAGE).value
 
 
-async def drive_to(io: CycleIO, target: State, what: str, *, leave_faulted: bool = False) -> None:
+async def drive_to(
+    io: CycleIO, target: State, what: str, *, leave_faulted: bool = False, ignore: Collection[int] = ()
+) -> None:
     """Cycle until every axis is in ``target``, one CiA 402 step per SYNC period.
 
     A faulted axis raises :class:`DriveFaultError`, or with ``leave_faulted`` counts as done (its
-    controlword never has the fault-reset bit). Raises :class:`DriveTimeoutError` after
-    ``state_timeout_s``.
+    controlword never has the fault-reset bit). The axes in ``ignore`` (unreachable: their
+    statusword is stale) count as done and get the controlword of ``target``. Raises
+    :class:`DriveTimeoutError` after ``state_timeout_s``.
     """
     deadline = time.monotonic() + io.config.state_timeout_s
     while True:
@@ -64,6 +67,7 @@ async def drive_to(io: CycleIO, target: State, what: str, *, leave_faulted: bool
         if leave_faulted:
             io.require_heard(what)
             states = [target if s in _FAULTY else s for s in states]
+        states = [target if k in ignore else s for k, s in enumerate(states)]
         for k, s in enumerate(states):
             if s in _FAULTY:
                 raise io.fault_of(k)
@@ -83,11 +87,12 @@ async def drive_to(io: CycleIO, target: State, what: str, *, leave_faulted: bool
             )
 
 
-async def ramp_to_standstill(io: CycleIO, *, stopping: bool) -> None:
+async def ramp_to_standstill(io: CycleIO, *, stopping: bool, ignore: Collection[int] = ()) -> None:
     """Command velocity 0 until every axis reads < 1 rpm or ``disable_ramp_timeout_s`` passed.
 
     Axes in OPERATION ENABLED ramp with their profile deceleration (controlword 0x000F); after a
-    fault (``stopping``), and for axes in any other state, quick stop (0x0002) is held.
+    fault (``stopping``), and for axes in any other state, quick stop (0x0002) is held. The
+    velocities of the axes in ``ignore`` (unreachable) are not waited for.
     """
     deadline = time.monotonic() + io.config.disable_ramp_timeout_s
     while True:
@@ -102,22 +107,22 @@ async def ramp_to_standstill(io: CycleIO, *, stopping: bool) -> None:
             for s in states
         ]
         await io.finish_cycle(t0, cws)
-        if all(abs(v) < 1 for v in vel) or time.monotonic() > deadline:
+        if all(abs(v) < 1 for k, v in enumerate(vel) if k not in ignore) or time.monotonic() > deadline:
             return
 
 
-async def reset_faults(io: CycleIO) -> None:
+async def reset_faults(io: CycleIO, *, ignore: Collection[int] = ()) -> None:
     """Reset every axis in FAULT to SWITCH ON DISABLED: controlword 0x0000, then 0x0080 (the
     rising edge of bit 7), alternating until it leaves FAULT; the other axes hold quick stop.
 
     Raises :class:`DriveTimeoutError` if an axis stays in FAULT for ``state_timeout_s`` (its
-    cause is still present).
+    cause is still present). The axes in ``ignore`` (unreachable) are not waited for.
     """
     deadline = time.monotonic() + io.config.state_timeout_s
     edge = [False] * len(io.config.axes)
     while True:
         t0, states = await io.sync_and_wait()
-        pending = [s in _FAULTY for s in states]
+        pending = [s in _FAULTY and k not in ignore for k, s in enumerate(states)]
         cws: list[int] = []
         for k, p in enumerate(pending):
             if p and states[k] is State.FAULT:

@@ -179,8 +179,11 @@ def velocity_mode_plan() -> list[Step]:
     ]
 
 
-def startup_plan(axis: AxisConfig, config: Epos2Config) -> list[Step]:
-    """Every SDO transfer that configures ``axis`` at start-up, in bus order (module docstring)."""
+def startup_plan(axis: AxisConfig, config: Epos2Config, *, arm_consumer: bool = True) -> list[Step]:
+    """Every SDO transfer that configures ``axis`` at start-up, in bus order (module docstring).
+
+    ``arm_consumer`` False leaves the consumer heartbeat 0x1016 at 0 (a drive configured again
+    while the set is disabled, when no control loop beats for it)."""
     steps: list[Step] = [
         Write(od.MODES_OF_OPERATION, od.MODE_PROFILE_VELOCITY),
         Check(od.MODES_OF_OPERATION_DISPLAY, od.MODE_PROFILE_VELOCITY, "Profile Velocity Mode"),
@@ -201,6 +204,6 @@ def startup_plan(axis: AxisConfig, config: Epos2Config) -> list[Step]:
     steps.append(Write(od.TARGET_VELOCITY, 0))
     steps += pdo_plan(axis.node_id)
     steps += safety_plan()
-    steps.append(Write(od.CONSUMER_HEARTBEAT_1, config.consumer_heartbeat_value))
+    steps.append(Write(od.CONSUMER_HEARTBEAT_1, config.consumer_heartbeat_value if arm_consumer else 0))
     steps.append(Write(od.PRODUCER_HEARTBEAT, config.producer_heartbeat_ms))
     return steps

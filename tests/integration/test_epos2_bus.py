@@ -126,6 +126,8 @@ STARTUP_TRANSCRIPT = [  # NMT reset comm, SDO configuration of node 1 (request, 
     (0x581, "6016100100000000"),
     (0x601, "2b17100064000000"),
     (0x581, "6017100000000000"),
+    (0x601, "4041600000000000"),  # read 0x6041: is the drive in FAULT at start (Epos2Axes.boot_faults)?
+    (0x581, "4b41600040050000"),  # 0x0540: SWITCH ON DISABLED
     (0x000, "0101"),
 ]
 

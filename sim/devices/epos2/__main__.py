@@ -11,7 +11,8 @@ on a motor (raw quadcounts), ``--index-qc`` places the index pulses.
 ``--report FILE`` writes :meth:`SimEpos2Set.report` (CiA 402 state, EMCY codes, demand,
 heartbeat-fault latency per drive, the first bus error) as JSON every ``--report-period-s``; a stdin line
 ``fault NODE CODE`` injects an EMCY (e.g. ``fault 2 0x7500``), ``freeze NODE`` stops that drive's
-TPDOs, ``silence NODE`` its TPDOs and heartbeat. The process ends when stdin closes.
+TPDOs, ``silence NODE`` its TPDOs and heartbeat, ``power-off NODE`` / ``power-on NODE`` cut and
+restore its supply (a power cycle). The process ends when stdin closes.
 """
 
 from __future__ import annotations
@@ -122,6 +123,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 reg = int(words[3], 0) if len(words) > 3 else 0x01
                 drives.inject_fault(int(words[1], 0), int(words[2], 0), reg)
                 sys.stdout.write(f"fault {words[1]} {words[2]} injected\n")
+                sys.stdout.flush()
+            elif len(words) == 2 and words[0] in ("power-off", "power-on"):
+                node = int(words[1], 0)
+                (drives.power_off if words[0] == "power-off" else drives.power_on)(node)
+                sys.stdout.write(f"{words[0]} {words[1]} done\n")
                 sys.stdout.flush()
             elif len(words) == 2 and words[0] in ("freeze", "silence"):
                 drives.freeze_feedback(int(words[1], 0), heartbeat_too=words[0] == "silence")

@@ -20,12 +20,15 @@ and EMCY producer; this module adds what the library leaves out (``docs/epos2-ca
 - heartbeat consumer (0x1016): a silent host sends EMCY 0x8130 (register 0x11), then the
   reaction stored in 0x6007: 0 none (the motor keeps the last target velocity), 1 the fault
   reaction above, 2 disable voltage (SWITCH ON DISABLED), 3 quick stop (QUICK STOP ACTIVE).
-  The simulator's factory value is 0, so only the driver's write makes a silent host stop it.
+  The simulator's factory value is 0, so only the driver's write makes a silent host stop it;
+- a power cycle (:meth:`SimEpos2.power_off` / :meth:`SimEpos2.power_on`): silent while off,
+  then a boot as after a reset node (no heartbeat: 0x1017 is back at its default 0).
 
 The drive lives in a :class:`DriveHost` (:class:`~sim.devices.epos2.drive_set.SimEpos2Set`): its
 lock, its canopen network and its best-effort send. Fidelity gaps: no EMCY 0x8210 on a wrong
 RPDO length, no current loop (0x605E = 0 ends the demand at once, the plant still decelerates
-with its own lag), no node guarding, no bus-off (inject the EMCY instead).
+with its own lag), no node guarding, no bus-off (inject the EMCY instead); the encoder keeps
+counting through a power cycle (a real incremental encoder restarts at 0).
 """
 
 from __future__ import annotations
@@ -139,6 +142,30 @@ class SimEpos2:
         self._hb_armed = False
         self._persistent_fault = False
         self.tpdo_frozen = False  #: fault injection: TPDOs no longer sent (feedback frozen)
+        self.powered = True  #: fault injection: off, the drive neither answers nor sends anything
+
+    # ------------------------------------------------------------------ power
+    def power_off(self) -> None:
+        """Cut the drive's supply (set lock held): it goes silent at once — no heartbeat, TPDO,
+        EMCY or SDO answer; NMT, SYNC and RPDOs are not heard — and its motor coasts."""
+        if not self.powered:
+            return
+        self.powered = False
+        self.node.nmt.stop_heartbeat()
+        self._set.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
+        self._hb_armed = False
+        self.demand_rpm = 0.0
+        self._sync_pending = []
+
+    def power_on(self) -> None:
+        """Restore the supply (set lock held): the drive boots as from the factory or its last
+        *store* (0x1010) — boot-up frame, PRE-OPERATIONAL, SWITCH ON DISABLED, no PDO mapping or
+        heartbeat the host wrote since (an EPOS2's 0x1017 defaults to 0: no heartbeat at all)."""
+        if self.powered:
+            return
+        self.powered = True
+        self._set.network.subscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
+        self.reset(application=True)
 
     # ------------------------------------------------------------------ state
     def _reset_application(self) -> None:
@@ -317,11 +344,15 @@ class SimEpos2:
     # ------------------------------------------------------------------ frames
     def _on_host_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         with self._set.lock:
+            if not self.powered:
+                return
             self._hb_last = time.monotonic()
             self._hb_armed = self._consumer_s > 0
 
     def on_nmt(self, cmd: int) -> None:
         """Handle an NMT command addressed to this node (called with the set lock held)."""
+        if not self.powered:
+            return
         nmt = self.node.nmt
         if cmd == od.NMT_START:
             if self.nmt_state in ("PRE-OPERATIONAL", "STOPPED"):
@@ -386,7 +417,7 @@ class SimEpos2:
     def _on_rpdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
         with self._set.lock:
             pdo = self._rpdos.get(can_id)
-            if pdo is None or self.nmt_state != "OPERATIONAL":
+            if pdo is None or not self.powered or self.nmt_state != "OPERATIONAL":
                 return
             if len(data) != pdo.size:
                 self.malformed_frames += 1
@@ -407,7 +438,7 @@ class SimEpos2:
 
     def on_sync(self) -> None:
         """Apply latched RPDOs and send the synchronous TPDOs (set lock held)."""
-        if self.nmt_state != "OPERATIONAL":
+        if not self.powered or self.nmt_state != "OPERATIONAL":
             return
         pending, self._sync_pending = self._sync_pending, []
         for pdo, data in pending:
@@ -440,7 +471,9 @@ class SimEpos2:
 
     # ------------------------------------------------------------------ faults and physics
     def fault(self, code: int, register: int = 0x01, *, persistent: bool = False) -> None:
-        """Enter the fault reaction for EMCY ``code`` (set lock held)."""
+        """Enter the fault reaction for EMCY ``code`` (set lock held); an unpowered drive has none."""
+        if not self.powered:
+            return
         self._record_error(code, register)
         self._persistent_fault = persistent
         if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
@@ -475,6 +508,8 @@ class SimEpos2:
 
     def step(self, now: float, dt: float) -> None:
         """Advance the profile generator, the heartbeat consumer and the event TPDOs by ``dt`` (lock held)."""
+        if not self.powered:
+            return
         if self._hb_armed and now - self._hb_last > self._consumer_s:
             self._hb_armed = False
             self.heartbeat_fault_latency_s = now - self._hb_last

@@ -6,7 +6,8 @@ NMT and SYNC frames are dispatched to every drive of the set; physics runs in on
 currents, and each drive reports them (:mod:`sim.devices.epos2.device`). Malformed frames (wrong
 PDO length) are ignored and counted. Fault injection: any EMCY code
 (:meth:`SimEpos2Set.inject_fault`), frozen or silenced feedback
-(:meth:`SimEpos2Set.freeze_feedback`); the fault reaction does not depend on the EMCY going out
+(:meth:`SimEpos2Set.freeze_feedback`), a power cycle (:meth:`SimEpos2Set.power_off`,
+:meth:`SimEpos2Set.power_on`); the fault reaction does not depend on the EMCY going out
 (see :attr:`SimEpos2Set.bus_error`).
 """
 
@@ -139,6 +140,7 @@ class SimEpos2Set:
                         "node_id": d.node_id,
                         "state": d.state.name,
                         "nmt": d.nmt_state,
+                        "powered": d.powered,
                         "error_code": d.error_code,
                         "demand_rpm": d.demand_rpm,
                         "velocity_rpm": d.velocity_rpm,
@@ -160,6 +162,18 @@ class SimEpos2Set:
             d.tpdo_frozen = True
             if heartbeat_too:
                 d.node.nmt.stop_heartbeat()
+
+    def power_off(self, node_id: int) -> None:
+        """Cut drive ``node_id``'s supply: silent (no heartbeat, TPDO, EMCY, SDO answer), deaf to
+        NMT/SYNC/RPDOs, its motor coasting (:meth:`SimEpos2.power_off`)."""
+        with self.lock:
+            self._by_id[node_id].power_off()
+
+    def power_on(self, node_id: int) -> None:
+        """Power drive ``node_id`` up again: boot-up, PRE-OPERATIONAL, SWITCH ON DISABLED, what the
+        host wrote since the last store forgotten (:meth:`SimEpos2.power_on`)."""
+        with self.lock:
+            self._by_id[node_id].power_on()
 
     def clear_fault_cause(self, node_id: int) -> None:
         """Remove the cause of a persistent injected fault so a fault reset succeeds."""
