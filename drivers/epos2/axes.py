@@ -1,9 +1,10 @@
 """Async driver for N maxon EPOS2 drives over CANopen in Profile Velocity Mode.
 
-The only module of the driver that talks ``canopen``: it composes the start-up plan
-(:mod:`~drivers.epos2.setup`), the receive side (:mod:`~drivers.epos2.rx`), the fault
-classification (:mod:`~drivers.epos2.supervision`) and the CiA 402 sequences
-(:mod:`~drivers.epos2.sequences`) around one canopen ``Network``. Facts and pitfalls behind every
+It composes the start-up plan (:mod:`~drivers.epos2.setup`), the SDO clients
+(:mod:`~drivers.epos2.sdo`), the receive side (:mod:`~drivers.epos2.rx`), the fault
+classification (:mod:`~drivers.epos2.supervision`), the CiA 402 sequences
+(:mod:`~drivers.epos2.sequences`) and the watch for another master (:mod:`~drivers.epos2.watch`)
+around one canopen ``Network``. Facts and pitfalls behind every
 choice here are in ``docs/epos2-canopen.md``.
 
 Usage from an asyncio control loop::
@@ -11,7 +12,7 @@ Usage from an asyncio control loop::
     config = Epos2Config(interface="socketcan", channel="can0",
                          axes=(AxisConfig(node_id=1, gear_ratio=100.0), ...))
     axes = Epos2Axes(config, open_bus(config), sync_period_s=0.02)
-    await axes.start()            # NMT reset, boot-up, SDO configuration in PRE-OP, NMT start
+    await axes.start()            # listen, NMT reset, boot-up, SDO configuration in PRE-OP, NMT start
     await axes.enable()           # CiA 402: shutdown → switch on → enable operation
     while running:                # every sync_period_s
         fb = axes.tick(qd_cmd)    # never blocks; raises DriveError on a fault (after stopping)
@@ -36,7 +37,23 @@ thread-safe). :meth:`Epos2Axes.tick` is plain and non-blocking:
 On a fault, the tick commands every axis to quick stop (controlword 0x0002, velocity 0) and
 raises :class:`~drivers.errors.DriveFaultError` (or :class:`~drivers.errors.DriveLostError`)
 naming the axis and the EMCY code; later ticks keep the axes stopped and ignore the commanded
-velocities until :meth:`Epos2Axes.fault_reset` and :meth:`Epos2Axes.enable`.
+velocities until :meth:`Epos2Axes.reset` and :meth:`Epos2Axes.enable`.
+
+What the drives are is this object's to tell (:mod:`drivers.status`), never the caller's to
+decode: :attr:`Epos2Axes.boot_faults` (drives found in FAULT at start), :meth:`Epos2Axes.statuses`
+(as last heard) and :meth:`Epos2Axes.read_statuses` (read by SDO), :meth:`Epos2Axes.reset`
+(configure again, fault reset, disable, read back: a drive still in FAULT is named with its
+EMCY), and :meth:`Epos2Axes.watch` for an idle caller (EMCY, heartbeat lost or back, a drive
+that booted again, another master). A drive that lost its configuration — a power cycle brings
+it back in PRE-OPERATIONAL with no PDO mapping and no heartbeat — is configured again by the
+next :meth:`Epos2Axes.enable` or :meth:`Epos2Axes.reset`.
+
+One master per bus: :meth:`Epos2Axes.start` listens ``master_listen_s`` before it sends
+anything, :meth:`Epos2Axes.enable` looks at the ``master_listen_s`` just past, and either refuses
+with :class:`~drivers.errors.OtherMasterError` (COB-IDs, counts, times) when frames only a master
+sends came from elsewhere. While the drives are disabled the host beats from a thread
+(:class:`~drivers.epos2.watch.HostBeat`), so that another host starting on the bus hears this
+idle one.
 
 The bus itself can go: a frame that cannot be sent (socket closed or reset, python-can's receive
 thread stopped by an error) raises :class:`~drivers.errors.BusError` naming the cause and latches
@@ -83,7 +100,7 @@ from drivers.epos2.rx import F64, Feedback, FrameCounter, Receiver
 from drivers.epos2.sdo import SdoPort
 from drivers.epos2.setup import homing_plan, startup_plan, velocity_mode_plan
 from drivers.epos2.supervision import Snapshot, Supervisor
-from drivers.epos2.watch import DriveWatcher, HostBeat, MasterWatch, describe_masters
+from drivers.epos2.watch import DriveWatcher, HostBeat, MasterWatch
 from drivers.errors import (
     BusError,
     DriveCommandError,
@@ -92,11 +109,10 @@ from drivers.errors import (
     DriveFaultError,
     DriveLostError,
     DriveTimeoutError,
-    OtherMasterError,
     SdoAbortError,
     cause_text,
 )
-from drivers.status import DriveStatus, ForeignTraffic, NmtState, ResetReport, WatchReport
+from drivers.status import DriveStatus, ForeignTraffic, ResetReport, WatchReport
 
 logger = logging.getLogger("drivers.epos2")
 
@@ -259,23 +275,7 @@ class Epos2Axes:
     def _status(
         self, axis: int, now: float, statusword: int | None, error_code: int = 0, problem: str = ""
     ) -> DriveStatus:
-        with self._rx_lock:
-            rx = self._rx
-            seen = rx.heartbeat_seen_t[axis]
-            nmt = NmtState.of(rx.heartbeat_state[axis]) if rx.heartbeat_state[axis] >= 0 else None
-            emcy = tuple(rx.emcy_log[axis])
-            stale = rx.needs_configuration(axis, now, self.config.drive_heartbeat_timeout_s)
-        return DriveStatus(
-            axis=axis,
-            node_id=self.config.axes[axis].node_id,
-            statusword=statusword,
-            nmt=nmt,
-            heartbeat_age_s=None if nmt is None else now - seen,
-            emcy=emcy,
-            error_code=error_code,
-            needs_configuration=stale,
-            problem=problem,
-        )
+        return self._receiver.status(axis, now, self.config.drive_heartbeat_timeout_s, statusword, error_code, problem)
 
     def _read_statuses_blocking(self, problems: dict[int, str]) -> tuple[DriveStatus, ...]:
         """SDO read-back of every axis (worker thread); ``problems`` names axes known unreachable."""
@@ -357,17 +357,9 @@ class Epos2Axes:
 
     def _refuse_other_master(self, what: str, since: float) -> None:
         """:class:`OtherMasterError` naming what was heard since ``since`` (monotonic), if anything."""
-        heard = self._master_watch.heard(since)
-        if not heard:
-            return
-        now = time.monotonic()
-        others = self._master_watch.other_nodes
-        beating = f"; heartbeats of node(s) {list(others)}, not axes of this host" if others else ""
-        raise OtherMasterError(
-            f"another CANopen master is on the bus: {describe_masters(heard, now)}{beating}; {what} (two "
-            "masters would reset and command each other's drives)",
-            heard,
-        )
+        refusal = self._master_watch.refusal(what, since, time.monotonic())
+        if refusal is not None:
+            raise refusal
 
     def _configure(self, axis: int, *, arm_consumer: bool) -> None:
         """Run the start-up plan of one axis in PRE-OPERATIONAL (:func:`~drivers.epos2.setup.startup_plan`);

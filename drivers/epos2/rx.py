@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers import od
-from drivers.status import EMCY_LOG, DriveEvent, Emcy, EventKind, NmtState
+from drivers.status import EMCY_LOG, DriveEvent, DriveStatus, Emcy, EventKind, NmtState
 
 logger = logging.getLogger("drivers.epos2")
 
@@ -240,6 +240,32 @@ class Receiver:
         """Seconds since the last frame from *any* of the drives (TPDO, heartbeat, EMCY)."""
         with self.lock:
             return now - self.state.last_frame_t
+
+    def status(
+        self,
+        axis: int,
+        now: float,
+        timeout_s: float,
+        statusword: int | None,
+        error_code: int = 0,
+        problem: str = "",
+    ) -> DriveStatus:
+        """``axis`` as heard (heartbeat, EMCYs, configuration lost after ``timeout_s`` of silence),
+        with the statusword and error code the caller has (a TPDO's or an SDO read's)."""
+        with self.lock:
+            rx = self.state
+            nmt = NmtState.of(rx.heartbeat_state[axis]) if rx.heartbeat_state[axis] >= 0 else None
+            return DriveStatus(
+                axis=axis,
+                node_id=self.node_ids[axis],
+                statusword=statusword,
+                nmt=nmt,
+                heartbeat_age_s=None if nmt is None else now - rx.heartbeat_seen_t[axis],
+                emcy=tuple(rx.emcy_log[axis]),
+                error_code=error_code,
+                needs_configuration=rx.needs_configuration(axis, now, timeout_s),
+                problem=problem,
+            )
 
     def take_events(self) -> tuple[tuple[DriveEvent, ...], int]:
         """The queued events, oldest first, and how many were dropped since the previous call."""

@@ -25,7 +25,7 @@ from collections.abc import Callable, Sequence
 import can
 
 from drivers import od
-from drivers.errors import DriveError
+from drivers.errors import DriveError, OtherMasterError
 from drivers.status import DriveEvent, EventKind, ForeignTraffic
 
 logger = logging.getLogger("drivers.epos2")
@@ -108,6 +108,19 @@ class MasterWatch(can.Listener):
         """Node ids that beat but are not axes of this host (another host's id, or another device)."""
         with self._lock:
             return tuple(sorted(self._other_nodes))
+
+    def refusal(self, what: str, since: float, now: float) -> OtherMasterError | None:
+        """The error naming the master traffic heard since ``since`` (``what`` is refused), or None."""
+        heard = self.heard(since)
+        if not heard:
+            return None
+        others = self.other_nodes
+        beating = f"; heartbeats of node(s) {list(others)}, not axes of this host" if others else ""
+        return OtherMasterError(
+            f"another CANopen master is on the bus: {describe_masters(heard, now)}{beating}; {what} (two "
+            "masters would reset and command each other's drives)",
+            heard,
+        )
 
 
 def describe_masters(traffic: Sequence[ForeignTraffic], now: float) -> str:
