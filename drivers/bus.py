@@ -24,9 +24,11 @@ from __future__ import annotations
 import select
 import socket
 import time
+from collections import deque
 
 import can
 from can.interfaces.socketcand import SocketCanDaemonBus
+from can.interfaces.socketcand.socketcand import convert_ascii_message_to_can_message
 
 from drivers.errors import BusError, DriveConfigError
 from drivers.settings import BusSpec
@@ -35,14 +37,59 @@ __all__ = ["BusSpec", "SocketcandBus", "open_bus", "socketcan_available"]
 
 
 class SocketcandBus(SocketCanDaemonBus):
-    """python-can's socketcand client; the server closing the connection raises ``can.CanError``.
+    """python-can's socketcand client, with two fixes.
 
-    The upstream ``_recv_internal`` returns "no frame" when ``recv`` reads the end of the stream,
-    so its receive thread would spin on a closed socket and never report it. Here, whenever it
-    returns no frame, a non-blocking peek tells a timeout (nothing to read) from the end of the
-    stream (readable, zero bytes); the latter raises, which stops python-can's ``Notifier``
-    thread with that error (canopen re-raises it on the next send).
+    - The server closing the connection raises ``can.CanError``. The upstream ``_recv_internal``
+      returns "no frame" when ``recv`` reads the end of the stream, so its receive thread would
+      spin on a closed socket and never report it. Here, whenever it returns no frame, a
+      non-blocking peek tells a timeout (nothing to read) from the end of the stream (readable,
+      zero bytes); the latter raises, which stops python-can's ``Notifier`` thread with that
+      error (canopen re-raises it on the next send).
+    - The handshake keeps frames that arrive with the server's last ``< ok >``. Upstream reads each
+      reply with one ``recv`` and wants it exactly: on a busy bus (drives' and idle hosts'
+      heartbeats) the first relayed frame often shares that read, and the connection was refused
+      ("Expected '< ok >' got: '< ok >< frame 702 … >'"). Each reply is awaited at most
+      ``handshake_timeout_s`` (upstream waits for ever on a server that accepts and says nothing);
+      a failed handshake closes its socket.
     """
+
+    def __init__(self, channel: str, host: str, port: int, *, handshake_timeout_s: float = 2.0) -> None:
+        self._handshake_timeout_s = handshake_timeout_s
+        try:
+            super().__init__(channel=channel, host=host, port=port, tcp_tune=True)
+        except BaseException:
+            sock = getattr(self, "_SocketCanDaemonBus__socket", None)
+            if sock is not None:
+                sock.close()
+            raise
+        self._socket().settimeout(None)  # from here on upstream waits with select()
+
+    def _socket(self) -> socket.socket:
+        sock: socket.socket = getattr(self, "_SocketCanDaemonBus__socket")  # noqa: B009 (upstream private)
+        return sock
+
+    def _expect_msg(self, msg: str) -> None:
+        sock = self._socket()
+        sock.settimeout(self._handshake_timeout_s)
+        try:
+            text = sock.recv(256).decode("ascii")
+            while len(text) < len(msg) and msg.startswith(text) and text:  # the reply split over two reads
+                text += sock.recv(256).decode("ascii")
+        except TimeoutError:
+            raise can.CanError(
+                f"the socketcand server did not answer {msg!r} within {self._handshake_timeout_s:g} s"
+            ) from None
+        if not text.startswith(msg):
+            raise can.CanError(f"Expected '{msg}' got: '{text}'")
+        rest = text[len(msg) :]
+        frames: deque[can.Message] = getattr(self, "_SocketCanDaemonBus__message_buffer")  # noqa: B009
+        while (end := rest.find(">")) != -1:  # complete frames: to the messages; a partial one waits
+            parsed = convert_ascii_message_to_can_message(rest[: end + 1])
+            if parsed is not None:
+                parsed.channel = self.channel
+                frames.append(parsed)
+            rest = rest[end + 1 :]
+        setattr(self, "_SocketCanDaemonBus__receive_buffer", rest)  # noqa: B010
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg, filtered = super()._recv_internal(timeout)
@@ -51,7 +98,7 @@ class SocketcandBus(SocketCanDaemonBus):
         return msg, filtered
 
     def _closed_by_server(self) -> bool:
-        sock: socket.socket = getattr(self, "_SocketCanDaemonBus__socket")  # noqa: B009 (upstream private)
+        sock = self._socket()
         try:
             readable, _, _ = select.select([sock], [], [], 0)
             if not readable:
@@ -86,7 +133,9 @@ def open_bus(spec: BusSpec) -> can.BusABC:
             _probe_tcp(spec.host, spec.port, spec.connect_timeout_s)
             # Constructed directly (not through can.Bus): no configuration file or environment
             # variable is read either way.
-            return SocketcandBus(channel=spec.channel, host=spec.host, port=spec.port, tcp_tune=True)
+            return SocketcandBus(
+                channel=spec.channel, host=spec.host, port=spec.port, handshake_timeout_s=spec.connect_timeout_s
+            )
     except (can.CanError, OSError, TimeoutError, ValueError) as exc:
         raise BusError(f"cannot open {spec.interface} bus {spec.channel!r}: {exc}") from exc
     raise DriveConfigError(f"unknown CAN interface {spec.interface!r}")

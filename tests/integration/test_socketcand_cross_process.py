@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import socket
 import subprocess
 import sys
 import threading
@@ -17,6 +18,7 @@ import pytest
 from drivers.bus import BusSpec, open_bus
 from drivers.cia402 import State
 from drivers.epos2 import Epos2Axes
+from drivers.errors import BusError
 from sim.devices.socketcand_hub import SocketcandHub
 from tests.support.can_rig import NODE_IDS, SYNC_S, axes_config, run
 
@@ -130,3 +132,64 @@ def test_hub_relays_frames_between_clients_in_process() -> None:
         t.join(5)
     assert hub.stats.relayed == 2
     assert hub.stats.malformed == 0
+
+
+def test_frames_arriving_with_the_servers_last_ok_are_kept_not_a_failed_handshake() -> None:
+    """A busy bus: the server's rawmode ``< ok >`` and the first relayed frames share one read.
+    python-can's client refused that connection ("Expected '< ok >' got: '< ok >< frame …'"); ours
+    keeps the frames, in order, a partial one completed by the next read."""
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+
+    def serve() -> None:
+        conn, _ = server.accept()  # open_bus's probe: connects and closes
+        conn.close()
+        conn, _ = server.accept()
+        with conn:
+            conn.sendall(b"< hi >")
+            assert conn.recv(64) == b"< open can0 >"
+            conn.sendall(b"< ok >")
+            assert conn.recv(64) == b"< rawmode >"
+            conn.sendall(b"< ok >< frame 702 1.000000 05 >< frame 080 1.010000  >< frame 181 1.02")
+            time.sleep(0.1)
+            conn.sendall(b"0000 3701 >")
+            time.sleep(0.5)
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        with open_bus(BusSpec(interface="socketcand", channel="can0", port=port)) as bus:
+            got = [bus.recv(1.0) for _ in range(3)]
+    finally:
+        t.join(2)
+        server.close()
+    assert [(m.arbitration_id, bytes(m.data)) for m in got if m is not None] == [
+        (0x702, b"\x05"),
+        (0x080, b""),
+        (0x181, b"\x37\x01"),
+    ]
+
+
+def test_a_server_that_accepts_and_says_nothing_is_a_bus_error_not_a_hang() -> None:
+    """python-can's client waits for ever for ``< hi >``; ours gives up after connect_timeout_s."""
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    outcome: list[BaseException | None] = []
+
+    def connect() -> None:
+        try:
+            open_bus(BusSpec(interface="socketcand", channel="can0", port=port, connect_timeout_s=0.5)).shutdown()
+            outcome.append(None)
+        except BaseException as exc:  # handed to the test thread
+            outcome.append(exc)
+
+    t = threading.Thread(target=connect, daemon=True)  # a hang must fail the test, not stall it
+    t0 = time.monotonic()
+    t.start()
+    t.join(5.0)
+    took = time.monotonic() - t0
+    server.close()
+    assert outcome, "open_bus hung on a silent server"
+    assert isinstance(outcome[0], BusError), outcome
+    assert "did not answer '< hi >' within 0.5 s" in str(outcome[0])
+    assert took < 2.0
