@@ -153,6 +153,8 @@ class ControllerService:
         if self.tick.correction is not None:
             budget = self.tick.correction.planner_budget(budget)
         self.start_verdict = start_check(self.planner, budget, guard.limits, self.motion.joint_path)
+        if self.start_verdict.ok:  # the check is pure: the run is restarted at the budget it accepted
+            self.planner.restart(budget)
         return self.start_verdict.problem
 
     @property
@@ -414,6 +416,7 @@ class ControllerService:
         tcfg = self.cfg.telemetry
         if not tcfg.enabled:
             return None
+        from controller.ros2.node import ros2_node
         from controller.telemetry import Telemetry, TelemetryError, ZenohSettings, history_samples
 
         self.notifier.status("starting telemetry")
@@ -426,6 +429,7 @@ class ControllerService:
             self.cfg.model_dump_json(),
             capacity=tcfg.capacity,
             history=history_samples(tcfg.history_s, self.dt, tcfg.decimation),
+            ros2=ros2_node(self.cfg),
         )
         stack.callback(telemetry.stop)  # stop() also undoes a start() that failed halfway
         try:
