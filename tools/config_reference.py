@@ -82,9 +82,8 @@ def stale() -> list[str]:
     return out
 
 
-#: keys allowed without a description for now: [drives] (its models are being reworked on the
-#: "drives" branch, which gives them theirs; remove the entry when it lands)
-UNDESCRIBED_ALLOWED = ("drives",)
+#: keys allowed without a description (none: [drives], the last, got theirs with the driver's own models)
+UNDESCRIBED_ALLOWED: tuple[str, ...] = ()
 
 
 FILES: tuple[tuple[type[BaseModel], str], ...] = (

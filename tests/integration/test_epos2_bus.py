@@ -126,6 +126,8 @@ STARTUP_TRANSCRIPT = [  # NMT reset comm, SDO configuration of node 1 (request, 
     (0x581, "6016100100000000"),
     (0x601, "2b17100064000000"),
     (0x581, "6017100000000000"),
+    (0x601, "4041600000000000"),  # read 0x6041: is the drive in FAULT at start (Epos2Axes.boot_faults)?
+    (0x581, "4b41600040050000"),  # 0x0540: SWITCH ON DISABLED
     (0x000, "0101"),
 ]
 
@@ -244,8 +246,13 @@ def test_emcy_on_one_axis_raises_typed_fault_and_stops_the_others(spec: BusSpec)
 
 
 def test_sdo_abort_names_object_and_code(spec: BusSpec) -> None:
+    cfg = axes_config()
+    # past the configuration's own bound (model_copy does not validate): the drive's abort is the news
+    too_fast = cfg.axes[0].model_copy(update={"max_velocity_rpm": 30000})
+    cfg = cfg.model_copy(update={"axes": (too_fast, *cfg.axes[1:])})
+
     async def body() -> None:
-        async with rig(spec, axes_config(axis_max_velocity_rpm=30000)) as r:
+        async with rig(spec, cfg) as r:
             with pytest.raises(SdoAbortError) as info:
                 await r.axes.start()
             err = info.value
@@ -320,7 +327,7 @@ def test_wire_transcript_of_enable_sequence_and_one_tick(spec: BusSpec) -> None:
     """Pins the exact bytes the driver puts on the bus, and the drive's answers."""
     from drivers.epos2 import AxisConfig, Epos2Config
 
-    cfg = Epos2Config(axes=(AxisConfig(1, gear_ratio=100.0),), consumer_heartbeat_ms=100)
+    cfg = Epos2Config(axes=(AxisConfig(node_id=1, gear_ratio=100.0),), consumer_heartbeat_ms=100, master_listen_s=0.0)
 
     async def body() -> None:
         sniffer = Sniffer()

@@ -52,13 +52,13 @@ def test_the_effective_config_round_trips_through_toml_and_fits_its_schema() -> 
     jsonschema.validate(json.loads(cfg.model_dump_json()), schema)
 
 
-def test_every_key_has_a_meaning_but_the_drives_for_now() -> None:
+def test_every_key_has_a_meaning() -> None:
     """docs/config.md had 168 of 306 rows without meaning text; --check now fails on a field without
-    a description (the [drives] models get theirs on the drives branch: allowed until then)."""
+    a description, [drives] (the driver's own models) included."""
     from tools.config_reference import UNDESCRIBED_ALLOWED, undescribed
 
     assert undescribed() == []
-    assert UNDESCRIBED_ALLOWED == ("drives",)
+    assert UNDESCRIBED_ALLOWED == ()
 
 
 def test_a_field_without_a_description_fails_the_check() -> None:
@@ -72,9 +72,13 @@ def test_a_field_without_a_description_fails_the_check() -> None:
 
     class Outer(BaseModel):
         inner: Inner = Field(default=Inner(), description="a table")
-        drives: Inner = Inner()  # allowed, and its keys
+        drives: Inner = Inner()  # no longer allowed: the table and its key y
 
-    assert undescribed(((Outer, "example"),)) == ["example: inner.y has no description (give its Field a description=)"]
+    assert sorted(undescribed(((Outer, "example"),))) == [
+        "example: drives has no description (give its Field a description=)",
+        "example: drives.y has no description (give its Field a description=)",
+        "example: inner.y has no description (give its Field a description=)",
+    ]
 
 
 def test_a_bar_in_a_meaning_does_not_split_the_row() -> None:
