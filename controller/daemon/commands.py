@@ -11,7 +11,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -36,7 +35,7 @@ from controller.daemon.protocol import (
     parse_request,
 )
 from controller.daemon.runs import prepare_run
-from controller.daemon.states import MOTION, WITHOUT_LEASE, Command, State, allowed
+from controller.daemon.states import MOTION, PREPARING_A_RUN, WITHOUT_LEASE, Command, State, allowed
 from controller.service.summary import finite
 
 if TYPE_CHECKING:
@@ -75,6 +74,18 @@ class Commands:
         now = time.monotonic()
         lease = d.leases.held(now)
         run = d.active
+        # The positions come with the drives' feedback, read each period while the axes are ticked
+        # (enabled: holding, moving, running). During a run the run's tick holds the latest (the
+        # moves' q is its start until the run ends); before the first enable there is none (NaN),
+        # and with the drives disabled it is the last reading.
+        q_now = d.q if run is None else run.core.tick.q
+        q: list[float] | None
+        if not np.all(np.isfinite(q_now)):
+            q, q_note = None, "no position read since start-up: the drives report positions once enabled (enable)"
+        elif d.mode is Mode.NONE:
+            q, q_note = [float(x) for x in q_now], "the last position read: none is read while the drives are disabled"
+        else:
+            q, q_note = [float(x) for x in q_now], ""
         run_info = None
         if run is not None:
             out = run.motion.planner.out.raw
@@ -94,7 +105,8 @@ class Commands:
             seq=d.seq,
             since_s=now - d.since,
             lease=None if lease is None else LeaseInfo(holder=lease.holder, expires_in_s=lease.remaining(now)),
-            q=[None if not math.isfinite(x) else float(x) for x in d.q],
+            q=q,
+            q_note=q_note,
             run=run_info,
             last_run=d.last_run,
             faults=list(d.faults),
@@ -184,7 +196,7 @@ class Commands:
                 return "drives disabled", {}
             d.stop_motion("disable", f"disable (from {who})")
             return "ramping to zero, then disabling", {}
-        if cmd in (Command.STOP, Command.QUICK_STOP) and d.busy == "preparing a run":
+        if cmd in (Command.STOP, Command.QUICK_STOP) and d.busy == PREPARING_A_RUN:
             d.cancel_prep = f"{cmd} (from {who}) while the run was being prepared"
         if cmd is Command.STOP:
             if d.state in MOTION:
@@ -239,7 +251,7 @@ class Commands:
         problem = commissioning_problem(d.cfg)  # jog, goto-start, home: allowed; a path: not yet
         if problem is not None:
             raise ValueError(problem)
-        d.busy = "preparing a run"
+        d.busy = PREPARING_A_RUN
         try:
             run = await prepare_run(req, d.cfg, d.motions, d.q, d.reservoir, d.out_base, d.runs + 1, d.notifier)
         finally:
@@ -310,6 +322,9 @@ class Commands:
         return "jogging", {"timeout_s": c.jog_timeout_s, "at_limit": d.moves.jog.at_limit}
 
     async def _reset(self) -> tuple[str, dict[str, Any]]:
+        """The drives' faults reset and every drive read back (the drive set's reset: what lost its
+        configuration configured again); idle only when every drive can be enabled. A bus that is
+        gone is opened again."""
         from drivers.errors import DriveError
 
         d = self.d
@@ -318,7 +333,7 @@ class Commands:
         try:
             try:
                 assert d.axes is not None
-                await d.axes.fault_reset()
+                report = await d.axes.reset()
             except (DriveError, AssertionError) as exc:
                 logger.warning("fault reset: %s; reopening the drives", exc)
                 await d.reopen_drives()
@@ -331,9 +346,15 @@ class Commands:
             raise ValueError(f"reset failed: {exc}") from None
         finally:
             d.busy = ""
+        d.axes.watch()  # what the reset itself did (EMCY 0x0000, the re-configuration) is not news
+        if not report.ok:  # a drive still in FAULT, unreachable or unconfigured: not idle
+            why = report.summary()
+            d.faults = [why]
+            d.set_state(State.FAULT, f"reset: not every drive is ready: {why}")
+            raise ValueError(f"reset: not every drive is ready: {why}")
         d.faults = []
-        d.set_state(State.IDLE, "faults reset, drives disabled")
-        return "faults reset", {}
+        d.set_state(State.IDLE, f"faults reset, drives disabled ({report.summary()})")
+        return "faults reset", {"drives": [s.line() for s in report.statuses]}
 
     async def _reload(self) -> tuple[str, dict[str, Any]]:
         d = self.d

@@ -36,7 +36,7 @@ from controller.daemon.cycle import COMMANDED, After, Mode, Moves, Outcome
 from controller.daemon.errors import DaemonError
 from controller.daemon.lease import Leases
 from controller.daemon.runs import DaemonRun, run_summary, write_record
-from controller.daemon.states import MOTION, Command, State, can_go
+from controller.daemon.states import MOTION, PREPARING_A_RUN, Command, State, can_go
 from controller.logs import set_context as set_log_context
 from controller.sdnotify import Notifier
 from controller.service.budget import ReservoirBudget
@@ -275,7 +275,7 @@ class Daemon:
             self.axes = axes
             self.notifier.status(f"{State.STARTING}: configuring the drives")
             await axes.start()
-            found = await self._boot_faults(axes)
+            found = [(d.axis, d.fault_code) for d in axes.boot_faults]  # the drive set reads them
             ours = [a for a, code in found if code == EMCY_HOST_HEARTBEAT]
             if found and len(ours) == len(found):
                 await axes.fault_reset()
@@ -285,6 +285,7 @@ class Daemon:
                 )
                 found = []
             await axes.disable()  # SWITCH ON DISABLED, the consumer heartbeat disarmed: idle may not tick
+            axes.watch()  # what start-up itself caused (the boot-ups, the reset's EMCY 0x0000) is not news
         except DriveError as exc:
             raise DaemonError(f"drives: {exc}", 3) from None
         self.enabled = False
@@ -296,21 +297,6 @@ class Daemon:
             self.set_state(State.FAULT, f"drives in FAULT at start-up: {axes_text}; reset to clear")
         else:
             self.set_state(State.IDLE, "drives configured, disabled")
-
-    async def _boot_faults(self, axes: DriveSet) -> list[tuple[int, int]]:
-        """The axes in FAULT at boot and the newest entry of their error history (0x1003:01).
-
-        (The drive set reporting its boot faults itself will replace this decoding here.)"""
-        from drivers.cia402 import State as Cia402
-        from drivers.cia402 import state_from_statusword
-        from drivers.od import ERROR_HISTORY_NEWEST, STATUSWORD
-
-        found: list[tuple[int, int]] = []
-        for axis in range(self.n):
-            state = state_from_statusword(await axes.read_object(axis, STATUSWORD))
-            if state in (Cia402.FAULT, Cia402.FAULT_REACTION_ACTIVE):
-                found.append((axis, await axes.read_object(axis, ERROR_HISTORY_NEWEST)))
-        return found
 
     async def close_drives(self) -> None:
         if self._drive_stack is not None:
@@ -531,9 +517,12 @@ class Daemon:
 
     # ------------------------------------------------------------------ the lease watch
     async def _watch(self) -> None:
-        """Every 50 ms: an expired lease stops the motion it left; a status sample every second."""
+        """Every 50 ms: what the drives did (an EMCY, a lost heartbeat, a reboot, another master:
+        the drive set's idle watch) faults the daemon outside a run (a run's loop meets them in its
+        ticks); an expired lease stops the motion it left; a status sample every second."""
         while True:
             await asyncio.sleep(0.05)
+            self._watch_drives()
             now = time.monotonic()
             gone = self.leases.expire(now)
             if gone is not None:
@@ -543,6 +532,18 @@ class Daemon:
                     self.stop_motion("lease", f"{why}: stopping")
             if now - self._last_status >= 1.0:
                 self._publish_status()
+
+    def _watch_drives(self) -> None:
+        axes = self.axes
+        if axes is None:
+            return
+        faults = axes.watch().faults
+        # during a CiA 402 sequence of the driver's own (enable, disable, reset, the fault reaction)
+        # what the drives report is that sequence's doing; a run's loop meets a fault in its ticks
+        sequence = self.busy and self.busy != PREPARING_A_RUN
+        if not faults or sequence or self.mode is Mode.RUN or self.state in (State.FAULT, State.SHUTTING_DOWN):
+            return
+        self.fault("; ".join(e.text for e in faults))
 
     def reload_signal(self) -> None:
         """SIGHUP: reload when idle (otherwise logged and ignored)."""
