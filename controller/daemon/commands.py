@@ -242,6 +242,7 @@ class Commands:
             d.fault(f"enable: {exc}")
             raise ValueError(f"enable failed: {exc}") from None
         d.busy = ""
+        d.faults = []  # what the idle watch reported is behind: the drives enabled
         d.hold_here()
         d.set_state(State.READY, "enabled, holding position")
         return "enabled", {"q": d.q.tolist()}

@@ -541,9 +541,15 @@ class Daemon:
         # during a CiA 402 sequence of the driver's own (enable, disable, reset, the fault reaction)
         # what the drives report is that sequence's doing; a run's loop meets a fault in its ticks
         sequence = self.busy and self.busy != PREPARING_A_RUN
-        if not faults or sequence or self.mode is Mode.RUN or self.state in (State.FAULT, State.SHUTTING_DOWN):
+        if not faults or sequence or self.mode is Mode.RUN:
             return
-        self.fault("; ".join(e.text for e in faults))
+        text = "; ".join(e.text for e in faults)
+        if can_go(self.state, State.FAULT):  # enabled (holding, moving): stop the axes
+            self.fault(text)
+        elif self.state is State.IDLE:  # disabled: nothing to stop; said, and enable checks the drives
+            logger.warning("idle: the drives report %s", text)
+            self.faults = [text]
+            self.set_state(State.IDLE, f"the drives report: {text}")
 
     def reload_signal(self) -> None:
         """SIGHUP: reload when idle (otherwise logged and ignored)."""

@@ -141,3 +141,39 @@ def test_an_expired_lease_stops_the_motion_it_left(daemon_rig: DaemonRig) -> Non
     finally:
         op.close()
         other.close()
+
+
+def test_the_drives_are_watched_while_the_daemon_is_idle_and_holding(daemon_rig: DaemonRig) -> None:
+    """The drive set's idle watch (issue 23: an idle daemon did not notice a drive's EMCY): idle,
+    a drive's EMCY is said in the state (nothing to stop: the drives are disabled); holding, it
+    faults the daemon at once, naming it."""
+    rig = daemon_rig
+    rig.start_daemon()
+    op = Source(rig.zport, name="watcher")
+    try:
+        assert op.wait(30)
+        op.wait_state("idle", 30)
+        rig.inject(3, 0x7500)  # a communication error on node 3 while idle
+        deadline = time.monotonic() + 3.0
+        state = op.state()
+        while "0x7500" not in state["message"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+            state = op.state()
+        assert state["state"] == "idle", state
+        assert "0x7500" in state["message"], state
+        assert "node 3" in state["message"], state
+        assert state["faults"], state
+        op.acquire()
+        refused = op.refused("enable")  # the faulted drive refuses: the daemon says which
+        assert "node 3" in refused["reason"], refused
+        assert "0x7500" in refused["reason"], refused
+        assert op.ok("reset")["state"] == "idle"  # every drive read back ready
+        op.ok("enable")
+        op.wait_state("ready", 5)
+        rig.inject(2, 0x7500)  # holding: the axes are stopped at once
+        t0 = time.monotonic()
+        state = op.wait_state("fault", 3)
+        assert time.monotonic() - t0 < 1.0
+        assert "0x7500" in state["message"], state
+    finally:
+        op.close()
