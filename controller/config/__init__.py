@@ -12,8 +12,11 @@ from controller.config.daemon import CommandsConfig, CommissioningConfig
 from controller.config.guard import GuardConfig
 from controller.config.limits import LimitsConfig
 from controller.config.loading import (
+    MAX_CONFIG_BYTES,
+    MAX_NESTING,
     ConfigError,
     Frozen,
+    check_nesting,
     deep_merge,
     format_validation_error,
     parse_override,
@@ -37,6 +40,8 @@ from controller.config.service import (
 )
 
 __all__ = [
+    "MAX_CONFIG_BYTES",
+    "MAX_NESTING",
     "AxisModel",
     "BudgetSourceConfig",
     "CommandsConfig",
@@ -56,6 +61,7 @@ __all__ = [
     "SinusoidTermConfig",
     "TelemetryConfig",
     "VelocityControlConfig",
+    "check_nesting",
     "commissioning_problem",
     "deep_merge",
     "default_service_config_path",

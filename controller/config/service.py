@@ -28,6 +28,7 @@ from controller.config.limits import LimitsConfig
 from controller.config.loading import (
     ConfigError,
     Frozen,
+    check_nesting,
     format_validation_error,
     parse_override,
     read_toml_file,
@@ -574,6 +575,8 @@ def load_service_config(path: str | Path | None = None, overrides: Sequence[str]
     for text in overrides:
         parts, value = parse_override(text)
         set_dotted(data, parts, value)
+    if overrides:
+        check_nesting(data, f"{p} with its --set overrides")
     try:
         return ServiceConfig.model_validate(data)
     except ValidationError as exc:

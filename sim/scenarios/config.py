@@ -11,7 +11,6 @@ field's dotted name (:class:`ScenarioError`).
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path as FsPath
 from typing import Any, Literal
@@ -27,6 +26,7 @@ from controller.config import (
     PathConfig,
     PlannerConfig,
     SinusoidTermConfig,
+    check_nesting,
     deep_merge,
     format_validation_error,
     read_toml_file,
@@ -295,6 +295,11 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (), variant
     for parts, value in parsed:
         if parts != ["variant"]:
             _set_path(data, parts, value)
+    if overrides:
+        try:
+            check_nesting(data, f"{path} with its --set overrides")
+        except ConfigError as exc:
+            raise ScenarioError(str(exc)) from None
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
@@ -306,6 +311,9 @@ def variants_of(scenario: str | FsPath) -> list[str]:
     path = FsPath(scenario)
     if path.suffix != ".toml":
         path = scenario_dir() / f"{scenario}.toml"
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    try:
+        data = read_toml_file(path)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     v = data.get("variants", {})
     return sorted(v) if isinstance(v, dict) else []
