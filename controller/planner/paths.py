@@ -27,6 +27,21 @@ Space = Literal["joint", "task"]
 
 #: Default number of nodes of a tabulated path.
 DEFAULT_GRID = 4097
+#: the largest magnitude of a coefficient (offset, amplitude, waypoint): with the frequencies
+#: below, the third derivative stays far from overflowing a double (1e100 · 1e90)
+MAX_COEFFICIENT = 1e100
+#: the largest angular frequency in s [rad per unit s] (a million nodes resolve ~2e4)
+MAX_FREQUENCY = 1e30
+#: the smallest gap between a spline's knots (a share of s ∈ [0, 1]): the third derivative grows as gap⁻³
+MIN_KNOT_GAP = 1e-12
+
+
+def _bounded(values: npt.ArrayLike, limit: float, name: str, what: str) -> None:
+    """PathError naming ``name`` when a value is NaN, inf or beyond ``±limit``."""
+    a = np.asarray(values, dtype=float)
+    if not np.all(np.abs(a) <= limit):  # NaN too
+        bad = a.reshape(-1)[~(np.abs(a.reshape(-1)) <= limit)][0]
+        raise PathError(name, f"{what} {bad:g} is not finite or beyond ±{limit:g}")
 
 
 def _check_out(s: F64, out: F64, dim: int) -> int:
@@ -60,14 +75,27 @@ class GeometricPath(ABC):
         """Largest angular frequency in s [rad per unit s]; sets the default tabulation grid."""
         return 0.0
 
+    def grid_nodes(self, grid_n: int | None = None) -> float:
+        """The nodes :meth:`tabulate` makes for ``grid_n`` (None: adaptive), without making them;
+        ``inf`` when the adaptive grid is beyond any number (a frequency of 1e300)."""
+        if grid_n is not None:
+            return float(grid_n)
+        # h·ω ≤ 0.02 keeps the Hermite error near (hω)^4/384 ≈ 4e-10 of the amplitude.
+        nodes = self.max_frequency() / 0.02
+        if not nodes < 2.0**62:  # also NaN and inf
+            return math.inf
+        return float(max(DEFAULT_GRID, math.ceil(nodes) + 1))
+
     def tabulate(self, grid_n: int | None = None) -> TabulatedPath:
         """This path on a uniform grid of ``grid_n`` nodes (cubic Hermite between nodes)."""
-        if grid_n is None:
-            # h·ω ≤ 0.02 keeps the Hermite error near (hω)^4/384 ≈ 4e-10 of the amplitude.
-            grid_n = max(DEFAULT_GRID, math.ceil(self.max_frequency() / 0.02) + 1)
-        if grid_n < 2:
+        nodes = self.grid_nodes(grid_n)
+        if not math.isfinite(nodes):
+            raise PathError(
+                "grid_n", f"the adaptive grid of a path of frequency {self.max_frequency():g} is not finite"
+            )
+        if nodes < 2:
             raise PathError("grid_n", f"need at least 2 nodes, got {grid_n}")
-        s = np.linspace(0.0, 1.0, grid_n)
+        s = np.linspace(0.0, 1.0, int(nodes))
         table = self.values(s, order=3)
         return TabulatedPath(table, space=self.space)
 
@@ -91,17 +119,17 @@ class SinusoidPath(GeometricPath):
 
     def __init__(self, offset: Sequence[float], terms: Sequence[SinusoidTerm], space: Space = "joint"):
         off = np.asarray(offset, dtype=float).reshape(-1)
-        if off.size < 1 or not np.all(np.isfinite(off)):
-            raise PathError("path.offset", f"need a finite vector, got {offset!r}")
+        if off.size < 1:
+            raise PathError("path.offset", f"need a vector, got {offset!r}")
+        _bounded(off, MAX_COEFFICIENT, "path.offset", "an offset")
         self._offset = off
         self.space = space
         comp, amp, om, ph = [], [], [], []
         for k, t in enumerate(terms):
             if not 0 <= t.component < off.size:
                 raise PathError(f"path.terms[{k}].component", f"{t.component} not in [0, {off.size})")
-            vals = (t.amplitude, t.omega, t.phase)
-            if not all(math.isfinite(x) for x in vals):
-                raise PathError(f"path.terms[{k}]", f"non-finite value in {t}")
+            _bounded([t.amplitude, t.phase], MAX_COEFFICIENT, f"path.terms[{k}]", "an amplitude or phase")
+            _bounded(t.omega, MAX_FREQUENCY, f"path.terms[{k}].omega_pi", "the angular frequency")
             comp.append(t.component)
             amp.append(t.amplitude)
             om.append(t.omega)
@@ -158,10 +186,11 @@ class FourierPath(GeometricPath):
         n = self._a0.size
         if self._a.ndim != 2 or self._a.shape[0] != n or self._b.shape != self._a.shape:
             raise PathError("path.a", f"a and b need shape ({n}, n_harmonics), got {self._a.shape}, {self._b.shape}")
-        if not (np.all(np.isfinite(self._a0)) and np.all(np.isfinite(self._a)) and np.all(np.isfinite(self._b))):
-            raise PathError("path", "non-finite Fourier coefficient")
+        for name, coefficients in (("path.a0", self._a0), ("path.a", self._a), ("path.b", self._b)):
+            _bounded(coefficients, MAX_COEFFICIENT, name, "a coefficient")
         if not (math.isfinite(omega) and omega > 0):
             raise PathError("path.omega", f"must be positive, got {omega}")
+        _bounded(omega * max(1, self._a.shape[1]), MAX_FREQUENCY, "path.omega_pi", "the top harmonic's frequency")
         self._omega = float(omega)
         self.space = space
 
@@ -198,8 +227,8 @@ class LinePath(GeometricPath):
         self._delta = np.asarray(end, dtype=float).reshape(-1) - self._start
         if self._start.size < 1 or self._delta.size != self._start.size:
             raise PathError("path.end", "start and end need the same non-zero length")
-        if not np.all(np.isfinite(self._delta)) or not np.all(np.isfinite(self._start)):
-            raise PathError("path", "non-finite line end point")
+        _bounded(self._start, MAX_COEFFICIENT, "path.start", "a start point entry")
+        _bounded(self._start + self._delta, MAX_COEFFICIENT, "path.end", "an end point entry")
         self.space = space
 
     @property
@@ -234,17 +263,30 @@ class SplinePath(GeometricPath):
         from scipy.interpolate import CubicSpline  # construction only
 
         w = np.asarray(waypoints, dtype=float)
-        if w.ndim != 2 or w.shape[0] < 2 or not np.all(np.isfinite(w)):
-            raise PathError("path.waypoints", f"need a finite (K >= 2, dim) array, got shape {w.shape}")
+        if w.ndim != 2 or w.shape[0] < 2:
+            raise PathError("path.waypoints", f"need a (K >= 2, dim) array, got shape {w.shape}")
+        _bounded(w, MAX_COEFFICIENT, "path.waypoints", "a waypoint entry")
         if knots is None:
             chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))]
             if chord[-1] <= 0.0:
                 raise PathError("path.waypoints", "all waypoints coincide")
             kn = chord / chord[-1]
+            gaps = np.diff(kn)
+            if not np.all(gaps >= MIN_KNOT_GAP):
+                k = int(np.argmin(gaps))
+                raise PathError(
+                    "path.waypoints",
+                    f"waypoints {k + 1} and {k + 2} are {gaps[k]:.3g} of the path's chord length apart, below "
+                    f"{MIN_KNOT_GAP:g} (the chord-length knots; remove the repeated waypoint or give knots)",
+                )
         else:
             kn = np.asarray(knots, dtype=float)
         if kn.shape != (w.shape[0],) or kn[0] != 0.0 or kn[-1] != 1.0 or np.any(np.diff(kn) <= 0):
             raise PathError("path.knots", "need strictly increasing knots from 0 to 1, one per waypoint")
+        if not np.all(np.diff(kn) >= MIN_KNOT_GAP):
+            raise PathError(
+                "path.knots", f"knots closer than {MIN_KNOT_GAP:g} (the third derivative grows as the gap^-3)"
+            )
         if w.shape[0] < 4 and bc == "not-a-knot":
             bc = "natural"
         self._spline = CubicSpline(kn, w, bc_type=bc, axis=0)
@@ -295,6 +337,9 @@ class TabulatedPath(GeometricPath):
     def kernel_layout(self) -> F64:
         """The table as the kernel reads it: C-contiguous (G, 4, dim)."""
         return np.ascontiguousarray(self.table.transpose(1, 0, 2))
+
+    def grid_nodes(self, grid_n: int | None = None) -> float:
+        return float(self.grid_n if grid_n is None else grid_n)
 
     def tabulate(self, grid_n: int | None = None) -> TabulatedPath:
         return self if grid_n is None or grid_n == self.grid_n else super().tabulate(grid_n)

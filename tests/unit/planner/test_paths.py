@@ -91,3 +91,35 @@ def test_bad_paths_raise_path_errors() -> None:
         SplinePath([[0.0], [math.nan]])
     with pytest.raises(PathError, match=r"path\.a"):
         FourierPath([0.0, 1.0], [[1.0]], [[1.0]], omega=1.0)
+
+
+# ---- coefficients a double can carry (issue 22: a path of 1e300 overflowed in the tables)
+@pytest.mark.parametrize(
+    ("build", "key"),
+    [
+        (lambda: SinusoidPath([1e300], []), "path.offset"),
+        (lambda: SinusoidPath([0.0], [SinusoidTerm(0, 1e101, 1.0)]), "path.terms[0]"),
+        (lambda: SinusoidPath([0.0], [SinusoidTerm(0, 1.0, 1e31)]), "path.terms[0].omega_pi"),
+        (lambda: FourierPath([0.0], [[1e300]], [[0.0]], 1.0), "path.a"),
+        (lambda: FourierPath([0.0], [[1.0, 1.0]], [[0.0, 0.0]], 1e30), "path.omega_pi"),
+        (lambda: LinePath([0.0], [1e300]), "path.end"),
+        (lambda: SplinePath([[0.0], [1e300]]), "path.waypoints"),
+        (lambda: SplinePath([[0.0], [1.0], [1.0 + 1e-14], [2.0]]), "path.waypoints"),  # chord-length gap 5e-15
+        (lambda: SplinePath([[0.0], [1.0], [2.0]], knots=[0.0, 1e-300, 1.0]), "path.knots"),
+    ],
+)
+def test_coefficients_beyond_what_the_tables_carry_are_refused_naming_the_key(build, key) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(PathError) as err:
+        build()
+    assert err.value.parameter == key
+
+
+def test_a_grid_beyond_any_number_is_infinite_not_an_overflow() -> None:
+    spline = SplinePath([[0.0], [1.0], [2.0]], knots=[0.0, 1e-12, 1.0])
+    assert spline.grid_nodes() > 1e11  # 2π / 1e-12 / 0.02: counted, never tabulated
+    assert spline.grid_nodes(65) == 65
+    path = SinusoidPath([0.0], [SinusoidTerm(0, 1.0, 1e30)])
+    assert path.grid_nodes() == math.inf
+    with pytest.raises(PathError, match="not finite"):
+        path.tabulate()
+    assert TETIS_FOURIER.grid_nodes() == TETIS_FOURIER.tabulate().grid_n
