@@ -109,6 +109,11 @@ class LiftedConfig(Frozen):
     def _one(self) -> LiftedConfig:
         if (self.a is None) == (self.poles is None):
             raise ValueError("give exactly one of `a` (thesis family) and `poles`")
+        from controller.config.bounds import lifted_problem
+
+        problem = lifted_problem(self.a, self.poles, self.dc_gain)
+        if problem:
+            raise ValueError(problem)
         return self
 
     def build(self) -> LiftedSystem:

@@ -15,6 +15,7 @@ budget source, drives, simulated plant, loops and telemetry. The shipped default
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -374,6 +375,24 @@ class LoopsConfig(Frozen):
             "refuse a configuration whose preallocated trace (max_duration_s / lifted.dt_s rows) is larger [MiB]"
         ),
     )
+    max_plan_mib: int = Field(
+        default=512,
+        ge=1,
+        le=65_536,
+        description=(
+            "refuse a configuration whose preparation (path and energy tables, IK, Φ/Γ horizon tables, the optimal "
+            "timing's workspace, the start check's sampled plan) is estimated to need more memory [MiB]"
+        ),
+    )
+    max_prepare_s: float = Field(
+        default=30.0,
+        gt=0.0,
+        le=3600.0,
+        description=(
+            "refuse a configuration whose preparation (tables, IK, the optimal timing's cold plan at its "
+            "cold_iter bound, the start check) is estimated to take longer on the reference machine [s]"
+        ),
+    )
     keep_runs: int = Field(
         default=20,
         ge=0,
@@ -508,7 +527,26 @@ class ServiceConfig(Frozen):
         bad = [h.joint for h in self.sim.home if not 1 <= h.joint <= n]
         if bad:
             raise ValueError(f"sim.home: joints are numbered 1..{n}, got {bad}")
+        self._plannable(n)
         return self
+
+    def _plannable(self, n: int) -> None:
+        """What the planner would refuse, or could not make within ``[loops]``'s bounds, checked from
+        the numbers before any table is built (:mod:`controller.config.bounds`)."""
+        from controller.config.bounds import service_problems
+
+        units = self.budget.initial / self.budget.measured_per_model
+        if not math.isfinite(units):
+            raise ValueError(
+                f"budget.initial / budget.measured_per_model = {self.budget.initial:g} / "
+                f"{self.budget.measured_per_model:g} is not a finite number of planner units"
+            )
+        robot = self.robot.model if self.robot.urdf is None else "urdf"
+        limits = self.limits.resolve(robot, n)
+        for where, path in [("path", self.path), *((f"paths.{k}", v) for k, v in self.paths.items())]:
+            problems = service_problems(self, path, where, limits)
+            if problems:
+                raise ValueError("; ".join(problems))
 
     def _timing(self, n: int) -> None:
         """What the driver, the bus and the trace would reject later: SYNC period vs heartbeats,

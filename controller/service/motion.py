@@ -13,8 +13,10 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.config import ServiceConfig
+from controller.config.bounds import PlanRefusedError, ServicePlanBounds, planner_refusal
 from controller.config.planner import build_planner
 from controller.planner import OptimalPlanner, PathPlanner, ShortBudgetError, TabulatedPath
+from controller.planner.errors import KernelBuildError, PlannerError
 from controller.robot import RobotModel, builtin, dynamic_tables, joint_path_from_task, load_urdf
 
 logger = logging.getLogger("ebplan.service")
@@ -46,8 +48,24 @@ def build_motion(cfg: ServiceConfig) -> Motion:
     ``planner.timing = "optimal"``: the planner gets the joint limits (``[limits]`` over the robot's
     built-in ones, the speed capped at ``control.max_joint_velocity_rad_s``) and makes its cold plan
     for the initial budget here, before anything moves; a budget below the least energy under
-    ``planner.short_budget = "refuse"`` is a MotionError naming the least energy in the budget's unit."""
+    ``planner.short_budget = "refuse"`` is a MotionError naming the least energy in the budget's unit.
+
+    Before any table: the plan's bounds (:mod:`controller.config.bounds`: length within
+    ``loops.max_duration_s``, memory, preparation time), again with the joint path of a task path
+    and with the optimal timing's cold plan; every refusal of the planner is a MotionError too."""
+    try:
+        bounds = ServicePlanBounds.of(cfg)
+        bounds.refuse(cfg.path, "path")
+        return _build_motion(cfg, bounds)
+    except (PlannerError, PlanRefusedError) as exc:
+        if isinstance(exc, KernelBuildError):  # the kernel did not compile: not the configuration's fault
+            raise
+        raise MotionError(planner_refusal(exc)) from None
+
+
+def _build_motion(cfg: ServiceConfig, bounds: ServicePlanBounds) -> Motion:
     robot, joint_path = robot_and_joint_path(cfg)
+    bounds.refuse_joint_path(joint_path)
     n = robot.nq
     optimal = cfg.planner.timing == "optimal"
     limits = cfg.limits.resolve(cfg.robot.model if not cfg.robot.urdf else robot.name, n) if optimal else None
@@ -75,6 +93,7 @@ def build_motion(cfg: ServiceConfig) -> Motion:
         ) from None
     if isinstance(planner, OptimalPlanner):
         plan = planner.cold_plan
+        bounds.refuse_plan_time(plan.time, plan.binding)
         logger.info(
             "optimal timing: %.3f s to rest at s = 1 planned, %s binding; least energy %s",
             plan.time,
@@ -121,11 +140,13 @@ def robot_and_joint_path(cfg: ServiceConfig) -> tuple[RobotModel, TabulatedPath]
 def restart(planner: PathPlanner, cfg: ServiceConfig, budget: float | None = None) -> None:
     """Restarts a run's planner at the path start: the thesis timing at ``planner.v0``, the optimal
     timing with its cold plan for ``budget`` (planner units; default the configured initial budget).
-    Raises MotionError when the budget is below the least energy under policy refuse."""
+    Raises MotionError when the budget is below the least energy under policy refuse, or the plan
+    cannot be made or run within ``loops.max_duration_s``."""
     if isinstance(planner, OptimalPlanner):
         units = cfg.budget.initial / cfg.budget.measured_per_model if budget is None else budget
         try:
             planner.reset(units)
+            ServicePlanBounds.of(cfg).refuse_plan_time(planner.cold_plan.time, planner.cold_plan.binding)
         except ShortBudgetError as exc:
             unit = budget_unit(cfg)
             raise MotionError(
@@ -133,6 +154,8 @@ def restart(planner: PathPlanner, cfg: ServiceConfig, budget: float | None = Non
                 f"energy the path needs within the limits, "
                 f"{exc.least_energy * cfg.budget.measured_per_model:.6g} {unit}"
             ) from None
+        except (PlannerError, PlanRefusedError) as exc:
+            raise MotionError(planner_refusal(exc)) from None
         return
     if cfg.planner.v0 is None:  # the config requires v0 with the thesis timing
         raise MotionError('planner.v0: required with planner.timing = "thesis"')

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path as FsPath
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from controller.config import (
@@ -33,6 +34,8 @@ from controller.config import (
     set_dotted,
 )
 from controller.config import parse_override as _parse_override
+from controller.config.bounds import JointCaps, PlanLimits, config_problems
+from controller.robot.limits import JointLimits
 
 __all__ = [
     "BudgetMeterConfig",
@@ -179,6 +182,20 @@ class RunConfig(_Model):
 
     max_time_s: float = Field(default=600.0, gt=0.0, le=86_400.0, description="simulated time limit [s]")
     max_s: float = Field(default=1.0, gt=0.0, le=1.0, description="stop early at this s")
+    max_plan_mib: int = Field(
+        default=512,
+        ge=1,
+        le=65_536,
+        description=(
+            "refuse a scenario whose preparation is estimated to need more memory [MiB] (as loops.max_plan_mib)"
+        ),
+    )
+    max_prepare_s: float = Field(
+        default=30.0,
+        gt=0.0,
+        le=3600.0,
+        description=("refuse a scenario whose preparation is estimated to take longer [s] (as loops.max_prepare_s)"),
+    )
 
 
 class ScenarioConfig(_Model):
@@ -228,7 +245,40 @@ class ScenarioConfig(_Model):
                 f"run.max_time_s: {self.run.max_time_s} s at lifted.dt_s = {self.lifted.dt_s} s is "
                 f"{ticks:.3g} ticks, above {MAX_TICKS:.0e} (a run must end)"
             )
+        problems = scenario_problems(self, self.limits.resolve(self.plant.robot, joints))
+        if problems:
+            raise ValueError("; ".join(problems))
         return self
+
+
+def scenario_bounds(cfg: ScenarioConfig) -> PlanLimits:
+    """The bounds of a scenario's plan (``[run]``)."""
+    r = cfg.run
+    return PlanLimits(
+        r.max_time_s,
+        r.max_plan_mib,
+        r.max_prepare_s,
+        duration_key="run.max_time_s",
+        memory_key="run.max_plan_mib",
+        prepare_key="run.max_prepare_s",
+    )
+
+
+def scenario_problems(cfg: ScenarioConfig, limits: JointLimits) -> list[str]:
+    """What the planner would refuse, or could not make within ``[run]``'s bounds, estimated from
+    the numbers before any table is built (:mod:`controller.config.bounds`), with the robot's
+    joint ``limits``."""
+    optimal = cfg.planner.timing == "optimal"
+    torque = optimal and bool(np.any(np.isfinite(limits.torque)))
+    return config_problems(
+        cfg.path,
+        cfg.lifted,
+        cfg.planner,
+        scenario_bounds(cfg),
+        joints=limits.joints,
+        caps=JointCaps.of(limits, accelerations=optimal or cfg.guard.enabled),
+        dynamic=cfg.planner.energy_model == "dynamic" or torque,
+    )
 
 
 # ---------------------------------------------------------------------------------- loading

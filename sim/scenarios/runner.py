@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from controller.config.bounds import plan_time_problem
 from controller.config.planner import build_planner
 from controller.planner import (
     GeometricPath,
@@ -48,7 +49,14 @@ from controller.service.results import optimal_outcome
 from controller.trace import TraceSchema
 from controller.views.mcap_file import versions
 from sim.plants import BudgetMeter, ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
-from sim.scenarios.config import ROBOT_JOINTS, ScenarioConfig, ScenarioError, load_scenario
+from sim.scenarios.config import (
+    ROBOT_JOINTS,
+    ScenarioConfig,
+    ScenarioError,
+    load_scenario,
+    scenario_bounds,
+    scenario_problems,
+)
 
 F64 = npt.NDArray[np.float64]
 
@@ -131,6 +139,9 @@ def scenario_limits(cfg: ScenarioConfig) -> JointLimits:
 
 
 def _planner(cfg: ScenarioConfig, path: GeometricPath, budget: float = math.nan) -> PathPlanner:
+    problems = scenario_problems(cfg, scenario_limits(cfg))  # before any table (a copy skips validation)
+    if problems:
+        raise ScenarioError("; ".join(problems))
     optimal = cfg.planner.timing == "optimal"
     limits = scenario_limits(cfg) if optimal else None
     torque_limited = limits is not None and bool(np.any(np.isfinite(limits.torque)))
@@ -205,6 +216,10 @@ def _run(
         raise ScenarioError(f"path: joint path has {dim} entries, {cfg.plant.robot} has {n} joints")
     planner = _planner(cfg, path, cfg.budget.initial)
     optimal = isinstance(planner, OptimalPlanner)
+    if isinstance(planner, OptimalPlanner):
+        late = plan_time_problem(planner.cold_plan.time, planner.cold_plan.binding, scenario_bounds(cfg))
+        if late:
+            raise ScenarioError(late)
     guard = _guard(cfg, n, kinematic)
     if guard is not None and cfg.guard.start_check:
         verdict = start_check(planner, cfg.budget.initial, guard.limits, None if kinematic else planner.path)
