@@ -72,8 +72,27 @@ CASES = [
     # the thesis timing's prediction at an absurd budget breaks the limits (the optimal timing's plan
     # keeps them by construction: it just runs as fast as they allow)
     Case("budget-in-joules", ("budget.initial=1e6", 'planner.timing="thesis"'), 2, "guard: budget.initial"),
-    Case("budget-absurd", ("budget.initial=1e308", 'planner.timing="thesis"'), 2, "guard: budget.initial"),
+    # 1e308 A·rad / 0.55 A·rad per planner unit is inf planner units: refused by the validation
+    # (issue 22; it was the guard's start check, on an infinite budget)
+    Case(
+        "budget-absurd",
+        ("budget.initial=1e308", 'planner.timing="thesis"'),
+        2,
+        "budget.initial / budget.measured_per_model = 1e+308 / 0.55 is not a finite number",
+    ),
     Case("unknown-key", ("drives.bogus=1",), 2, "drives.bogus"),
+    # --- plans beyond the bounds (issue 22): exit 2 from the numbers alone, nothing allocated -----
+    Case("path-that-does-not-move", ("path.terms=[]",), 2, "path: the path does not move"),  # was exit 4
+    Case(
+        "path-a-million-radians",
+        ("path.terms=[{component=0, amplitude=1e6, omega_pi=4.0}]",),
+        2,
+        "loops.max_duration_s = 120 s: joint 1 travels 8e+06 rad",
+    ),  # was 2.7 GiB asked for
+    Case("speed-cap-1e-12", ("control.max_joint_velocity_rad_s=1e-12",), 2, "(control.max_joint_velocity_rad_s)"),
+    Case("grid-a-million", ("path.grid_n=1000000",), 2, "loops.max_plan_mib = 512"),  # was > 2.5 min
+    Case("cold-plan-longer-than-the-run", ("loops.max_duration_s=5",), 2, "the optimal timing's plan takes"),
+    Case("override-nested-deep", ("planner.x=" + "[" * 3000 + "]" * 3000,), 2, "beyond the limit of 32"),
     Case("missing-config-file", ("--config=/nonexistent/ebplan.toml",), 2, "not found"),
     # --- start-up: exit 3, nothing moved ------------------------------------------------------
     Case(
