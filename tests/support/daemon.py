@@ -176,13 +176,14 @@ class DaemonRig(Rig):
         return [d["state"] for d in self.drives()]
 
 
-def embedded_daemon(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], int]:
-    """The daemon with the embedded simulated drives (one process, a virtual bus of its own)."""
+def embedded_daemon(tmp_path: Path, *extra: str, config: Path = DAEMON_CONFIG) -> tuple[subprocess.Popen[str], int]:
+    """The daemon with the embedded simulated drives (one process, a virtual bus of its own), on
+    ``config`` (a copy the test may rewrite before a ``reload``)."""
     zport = free_port()
     users = write_users(tmp_path)
     proc = spawn(
         *serve_args(
-            DAEMON_CONFIG,
+            config,
             zport,
             users,
             tmp_path / "out",
