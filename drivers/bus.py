@@ -1,6 +1,7 @@
-"""CAN bus factory over python-can, and the bus-load check.
+"""CAN bus factory over python-can.
 
-:func:`open_bus` builds a ``can.BusABC`` from a :class:`BusSpec` of plain values:
+:func:`open_bus` builds a ``can.BusABC`` from a :class:`~drivers.settings.BusSpec` (the ``[drives]``
+table is one):
 
 - ``socketcan`` on ``can0`` / ``vcan0`` (Linux kernel SocketCAN),
 - ``virtual`` (python-can's in-process bus; every bus on the same channel name sees the others),
@@ -14,51 +15,81 @@ no configuration either) so that ``~/.canrc`` or ``CAN_*`` environment variables
 it, and python-can's configuration auto-detection (``detect_available_configs``, which binds
 UDP 0.0.0.0:42000) is never called.
 
-:func:`check_bus_load` refuses a configuration whose frames per SYNC period do not fit the
-bitrate with margin (worst-case bit stuffing, standard 11-bit identifiers).
+The bus load of the driver's cyclic traffic is :mod:`drivers.busload` (pure, so that the
+configuration can check it too).
 """
 
 from __future__ import annotations
 
-import math
 import select
 import socket
 import time
-from dataclasses import dataclass
-from typing import Literal
+from collections import deque
 
 import can
 from can.interfaces.socketcand import SocketCanDaemonBus
+from can.interfaces.socketcand.socketcand import convert_ascii_message_to_can_message
 
-from drivers.errors import BusError, BusLoadError, DriveConfigError
+from drivers.errors import BusError, DriveConfigError
+from drivers.settings import BusSpec
 
-Interface = Literal["socketcan", "virtual", "socketcand"]
-
-DEFAULT_SOCKETCAND_PORT = 29536
-
-
-@dataclass(frozen=True, slots=True)
-class BusSpec:
-    """Where the CAN bus is: plain values, mapped from the service configuration."""
-
-    interface: Interface = "virtual"
-    channel: str = "vcan0"
-    bitrate: int = 1_000_000  #: bit/s; informative on virtual/socketcand, set on the link
-    host: str = "127.0.0.1"  #: socketcand only
-    port: int = DEFAULT_SOCKETCAND_PORT  #: socketcand only
-    receive_own_messages: bool = False
-    connect_timeout_s: float = 2.0  #: socketcand only: give up connecting after this long
+__all__ = ["BusSpec", "SocketcandBus", "open_bus", "socketcan_available"]
 
 
 class SocketcandBus(SocketCanDaemonBus):
-    """python-can's socketcand client; the server closing the connection raises ``can.CanError``.
+    """python-can's socketcand client, with two fixes.
 
-    The upstream ``_recv_internal`` returns "no frame" when ``recv`` reads the end of the stream,
-    so its receive thread would spin on a closed socket and never report it. Here, whenever it
-    returns no frame, a non-blocking peek tells a timeout (nothing to read) from the end of the
-    stream (readable, zero bytes); the latter raises, which stops python-can's ``Notifier``
-    thread with that error (canopen re-raises it on the next send).
+    - The server closing the connection raises ``can.CanError``. The upstream ``_recv_internal``
+      returns "no frame" when ``recv`` reads the end of the stream, so its receive thread would
+      spin on a closed socket and never report it. Here, whenever it returns no frame, a
+      non-blocking peek tells a timeout (nothing to read) from the end of the stream (readable,
+      zero bytes); the latter raises, which stops python-can's ``Notifier`` thread with that
+      error (canopen re-raises it on the next send).
+    - The handshake keeps frames that arrive with the server's last ``< ok >``. Upstream reads each
+      reply with one ``recv`` and wants it exactly: on a busy bus (drives' and idle hosts'
+      heartbeats) the first relayed frame often shares that read, and the connection was refused
+      ("Expected '< ok >' got: '< ok >< frame 702 … >'"). Each reply is awaited at most
+      ``handshake_timeout_s`` (upstream waits for ever on a server that accepts and says nothing);
+      a failed handshake closes its socket.
     """
+
+    def __init__(self, channel: str, host: str, port: int, *, handshake_timeout_s: float = 2.0) -> None:
+        self._handshake_timeout_s = handshake_timeout_s
+        try:
+            super().__init__(channel=channel, host=host, port=port, tcp_tune=True)
+        except BaseException:
+            sock = getattr(self, "_SocketCanDaemonBus__socket", None)
+            if sock is not None:
+                sock.close()
+            raise
+        self._socket().settimeout(None)  # from here on upstream waits with select()
+
+    def _socket(self) -> socket.socket:
+        sock: socket.socket = getattr(self, "_SocketCanDaemonBus__socket")  # noqa: B009 (upstream private)
+        return sock
+
+    def _expect_msg(self, msg: str) -> None:
+        sock = self._socket()
+        sock.settimeout(self._handshake_timeout_s)
+        try:
+            text = sock.recv(256).decode("ascii")
+            while len(text) < len(msg) and msg.startswith(text) and text:  # the reply split over two reads
+                text += sock.recv(256).decode("ascii")
+        except TimeoutError:
+            raise can.CanError(
+                f"the socketcand server did not answer {msg!r} within {self._handshake_timeout_s:g} s"
+            ) from None
+        if not text.startswith(msg):
+            raise can.CanError(f"Expected '{msg}' got: '{text}'")
+        rest = text[len(msg) :]
+        frames: deque[can.Message] = getattr(self, "_SocketCanDaemonBus__message_buffer")  # noqa: B009
+        while (end := rest.find(">")) != -1:  # complete frames: to the messages; a partial one waits
+            parsed = convert_ascii_message_to_can_message(rest[: end + 1])
+            if parsed is not None:
+                parsed.channel = self.channel
+                frames.append(parsed)
+            rest = rest[end + 1 :]
+        setattr(self, "_SocketCanDaemonBus__receive_buffer", rest)  # noqa: B010
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg, filtered = super()._recv_internal(timeout)
@@ -67,7 +98,7 @@ class SocketcandBus(SocketCanDaemonBus):
         return msg, filtered
 
     def _closed_by_server(self) -> bool:
-        sock: socket.socket = getattr(self, "_SocketCanDaemonBus__socket")  # noqa: B009 (upstream private)
+        sock = self._socket()
         try:
             readable, _, _ = select.select([sock], [], [], 0)
             if not readable:
@@ -86,14 +117,14 @@ def open_bus(spec: BusSpec) -> can.BusABC:
             return can.Bus(
                 interface="virtual",
                 channel=spec.channel,
-                receive_own_messages=spec.receive_own_messages,
+                receive_own_messages=False,
                 ignore_config=True,
             )
         if spec.interface == "socketcan":
             return can.Bus(
                 interface="socketcan",
                 channel=spec.channel,
-                receive_own_messages=spec.receive_own_messages,
+                receive_own_messages=False,
                 ignore_config=True,
             )
         if spec.interface == "socketcand":
@@ -102,7 +133,9 @@ def open_bus(spec: BusSpec) -> can.BusABC:
             _probe_tcp(spec.host, spec.port, spec.connect_timeout_s)
             # Constructed directly (not through can.Bus): no configuration file or environment
             # variable is read either way.
-            return SocketcandBus(channel=spec.channel, host=spec.host, port=spec.port, tcp_tune=True)
+            return SocketcandBus(
+                channel=spec.channel, host=spec.host, port=spec.port, handshake_timeout_s=spec.connect_timeout_s
+            )
     except (can.CanError, OSError, TimeoutError, ValueError) as exc:
         raise BusError(f"cannot open {spec.interface} bus {spec.channel!r}: {exc}") from exc
     raise DriveConfigError(f"unknown CAN interface {spec.interface!r}")
@@ -136,43 +169,3 @@ def socketcan_available(channel: str = "vcan0") -> tuple[bool, str]:
     except OSError as exc:
         return False, f"SocketCAN {channel} unavailable: {exc}"
     return True, ""
-
-
-def frame_bits(data_bytes: int) -> int:
-    """Worst-case bits on the wire of one standard (11-bit) data frame, with interframe space.
-
-    ``8n + 47 + floor((34 + 8n - 1) / 4)``: 47 bits of frame overhead and intermission plus the
-    worst-case stuff bits over the stuffed region (Davis et al. 2007).
-    """
-    if not 0 <= data_bytes <= 8:
-        raise DriveConfigError(f"classic CAN frames carry 0..8 bytes, not {data_bytes}")
-    return 8 * data_bytes + 47 + (34 + 8 * data_bytes - 1) // 4
-
-
-def check_bus_load(
-    *,
-    n_axes: int,
-    sync_period_s: float,
-    bitrate: int,
-    drive_heartbeat_s: float,
-    max_load: float = 0.5,
-    rpdo_bytes: int = 6,
-    tpdo_bytes: tuple[int, ...] = (6, 6),
-) -> float:
-    """Bus load of the driver's cyclic traffic; :class:`BusLoadError` above ``max_load``.
-
-    Per SYNC period: one SYNC (0 B), one host heartbeat (1 B), per axis one RxPDO and the
-    TxPDOs answering the SYNC; plus the drive heartbeats (1 B) every ``drive_heartbeat_s``.
-    Returns the load as a fraction of ``bitrate``.
-    """
-    if sync_period_s <= 0 or bitrate <= 0 or n_axes < 1:
-        raise DriveConfigError("need sync_period_s > 0, bitrate > 0 and at least one axis")
-    bits = frame_bits(0) + frame_bits(1)
-    bits += n_axes * (frame_bits(rpdo_bytes) + sum(frame_bits(n) for n in tpdo_bytes))
-    per_period = float(bits)
-    if drive_heartbeat_s > 0:
-        per_period += n_axes * frame_bits(1) * sync_period_s / drive_heartbeat_s
-    load = per_period / (bitrate * sync_period_s)
-    if not load <= max_load:
-        raise BusLoadError(load, max_load, math.ceil(per_period), bitrate)
-    return load

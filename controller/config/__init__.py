@@ -25,9 +25,7 @@ from controller.config.loading import (
 )
 from controller.config.planner import LiftedConfig, PathConfig, PlannerConfig, SinusoidTermConfig
 from controller.config.service import (
-    AxisModel,
     BudgetSourceConfig,
-    DrivesConfig,
     LoopsConfig,
     RobotConfig,
     ServiceConfig,
@@ -42,12 +40,10 @@ from controller.config.service import (
 __all__ = [
     "MAX_CONFIG_BYTES",
     "MAX_NESTING",
-    "AxisModel",
     "BudgetSourceConfig",
     "CommandsConfig",
     "CommissioningConfig",
     "ConfigError",
-    "DrivesConfig",
     "Frozen",
     "GuardConfig",
     "LiftedConfig",

@@ -21,7 +21,8 @@ What is estimated (the measurements and the choice of the defaults: ``docs/plan-
   ``v_j`` the least of its speed caps (``[limits]``, the robot's own, the command clamp
   ``control.max_joint_velocity_rad_s``) and ``a_j`` its acceleration limit (each joint starts
   every stretch between reversals at rest). Above ``loops.max_duration_s``: refused. The thesis
-  timing's lifted system must also bring ``s`` to 1 within that time at ``planner.v_max``.
+  timing's lifted system must also bring ``s`` to 1 within that time at ``planner.v_max``. (Not in
+  ``ebplan sim``: its ``run.max_time_s`` ends a scenario whether or not it finished.)
 - **memory**: bytes per grid node, horizon tick and plan sample of each table the preparation
   builds (path, energy tables, IK, ``Φ_j, Γ_j``, the optimal timing's workspace, the start
   check's sampled prediction), checked against tracemalloc by ``tests/unit/config/test_bounds.py``.
@@ -113,6 +114,9 @@ class PlanLimits:
     duration_key: str = "loops.max_duration_s"
     memory_key: str = "loops.max_plan_mib"
     prepare_key: str = "loops.max_prepare_s"
+    #: a run must reach s = 1 within ``max_duration_s`` (the service: past it a run fails); False for
+    #: ``ebplan sim``, whose ``run.max_time_s`` may end a scenario early on purpose (the tools' short runs)
+    must_finish: bool = True
 
 
 @dataclass(frozen=True)
@@ -337,14 +341,14 @@ def plan_problems(
                 f"{where}: the path does not move (its largest travel is {moved:.3g} {unit}, below {MIN_TRAVEL:g}): "
                 "nothing to plan"
             ]
-        if caps is not None:
+        if caps is not None and limits.must_finish:
             least, why = least_duration(sample.travel.tolist(), caps)
             if least > limits.max_duration_s:
                 problems.append(
                     f"{where}: cannot be run within {limits.duration_key} = {limits.max_duration_s:g} s: {why}, "
                     f"which takes at least {least:.4g} s"
                 )
-    if reach < 1.0:
+    if reach < 1.0 and limits.must_finish:
         problems.append(
             f"lifted: {reach_text} brings s to only {reach:.3g} (of 1) within {limits.duration_key} = "
             f"{limits.max_duration_s:g} s"
@@ -391,6 +395,19 @@ def plan_time_problem(plan_time_s: float, binding: str, limits: PlanLimits) -> s
     return (
         f"the optimal timing's plan takes {plan_time_s:.4g} s to rest at s = 1 ({binding} binding), beyond "
         f"{limits.duration_key} = {limits.max_duration_s:g} s"
+    )
+
+
+def plan_samples_problem(plan_time_s: float, dt_s: float, joints: int, limits: PlanLimits) -> str:
+    """Why the start check cannot sample a plan of ``plan_time_s`` at the control period within the
+    memory bound, or "" (``ebplan sim``, where a plan may outlast ``run.max_time_s``)."""
+    samples = plan_time_s / dt_s + 1.0
+    need = samples * (COSTS.sample_b + joints * COSTS.sample_joint_b) / 2**20
+    if need <= limits.max_plan_mib:
+        return ""
+    return (
+        f"the optimal timing's plan takes {plan_time_s:.4g} s: its start check would sample {samples:.4g} ticks "
+        f"(about {need:.4g} MiB), above {limits.memory_key} = {limits.max_plan_mib:g}"
     )
 
 

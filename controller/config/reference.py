@@ -132,7 +132,7 @@ def _models_in(tp: Any) -> list[type[BaseModel]]:
 
 
 def _is_list_of_models(tp: Any) -> bool:
-    return typing.get_origin(tp) is list and bool(_models_in(tp))
+    return typing.get_origin(tp) in (list, tuple) and bool(_models_in(tp))
 
 
 def tables(model: type[BaseModel], prefix: str = "") -> list[tuple[str, type[BaseModel], list[Row]]]:
@@ -178,7 +178,8 @@ def markdown(model: type[BaseModel], title: str, intro: str) -> str:
         out += ["| key | type | unit | default | bounds | meaning |", "|---|---|---|---|---|---|"]
         for r in rows:
             leaf = r.key.rsplit(".", 1)[-1]
-            out.append(f"| `{leaf}` | {r.type} | {r.unit} | {r.default} | {r.bounds} | {r.description} |")
+            meaning = r.description.replace("|", "\\|")  # |q̇| ≤ … would end the cell
+            out.append(f"| `{leaf}` | {r.type} | {r.unit} | {r.default} | {r.bounds} | {meaning} |")
         out.append("")
     return "\n".join(out)
 

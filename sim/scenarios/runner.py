@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from controller.config.bounds import plan_time_problem
+from controller.config.bounds import plan_samples_problem
 from controller.config.planner import build_planner
 from controller.planner import (
     GeometricPath,
@@ -216,10 +216,10 @@ def _run(
         raise ScenarioError(f"path: joint path has {dim} entries, {cfg.plant.robot} has {n} joints")
     planner = _planner(cfg, path, cfg.budget.initial)
     optimal = isinstance(planner, OptimalPlanner)
-    if isinstance(planner, OptimalPlanner):
-        late = plan_time_problem(planner.cold_plan.time, planner.cold_plan.binding, scenario_bounds(cfg))
-        if late:
-            raise ScenarioError(late)
+    if isinstance(planner, OptimalPlanner):  # before the start check samples the plan
+        big = plan_samples_problem(planner.cold_plan.time, cfg.lifted.dt_s, n, scenario_bounds(cfg))
+        if big:
+            raise ScenarioError(big)
     guard = _guard(cfg, n, kinematic)
     if guard is not None and cfg.guard.start_check:
         verdict = start_check(planner, cfg.budget.initial, guard.limits, None if kinematic else planner.path)

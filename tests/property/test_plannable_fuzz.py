@@ -109,7 +109,7 @@ def hostile(n: int) -> dict[str, st.SearchStrategy[Any]]:
         "planner.v_max": st.sampled_from([1.01, 1e3, 1e300]),
         "planner.predict_every": st.sampled_from([1, 1000]),
         "planner.stride_nodes": st.sampled_from([3, 1024]),
-        "planner.short_budget": st.sampled_from(["stop", "finish"]),
+        "planner.short_budget": st.sampled_from(["refuse", "stop"]),
         "planner.optimal.nodes": st.sampled_from([8, 64]),
         "planner.optimal.cold_iter": st.sampled_from([1, 4000]),
         "planner.optimal.kin_margin": st.sampled_from([0.0, 0.45]),
@@ -124,19 +124,19 @@ def hostile(n: int) -> dict[str, st.SearchStrategy[Any]]:
         "budget.measured_per_model": st.sampled_from([1e-300, 1.0, 1e300]),
         "loops.max_duration_s": st.sampled_from([1e-3, 30.0]),
         "guard.enabled": st.just(False),
+        "guard.path_speed_step_max": st.just(0.05),
     }
 
 
-@st.composite
-def configs(draw: st.DrawFn) -> dict[str, Any]:
-    """A small plannable configuration (the demo's, on a coarse grid) with 0 to 4 hostile changes."""
-    robot = draw(st.sampled_from(list(JOINTS)))
+def base(robot: str, timing: str) -> dict[str, Any]:
+    """A small plannable configuration: the demo's, on a coarse grid, with ``robot`` and ``timing``."""
     n = JOINTS[robot]
     planner = dict(BASE["planner"]) | {
-        "timing": draw(st.sampled_from(["thesis", "optimal"])),
+        "timing": timing,
+        "short_budget": "finish",
         "optimal": {"nodes": 16, "cold_iter": 200, "iter_budget": 8, "kin_margin": 0.2},
     }
-    data = dict(BASE) | {
+    return dict(BASE) | {
         "robot": {"model": robot},
         "path": {
             "kind": "sinusoid",
@@ -148,15 +148,27 @@ def configs(draw: st.DrawFn) -> dict[str, Any]:
         "planner": planner,
         "limits": {},
         "control": {"k_per_s": 1.0, "max_joint_velocity_rad_s": 2.0},
-        "budget": {"source": "currents", "initial": 0.5, "measured_per_model": 1.0},
-        "drives": {"interface": "virtual", "channel": "fuzz", "axes": [{"node_id": i + 1} for i in range(n)]},
+        "budget": {"source": "currents", "initial": 0.2, "measured_per_model": 1.0},
+        "drives": {
+            "interface": "virtual",
+            "channel": "fuzz",
+            "axes": [{"node_id": i + 1, "gear_ratio": 100.0} for i in range(n)],
+        },
         "sim": {"enabled": True, "kt_nm_per_a": [0.02] * n},
         # the preparation bounds are what keeps each example short: a plan estimated to take longer
         # or to need more is refused before it is built
         "loops": {"max_duration_s": 120.0, "max_prepare_s": 2.0, "max_plan_mib": 64},
         "telemetry": {"enabled": False},
-        "guard": {"enabled": True},
+        "guard": {"enabled": True, "path_speed_step_max": 1.0},  # a 16-node optimal plan steps ṡ coarsely
     }
+
+
+@st.composite
+def configs(draw: st.DrawFn) -> dict[str, Any]:
+    """:func:`base` with 0 to 4 hostile changes."""
+    robot = draw(st.sampled_from(list(JOINTS)))
+    n = JOINTS[robot]
+    data = base(robot, draw(st.sampled_from(["thesis", "optimal"])))
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     changes = hostile(n)
     for key in draw(st.lists(st.sampled_from(sorted(changes)), max_size=4, unique=True)):
@@ -236,7 +248,15 @@ def test_many_schema_valid_configs_plan_or_are_refused_naming_a_key(data: dict[s
 
 
 def test_the_demo_still_plans() -> None:
-    """The draws' base is plannable: the test can tell a refusal from a plan."""
+    """The pinned cases' base is plannable: the test can tell a refusal from a plan."""
     data = _demo()
     data["loops"] = dict(data["loops"]) | {"max_prepare_s": 30.0}
     assert check(data) == "planned"
+
+
+@pytest.mark.parametrize("timing", ["thesis", "optimal"])
+@pytest.mark.parametrize("robot", list(JOINTS))
+def test_the_draws_base_plans(robot: str, timing: str) -> None:
+    """Every draw starts from a configuration that plans: a refusal is the hostile change's (a
+    schema change that refused the base would make every draw pass for nothing)."""
+    assert check(base(robot, timing)) == "planned"

@@ -3,10 +3,12 @@
 NMT and SYNC frames are dispatched to every drive of the set; physics runs in one thread every
 ``step_s``: each drive's profile generator and heartbeat consumer advance, a plant
 (:mod:`sim.devices.plant`) turns the velocity demands into joint positions, velocities and
-currents, and each drive reports them (:mod:`sim.devices.epos2.device`). Malformed frames (wrong
+currents (a plant with ``limit_current(current_a)`` is first given the drives' output current
+limits 0x6410:02), and each drive reports them (:mod:`sim.devices.epos2.device`). Malformed frames (wrong
 PDO length) are ignored and counted. Fault injection: any EMCY code
 (:meth:`SimEpos2Set.inject_fault`), frozen or silenced feedback
-(:meth:`SimEpos2Set.freeze_feedback`); the fault reaction does not depend on the EMCY going out
+(:meth:`SimEpos2Set.freeze_feedback`), a power cycle (:meth:`SimEpos2Set.power_off`,
+:meth:`SimEpos2Set.power_on`); the fault reaction does not depend on the EMCY going out
 (see :attr:`SimEpos2Set.bus_error`).
 """
 
@@ -57,6 +59,7 @@ class SimEpos2Set:
         self.step_s = step_s
         self._plant: PlantCallback = plant or FirstOrderVelocityPlant([a.gear_ratio for a in axes])
         self._demand = np.zeros(len(axes))
+        self._current_limit = np.zeros(len(axes))  # the drives' 0x6410:02 [A], for a plant that saturates
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.errors: list[BaseException] = []  #: exceptions caught in the physics thread
@@ -139,6 +142,7 @@ class SimEpos2Set:
                         "node_id": d.node_id,
                         "state": d.state.name,
                         "nmt": d.nmt_state,
+                        "powered": d.powered,
                         "error_code": d.error_code,
                         "demand_rpm": d.demand_rpm,
                         "velocity_rpm": d.velocity_rpm,
@@ -160,6 +164,18 @@ class SimEpos2Set:
             d.tpdo_frozen = True
             if heartbeat_too:
                 d.node.nmt.stop_heartbeat()
+
+    def power_off(self, node_id: int) -> None:
+        """Cut drive ``node_id``'s supply: silent (no heartbeat, TPDO, EMCY, SDO answer), deaf to
+        NMT/SYNC/RPDOs, its motor coasting (:meth:`SimEpos2.power_off`)."""
+        with self.lock:
+            self._by_id[node_id].power_off()
+
+    def power_on(self, node_id: int) -> None:
+        """Power drive ``node_id`` up again: boot-up, PRE-OPERATIONAL, SWITCH ON DISABLED, what the
+        host wrote since the last store forgotten (:meth:`SimEpos2.power_on`)."""
+        with self.lock:
+            self._by_id[node_id].power_on()
 
     def clear_fault_cause(self, node_id: int) -> None:
         """Remove the cause of a persistent injected fault so a fault reset succeeds."""
@@ -191,6 +207,10 @@ class SimEpos2Set:
                     for k, d in enumerate(self.drives):
                         d.step(now, dt)
                         self._demand[k] = d.demand_rpm
+                        self._current_limit[k] = d.output_current_limit_a
+                    limit_current = getattr(self._plant, "limit_current", None)
+                    if limit_current is not None:  # a plant that saturates at the drives' current limit
+                        limit_current(self._current_limit)
                     q, qd, cur = self._plant(dt, self._demand)
                     for k, d in enumerate(self.drives):
                         d.feed(dt, float(q[k]), float(qd[k]), float(cur[k]))

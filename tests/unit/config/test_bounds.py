@@ -14,12 +14,12 @@ from typing import Any
 import pytest
 
 from controller.config import ConfigError, PathConfig, ServiceConfig, load_service_config
-from controller.config.bounds import lifted_problem, planner_refusal, service_shape
+from controller.config.bounds import lifted_problem, plan_samples_problem, planner_refusal, service_shape
 from controller.planner.errors import PlannerError, PlannerParameterError
 from controller.service.guard import start_check
 from controller.service.motion import MotionError, build_motion
 from controller.service.tick import guard_limits
-from sim.scenarios.config import ScenarioError, load_scenario
+from sim.scenarios.config import ScenarioError, load_scenario, scenario_bounds
 from sim.scenarios.runner import run_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -141,7 +141,7 @@ def _shape_and_peak(overrides: list[str]) -> tuple[float, float]:
 
 ONE_JOINT = [
     'robot.model="one-joint"',
-    "drives.axes=[{node_id=1}]",
+    "drives.axes=[{node_id=1, gear_ratio=100.0}]",
     "sim.kt_nm_per_a=[0.02]",
     "path.offset=[0.0]",
     "limits.joint_acceleration_rad_s2=[3.5]",
@@ -235,8 +235,13 @@ def test_a_planner_refusal_names_the_configuration_key() -> None:
 def test_a_scenario_beyond_the_bounds_is_refused_by_its_loader_and_its_runner() -> None:
     with pytest.raises(ScenarioError, match=r"above run\.max_plan_mib = 512"):
         load_scenario("tetis-joint", ["path.grid_n=1000000"])
-    with pytest.raises(ScenarioError, match=r"run.max_time_s = 1e-06 s"):
-        load_scenario("tetis-joint", ["run.max_time_s=1e-6"])
+    # run.max_time_s ends a scenario whether or not it finished (the tools' short runs): no length check
+    assert load_scenario("tetis-joint", ["run.max_time_s=0.1"], variant="optimal").run.max_time_s == 0.1
+    # but a plan whose sampling by the start check would not fit is refused before it is sampled
+    assert "above run.max_plan_mib = 512" in plan_samples_problem(
+        1e6, 0.002, 4, scenario_bounds(load_scenario("tetis-joint"))
+    )
+    assert plan_samples_problem(100.0, 0.002, 4, scenario_bounds(load_scenario("tetis-joint"))) == ""
     cfg = load_scenario("one-joint")
     copy = cfg.model_copy(update={"path": cfg.path.model_copy(update={"grid_n": 5_000_000})})
     err, peak = traced(lambda: run_scenario(copy))

@@ -19,6 +19,7 @@ from controller.planner import (
     TimingParams,
     TimingStatus,
 )
+from controller.planner.errors import PlannerParameterError
 from controller.planner.lifted import LiftedSystem, thesis_system
 
 LENGTH, INERTIA, TAU_MAX = 2.0, 0.5, 1.0
@@ -198,3 +199,147 @@ def test_a_budget_drop_below_the_braking_energy_finishes_and_reports_the_overspe
     assert planner.out.sd == 0.0
     assert planner.last_plan.flags & TimingFlags.SHORT
     assert budget == pytest.approx(-0.3 * 0.25, rel=0.05)
+
+
+def closed_loop_trace(planner: OptimalPlanner, budget: float, drop_at_s: float | None = None) -> np.ndarray:
+    """Resets ``planner`` to ``budget`` and runs it to rest on its own meter (30 % of the remaining
+    budget removed at ``drop_at_s``): every tick's status, path state, energy, setpoint and flags."""
+    planner.reset(budget)
+    rows = []
+    for _ in range(10_000):
+        status = planner.step(max(budget, 0.0))
+        o = planner.out
+        rows.append((status, o.s, o.sd, o.sdd, o.energy_tick, o.v, *o.q, *o.qd, *o.qdd, o.raw.flags, o.raw.pred.J))
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        budget -= o.energy_tick
+        if drop_at_s is not None and o.s >= drop_at_s:
+            budget *= 0.7
+            drop_at_s = None
+    return np.array(rows)
+
+
+def test_a_reset_is_a_reset_runs_a_b_a_give_the_same_a() -> None:
+    # issue 23: the node s of a re-plan's partial first segment survived reset, so a second run on
+    # the same planner followed a grid shifted at one node (budget left -0.0001 % -> -0.072 %)
+    planner = line_planner(0.2, nodes=200)
+    first = closed_loop_trace(planner, 0.2)
+    closed_loop_trace(planner, 0.5, drop_at_s=0.43)  # B: another budget and a drop mid-path
+    again = closed_loop_trace(planner, 0.2)
+    fresh = closed_loop_trace(line_planner(0.2, nodes=200), 0.2)
+    assert first.shape == again.shape == fresh.shape
+    assert np.array_equal(first, again)  # bit for bit, not approximately
+    assert np.array_equal(first, fresh)
+
+
+def measured_loop(planner: OptimalPlanner, budget: float, lag: float | None) -> tuple[np.ndarray, list[float]]:
+    """The open loop on the planner's own meter; before every re-plan tick the arm's measured
+    state is handed over (lag None: the call is not made at all): ``lag`` of s behind the setpoint's
+    state, at 95 % of its speed when lagging. Returns the trace and the s each re-plan started from."""
+    planner.reset(budget)
+    rows, starts = [], []
+    every = planner.params.predict_every
+    for tick in range(10_000):
+        if lag is not None and tick > 0 and tick % every == 0:
+            s, sd, _ = planner.state
+            planner.set_measured_state(max(s - lag, 0.0), (0.95 if lag > 0.0 else 1.0) * sd)
+        status = planner.step(max(budget, 0.0))
+        o = planner.out
+        rows.append((status, o.s, o.sd, o.sdd, o.energy_tick, *o.q))
+        if status == StepStatus.PREDICTED:
+            starts.append(planner.last_plan.s_start)
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        budget -= o.energy_tick
+    return np.array(rows), starts
+
+
+def test_a_re_plan_starts_from_the_measured_state_when_given() -> None:
+    planner = line_planner(0.2)
+    plain, _ = measured_loop(planner, 0.2, None)
+    same, _ = measured_loop(planner, 0.2, 0.0)
+    # the setpoint's own state handed back in: the same motion bit for bit
+    assert np.array_equal(plain, same)
+    lagging, starts = measured_loop(planner, 0.2, 0.01)
+    assert planner.replanned_from_measured
+    assert lagging[-1, 0] == StepStatus.FINISHED  # the follower joins the plans and ends at rest
+    assert planner.out.s == 1.0
+    assert planner.out.sd == 0.0
+    # the plans start where the arm was, behind the setpoint (the splice keeps the setpoint's path)
+    setpoint_s = lagging[np.flatnonzero(lagging[:, 0] == StepStatus.PREDICTED), 1]
+    assert len(starts) == len(setpoint_s) > 5
+    behind = np.array(starts[1:]) - setpoint_s[1:]
+    assert np.all(behind < -0.005)
+    assert not np.array_equal(lagging[:, 1], plain[: len(lagging), 1])
+
+
+def test_a_measured_state_off_the_path_is_ignored() -> None:
+    planner = line_planner(0.2)
+    plain, _ = measured_loop(planner, 0.2, None)
+    planner.reset(0.2)
+    budget = 0.2
+    rows = []
+    for _ in range(10_000):
+        planner.set_measured_state(math.nan, 1.0)  # every tick: never used
+        status = planner.step(max(budget, 0.0))
+        o = planner.out
+        rows.append((status, o.s, o.sd, o.sdd, o.energy_tick, *o.q))
+        assert not planner.replanned_from_measured
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        budget -= o.energy_tick
+    assert np.array_equal(np.array(rows), plain)
+
+
+@pytest.mark.parametrize(("multiple", "drop"), [(2.5, False), (1.5, True)])
+def test_the_executed_setpoint_keeps_the_torque_limit(multiple: float, drop: bool) -> None:
+    # issue 21: the plan kept |τ| <= τ_max at its segment midpoints, the follower's C¹ profile between
+    # them and its joins after a re-plan reached 1.006 (torque-bound) and 1.02 (after a drop); the node
+    # rows plan the follower's profile
+    from tools.optimum import Problem, scenario_optimal_planner
+
+    planner, _ = scenario_optimal_planner("tetis-joint", ['planner.short_budget="finish"'], budget=1e12)
+    problem = Problem.of(planner)
+    tau_max = np.array(problem.tau_max)
+    budget = multiple * problem.floor()
+    planner.reset(budget)
+    peak, replans = 0.0, 0
+    for _ in range(5_000):
+        status = planner.step(max(budget, 0.0))
+        if status < 0 or status in (StepStatus.FINISHED, StepStatus.STOPPED):
+            break
+        replans += status == StepStatus.PREDICTED
+        peak = max(peak, float(np.max(np.abs(planner.model_torque) / tau_max)))
+        budget -= planner.out.energy_tick
+        if drop and planner.out.s >= 0.5:
+            budget *= 0.7
+            drop = False
+    assert status == StepStatus.FINISHED
+    assert replans >= 5
+    assert peak <= 1.0 + 1e-5
+
+
+def test_a_jerk_limit_slows_the_plan_and_binds() -> None:
+    # issue 24: the jerk rows at the follower's interval ends, the one-tick steps at a switch and at rest
+    free = line_planner(50.0)
+    limited = line_planner(50.0, jerk_max=(20.0,))
+    assert not free.cold_plan.flags & TimingFlags.BIND_JERK
+    assert limited.cold_plan.flags & TimingFlags.BIND_JERK
+    assert limited.cold_plan.time > 1.2 * free.cold_plan.time
+    status, _ = run_to_rest(limited, 50.0)
+    assert status == StepStatus.FINISHED
+    assert limited.out.s == 1.0
+
+
+@pytest.mark.parametrize("jerk", [0.0, -1.0, math.nan])
+def test_a_jerk_limit_that_is_not_positive_is_refused_naming_the_key(jerk: float) -> None:
+    with pytest.raises(PlannerParameterError, match=r"limits\.joint_jerk_rad_s3"):
+        line_planner(0.2, jerk_max=(jerk,))
+
+
+def test_a_jerk_limit_too_low_for_the_run_time_is_refused_with_the_least_feasible_value() -> None:
+    with pytest.raises(PlannerParameterError, match=r"limits.joint_jerk_rad_s3: .* least feasible jerk limit") as err:
+        line_planner(50.0, jerk_max=(1.0,), max_duration_s=3.0)
+    least = float(str(err.value).split("about [")[1].split("]")[0])
+    assert least > 1.0
+    assert line_planner(50.0, jerk_max=(10 * least,), max_duration_s=3.0).cold_plan.time <= 3.0
