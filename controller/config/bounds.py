@@ -91,8 +91,8 @@ class UnitCosts:
     sample_joint_b: float = 90.0  #: q̇, q̈ per joint, the path evaluated there (500 B a sample at 4 joints measured)
     check_node_b: float = 48.0  #: the start check's path over its grid (position limits)
     check_node_joint_b: float = 80.0  #: (337 B a node at 4 joints measured)
-    optimal_node_joint_b: float = 168.0  #: 21 doubles per node and joint (timing.c's workspace)
-    optimal_node_b: float = 220.0  #: 15 + 8 doubles per node and the follower's copies
+    optimal_node_joint_b: float = 320.0  #: 37 doubles per node and joint (timing.c's workspace)
+    optimal_node_b: float = 240.0  #: 17 doubles per node and the follower's 8
     path_node_component_s: float = 0.5e-6  #: tabulating the four rows (0.12-0.43 µs measured)
     model_node_s: float = 350e-6  #: 9 Pinocchio RNEA calls per node (110-340 µs measured)
     ik_node_s: float = 700e-6  #: damped least squares per node (360-700 µs measured)

@@ -185,6 +185,21 @@ def test_the_memory_estimate_bounds_what_the_preparation_allocates(overrides: li
     assert estimate <= 4 * peak + 2 * MIB, (peak / MIB, estimate / MIB)  # ... and not a vague one
 
 
+def test_the_optimal_workspace_estimate_covers_what_timing_c_asks_for() -> None:
+    """The C planner sizes its workspace (``ebt_work_doubles``, ``ebt_follower_doubles``); the
+    estimate's bytes per node must cover it when timing.c changes its arrays."""
+    from controller.config.bounds import COSTS
+
+    for overrides in ([], [*ONE_JOINT, "path.terms=[{component=0, amplitude=0.8, omega_pi=4.0}]"]):
+        cfg = load_service_config(
+            None, [NO_TELEMETRY, "path.grid_n=65", "planner.optimal.nodes=64", "guard.start_check=false", *overrides]
+        )
+        planner = build_motion(cfg).planner
+        doubles = planner._work.size + planner._fwork.size  # type: ignore[union-attr]  # the C planner's arrays
+        n = planner.dim
+        assert doubles * 8 <= 64 * (n * COSTS.optimal_node_joint_b + COSTS.optimal_node_b), (n, doubles / 64)
+
+
 @pytest.mark.parametrize(
     "config",
     [
