@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -66,13 +66,10 @@ START_CHECK_ITERATIONS = 40
 #: a table's size as a float beyond which nothing is computed from it (and refused)
 _HUGE = 2.0**62
 
-Timing = Literal["thesis", "optimal"]
-
-
 @dataclass(frozen=True)
 class UnitCosts:
     """What one unit of preparation costs: bytes held at the peak and seconds of work, measured on
-    the reference machine (``python -m tools.plan_bounds``: 2 shared cores at load 5-9; the
+    the reference machine (``python -m tools.plan_bounds``: 2 shared cores at load 3-9; the
     seconds are the slower end of what was measured there, so a faster robot PC is estimated
     long, never short).
 
@@ -94,7 +91,7 @@ class UnitCosts:
     optimal_node_joint_b: float = 320.0  #: 37 doubles per node and joint (timing.c's workspace)
     optimal_node_b: float = 240.0  #: 17 doubles per node and the follower's 8
     path_node_component_s: float = 0.5e-6  #: tabulating the four rows (0.12-0.43 µs measured)
-    model_node_s: float = 350e-6  #: 9 Pinocchio RNEA calls per node (110-340 µs measured)
+    model_node_s: float = 350e-6  #: 9 Pinocchio RNEA calls per node (58-380 µs measured)
     ik_node_s: float = 700e-6  #: damped least squares per node (360-700 µs measured)
     horizon_tick_s: float = 2e-6  #: Φ_j, Γ_j (0.5-1.4 µs measured)
     prediction_sample_s: float = 0.3e-6  #: one horizon sample of the thesis prediction (70-160 ns)
