@@ -66,6 +66,7 @@ START_CHECK_ITERATIONS = 40
 #: a table's size as a float beyond which nothing is computed from it (and refused)
 _HUGE = 2.0**62
 
+
 @dataclass(frozen=True)
 class UnitCosts:
     """What one unit of preparation costs: bytes held at the peak and seconds of work, measured on
