@@ -15,6 +15,7 @@ budget source, drives, simulated plant, loops and telemetry. The shipped default
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -28,6 +29,7 @@ from controller.config.limits import LimitsConfig
 from controller.config.loading import (
     ConfigError,
     Frozen,
+    check_nesting,
     format_validation_error,
     parse_override,
     read_toml_file,
@@ -222,6 +224,24 @@ class LoopsConfig(Frozen):
         le=65_536,
         description=(
             "refuse a configuration whose preallocated trace (max_duration_s / lifted.dt_s rows) is larger [MiB]"
+        ),
+    )
+    max_plan_mib: int = Field(
+        default=512,
+        ge=1,
+        le=65_536,
+        description=(
+            "refuse a configuration whose preparation (path and energy tables, IK, Φ/Γ horizon tables, the optimal "
+            "timing's workspace, the start check's sampled plan) is estimated to need more memory [MiB]"
+        ),
+    )
+    max_prepare_s: float = Field(
+        default=30.0,
+        gt=0.0,
+        le=3600.0,
+        description=(
+            "refuse a configuration whose preparation (tables, IK, the optimal timing's cold plan at its "
+            "cold_iter bound, the start check) is estimated to take longer on the reference machine [s]"
         ),
     )
     keep_runs: int = Field(
@@ -482,7 +502,26 @@ class ServiceConfig(Frozen):
         bad = [h.joint for h in self.sim.home if not 1 <= h.joint <= n]
         if bad:
             raise ValueError(f"sim.home: joints are numbered 1..{n}, got {bad}")
+        self._plannable(n)
         return self
+
+    def _plannable(self, n: int) -> None:
+        """What the planner would refuse, or could not make within ``[loops]``'s bounds, checked from
+        the numbers before any table is built (:mod:`controller.config.bounds`)."""
+        from controller.config.bounds import service_problems
+
+        units = self.budget.initial / self.budget.measured_per_model
+        if not math.isfinite(units):
+            raise ValueError(
+                f"budget.initial / budget.measured_per_model = {self.budget.initial:g} / "
+                f"{self.budget.measured_per_model:g} is not a finite number of planner units"
+            )
+        robot = self.robot.model if self.robot.urdf is None else "urdf"
+        limits = self.limits.resolve(robot, n)
+        for where, path in [("path", self.path), *((f"paths.{k}", v) for k, v in self.paths.items())]:
+            problems = service_problems(self, path, where, limits)
+            if problems:
+                raise ValueError("; ".join(problems))
 
     def _timing(self, n: int) -> None:
         """What the driver, the bus and the trace would reject later: SYNC period vs heartbeats,
@@ -534,6 +573,8 @@ def load_service_config(path: str | Path | None = None, overrides: Sequence[str]
     for text in overrides:
         parts, value = parse_override(text)
         set_dotted(data, parts, value)
+    if overrides:
+        check_nesting(data, f"{p} with its --set overrides")
     try:
         return ServiceConfig.model_validate(data)
     except ValidationError as exc:

@@ -11,11 +11,11 @@ field's dotted name (:class:`ScenarioError`).
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path as FsPath
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from controller.config import (
@@ -27,12 +27,15 @@ from controller.config import (
     PathConfig,
     PlannerConfig,
     SinusoidTermConfig,
+    check_nesting,
     deep_merge,
     format_validation_error,
     read_toml_file,
     set_dotted,
 )
 from controller.config import parse_override as _parse_override
+from controller.config.bounds import JointCaps, PlanLimits, config_problems
+from controller.robot.limits import JointLimits
 
 __all__ = [
     "BudgetMeterConfig",
@@ -217,6 +220,20 @@ class RunConfig(_Model):
 
     max_time_s: float = Field(default=600.0, gt=0.0, le=86_400.0, description="simulated time limit [s]")
     max_s: float = Field(default=1.0, gt=0.0, le=1.0, description="stop early at this s")
+    max_plan_mib: int = Field(
+        default=512,
+        ge=1,
+        le=65_536,
+        description=(
+            "refuse a scenario whose preparation is estimated to need more memory [MiB] (as loops.max_plan_mib)"
+        ),
+    )
+    max_prepare_s: float = Field(
+        default=30.0,
+        gt=0.0,
+        le=3600.0,
+        description=("refuse a scenario whose preparation is estimated to take longer [s] (as loops.max_prepare_s)"),
+    )
 
 
 class ScenarioConfig(_Model):
@@ -272,7 +289,41 @@ class ScenarioConfig(_Model):
                 f"run.max_time_s: {self.run.max_time_s} s at lifted.dt_s = {self.lifted.dt_s} s is "
                 f"{ticks:.3g} ticks, above {MAX_TICKS:.0e} (a run must end)"
             )
+        problems = scenario_problems(self, self.limits.resolve(self.plant.robot, joints))
+        if problems:
+            raise ValueError("; ".join(problems))
         return self
+
+
+def scenario_bounds(cfg: ScenarioConfig) -> PlanLimits:
+    """The bounds of a scenario's plan (``[run]``)."""
+    r = cfg.run
+    return PlanLimits(
+        r.max_time_s,
+        r.max_plan_mib,
+        r.max_prepare_s,
+        duration_key="run.max_time_s",
+        memory_key="run.max_plan_mib",
+        prepare_key="run.max_prepare_s",
+        must_finish=False,  # run.max_time_s ends a scenario, finished or not (short runs are a tool)
+    )
+
+
+def scenario_problems(cfg: ScenarioConfig, limits: JointLimits) -> list[str]:
+    """What the planner would refuse, or could not make within ``[run]``'s bounds, estimated from
+    the numbers before any table is built (:mod:`controller.config.bounds`), with the robot's
+    joint ``limits``."""
+    optimal = cfg.planner.timing == "optimal"
+    torque = optimal and bool(np.any(np.isfinite(limits.torque)))
+    return config_problems(
+        cfg.path,
+        cfg.lifted,
+        cfg.planner,
+        scenario_bounds(cfg),
+        joints=limits.joints,
+        caps=JointCaps.of(limits, accelerations=optimal or cfg.guard.enabled),
+        dynamic=cfg.planner.energy_model == "dynamic" or torque,
+    )
 
 
 # ---------------------------------------------------------------------------------- loading
@@ -339,6 +390,11 @@ def load_scenario(scenario: str | FsPath, overrides: Sequence[str] = (), variant
     for parts, value in parsed:
         if parts != ["variant"]:
             _set_path(data, parts, value)
+    if overrides:
+        try:
+            check_nesting(data, f"{path} with its --set overrides")
+        except ConfigError as exc:
+            raise ScenarioError(str(exc)) from None
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
@@ -350,6 +406,9 @@ def variants_of(scenario: str | FsPath) -> list[str]:
     path = FsPath(scenario)
     if path.suffix != ".toml":
         path = scenario_dir() / f"{scenario}.toml"
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    try:
+        data = read_toml_file(path)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     v = data.get("variants", {})
     return sorted(v) if isinstance(v, dict) else []

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from controller.config.bounds import plan_samples_problem
 from controller.config.planner import build_planner
 from controller.planner import (
     GeometricPath,
@@ -44,7 +45,14 @@ from controller.service.tick import GUARD_TRIPPED
 from controller.trace import TraceSchema
 from sim.plants import BudgetMeter, ComputedTorquePD, JointPlant, KinematicController, KinematicPlant
 from sim.scenarios.actuator import ComputedTorqueLaw, KinematicLaw, PlantActuator
-from sim.scenarios.config import ROBOT_JOINTS, ScenarioConfig, ScenarioError, load_scenario
+from sim.scenarios.config import (
+    ROBOT_JOINTS,
+    ScenarioConfig,
+    ScenarioError,
+    load_scenario,
+    scenario_bounds,
+    scenario_problems,
+)
 from sim.scenarios.loop import SimRun, SimTick, simulate
 from sim.scenarios.meter import MeterBudget
 
@@ -129,6 +137,9 @@ def scenario_limits(cfg: ScenarioConfig) -> JointLimits:
 
 
 def _planner(cfg: ScenarioConfig, path: GeometricPath, budget: float = math.nan) -> PathPlanner:
+    problems = scenario_problems(cfg, scenario_limits(cfg))  # before any table (a copy skips validation)
+    if problems:
+        raise ScenarioError("; ".join(problems))
     optimal = cfg.planner.timing == "optimal"
     limits = scenario_limits(cfg) if optimal else None
     torque_limited = limits is not None and bool(np.any(np.isfinite(limits.torque)))
@@ -200,6 +211,11 @@ def _run(
     if not kinematic and dim != n:
         raise ScenarioError(f"path: joint path has {dim} entries, {cfg.plant.robot} has {n} joints")
     planner = _planner(cfg, path, cfg.budget.initial)
+    planned = planner.summary().get("optimal")  # a plan made before moving (the optimal's)
+    if planned is not None:  # before the start check samples it
+        big = plan_samples_problem(planned["planned_time_s"], cfg.lifted.dt_s, n, scenario_bounds(cfg))
+        if big:
+            raise ScenarioError(big)
     core, actuator = _closed_loop(cfg, planner, nominal, ratio)
     if core.tick.guard is not None and cfg.guard.start_check:
         verdict = core.check_start(cfg.budget.initial)
