@@ -4,13 +4,13 @@ Key layout under ``<prefix>/<robot>`` (default ``ebplan/<robot>``):
 
 | key | payload (JSON, encoding ``application/json;<schema>``) |
 |---|---|
-| ``…/planner`` | ``ebplan.planner/v1``: t, s, sd, sdd, v, error, budget, predicted_energy, step_us, horizon, status |
-| ``…/joints``  | ``ebplan.joints/v2``: t, q, qd, current, command, q_ref, qd_ref, e (= q_ref − q) |
-| ``…/status``  | ``ebplan.status/v1``: t, state, faults, overruns, dropped, ticks, message |
+| ``…/planner`` | ``ebplan.planner/v1``: :class:`controller.streams.PlannerSample` |
+| ``…/joints``  | ``ebplan.joints/v2``: :class:`controller.streams.JointsSample` |
+| ``…/status``  | ``ebplan.status/v1``: :class:`controller.streams.StatusSample` |
 | ``…/alive``   | liveliness token while the service runs |
 | ``…/config``  | queryable: the effective configuration (``ebplan.config/v1``) |
 
-The control loop never touches Zenoh: :meth:`Telemetry.offer` appends a tuple to a bounded
+The control loop never touches Zenoh: :meth:`Telemetry.offer` appends a record to a bounded
 deque and returns at once; a full buffer drops the sample and counts it. A publisher thread
 drains the deque, encodes JSON and calls ``put`` with congestion control DROP (a stalled
 subscriber can then delay the thread by at most ``wait_before_drop``, never the loop).
@@ -58,30 +58,10 @@ from typing import Any, Protocol
 import zenoh
 import zenoh.ext
 
-logger = logging.getLogger(__name__)
+from controller.streams import SCHEMAS, STATUS, STREAM_OF, STREAMS, Sample
+from controller.streams import payload as sample_payload
 
-PLANNER, JOINTS, STATUS = 0, 1, 2
-STREAMS = ("planner", "joints", "status")
-SCHEMAS = ("ebplan.planner/v1", "ebplan.joints/v2", "ebplan.status/v1")
-PLANNER_FIELDS = ("t", "s", "sd", "sdd", "v", "error", "budget", "predicted_energy", "step_us", "horizon", "status")
-JOINTS_FIELDS = ("t", "q", "qd", "current", "command", "q_ref", "qd_ref", "e")
-#: ``ebplan run`` sends the first seven; the daemon adds the transition it reports (``previous``,
-#: ``seq``: transitions so far), the run in progress, the lease holder and its monotonic clock
-STATUS_FIELDS = (
-    "t",
-    "state",
-    "faults",
-    "overruns",
-    "dropped",
-    "ticks",
-    "message",
-    "previous",
-    "seq",
-    "run_id",
-    "lease",
-    "mono",
-)
-FIELDS = (PLANNER_FIELDS, JOINTS_FIELDS, STATUS_FIELDS)
+logger = logging.getLogger(__name__)
 
 
 #: how often a connecting session retries an endpoint that is not (yet) listening [ms]
@@ -398,7 +378,7 @@ class Telemetry:
         self._ros2: _Ros2Publishers | None = None
         self.prefix = prefix.rstrip("/")
         self.config_json = config_json
-        self._queue: collections.deque[tuple[int, tuple[object, ...]]] = collections.deque()
+        self._queue: collections.deque[Sample] = collections.deque()
         self._capacity = capacity
         self.offered = 0
         self.dropped = 0
@@ -421,8 +401,10 @@ class Telemetry:
         self._sub_thread: threading.Thread | None = None
 
     # -- lifecycle (not from the control loop) ----------------------------------------------
-    def start(self) -> None:
-        """Opens the session, declares publishers, token and queryable, starts the thread.
+    def start(self, announce: bool = True) -> None:
+        """Opens the session, declares publishers and queryable, starts the thread, and (``announce``)
+        the liveliness token: the daemon announces itself once its command queryables are served
+        too (:meth:`announce`), so a client that saw ``<prefix>/alive`` is answered.
 
         Raises TelemetryError naming the endpoint or key; the session is closed again then.
         """
@@ -454,7 +436,6 @@ class Telemetry:
                             express=False,
                         )
                     )
-            self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
             self._queryable = self._session.declare_queryable(f"{self.prefix}/config", self._on_query)
             if self.ros2 is not None:
                 self._ros2 = _Ros2Publishers(self._session, self.ros2)
@@ -463,6 +444,21 @@ class Telemetry:
             raise TelemetryError(f"telemetry: cannot declare the keys under {self.prefix!r}: {exc}") from exc
         self._thread = threading.Thread(target=self._run, name="ebplan-telemetry", daemon=True)
         self._thread.start()
+        if announce:
+            self.announce()
+
+    def announce(self) -> None:
+        """The liveliness token ``<prefix>/alive``, declared last: a peer that sees it finds every
+        key and queryable already there (before, a ``state`` query right after it saw the token
+        could get no reply: the daemon's queryables came after the token)."""
+        if self._session is None:
+            raise TelemetryError("telemetry: announce before start()")
+        if self._token is not None:
+            return
+        try:
+            self._token = self._session.liveliness().declare_token(f"{self.prefix}/alive")
+        except zenoh.ZError as exc:
+            raise TelemetryError(f"telemetry: cannot declare {self.prefix}/alive: {exc}") from exc
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Flushes what is buffered (bounded by ``timeout_s``), undeclares and closes."""
@@ -573,14 +569,15 @@ class Telemetry:
         return taken
 
     # -- the control loop's side -------------------------------------------------------------
-    def offer(self, stream: int, values: tuple[object, ...]) -> bool:
-        """Queues one sample; never blocks. Returns False (and counts) when the buffer is full."""
+    def offer(self, sample: Sample) -> bool:
+        """Queues one sample (its record type names the stream); never blocks. Returns False (and
+        counts) when the buffer is full."""
         self.offered += 1
         if len(self._queue) >= self._capacity:
             self.dropped += 1
             return False
-        self._queue.append((stream, values))
-        if stream == STATUS:
+        self._queue.append(sample)
+        if STREAM_OF[type(sample)] == STATUS:
             self._wake.set()
         return True
 
@@ -610,11 +607,12 @@ class Telemetry:
     def _drain(self) -> None:
         q = self._queue
         while q:
-            stream, values = q.popleft()
-            fields = {k: _jsonable(v) for k, v in zip(FIELDS[stream], values, strict=False)}
-            payload = _strict_json(fields)
+            sample = q.popleft()
+            stream = STREAM_OF[type(sample)]
+            fields = {k: _jsonable(v) for k, v in sample_payload(sample).items()}
+            text = _strict_json(fields)
             try:
-                self._publishers[stream].put(payload)
+                self._publishers[stream].put(text)
                 self.published += 1
             except zenoh.ZError as exc:
                 self.put_errors += 1

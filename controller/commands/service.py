@@ -162,7 +162,7 @@ def _calibrate_service(args: argparse.Namespace) -> int:
         return 1
     measured = result.summary["meter_used"]
     model = result.summary["model_energy_used"]
-    unit = result.summary.get("budget_unit", "planner unit")
+    unit = result.summary["planner_unit"]  # model_energy_used is the planner's (budget_unit: the source's)
     print(
         f"reference run: the thesis timing at v = {planner.v0:g} held (v at the end {result.summary['v_final']:g}): "
         f"{result.summary['duration_s']:.2f} s, model energy {model:.6g} {unit}, eq. 5.1 estimate {measured:.6g} A·rad"

@@ -70,6 +70,10 @@ ACCEPTS: dict[Command, frozenset[State]] = {
     Command.SHUTDOWN: _ANY - {S.STARTING},
 }
 
+#: the daemon's busy reason while a run is built: the robot holds meanwhile (the drives are watched,
+#: a stop cancels the run before it starts)
+PREPARING_A_RUN = "preparing a run"
+
 #: commands any authorised peer may send without holding the lease: stopping is never refused
 WITHOUT_LEASE = frozenset({Command.STATUS, Command.LEASE, Command.STOP, Command.QUICK_STOP})
 

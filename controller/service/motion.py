@@ -15,7 +15,7 @@ import numpy.typing as npt
 from controller.config import ServiceConfig
 from controller.config.bounds import PlanRefusedError, ServicePlanBounds, planner_refusal
 from controller.config.planner import build_planner
-from controller.planner import OptimalPlanner, PathPlanner, ShortBudgetError, TabulatedPath
+from controller.planner import PathPlanner, ShortBudgetError, TabulatedPath, Timing
 from controller.planner.errors import KernelBuildError, PlannerError
 from controller.robot import RobotModel, builtin, dynamic_tables, joint_path_from_task, load_urdf
 from controller.ros2.robot import joint_names_problem
@@ -98,16 +98,13 @@ def _build_motion(cfg: ServiceConfig, bounds: ServicePlanBounds) -> Motion:
             f"within the limits, {exc.least_energy * mpm:.6g} {unit} (planner.short_budget = "
             f'"refuse"): not starting'
         ) from None
-    if isinstance(planner, OptimalPlanner):
-        plan = planner.cold_plan
-        bounds.refuse_plan_time(plan.time, plan.binding)
+    planned = planner.summary().get("optimal")  # what the timing planned before moving (the optimal's)
+    if planned is not None:
+        bounds.refuse_plan_time(planned["planned_time_s"], planned["planned_binding"])
         logger.info(
-            "optimal timing: %.3f s to rest at s = 1 planned, %s binding; least energy %s",
-            plan.time,
-            plan.binding,
-            "not needed"
-            if plan.energy_least < 0
-            else f"{plan.energy_least * cfg.budget.measured_per_model:.6g} {budget_unit(cfg)}",
+            "optimal timing: %.3f s to rest at s = 1 planned, %s binding",
+            planned["planned_time_s"],
+            planned["planned_binding"],
         )
     q_start = joint_path.values([0.0], order=0)[0, 0].copy()
     return Motion(robot=robot, joint_path=joint_path, planner=planner, q_start=q_start)
@@ -147,26 +144,23 @@ def robot_and_joint_path(cfg: ServiceConfig) -> tuple[RobotModel, TabulatedPath]
     return robot, joint_path
 
 
-def restart(planner: PathPlanner, cfg: ServiceConfig, budget: float | None = None) -> None:
-    """Restarts a run's planner at the path start: the thesis timing at ``planner.v0``, the optimal
-    timing with its cold plan for ``budget`` (planner units; default the configured initial budget).
-    Raises MotionError when the budget is below the least energy under policy refuse, or the plan
-    cannot be made or run within ``loops.max_duration_s``."""
-    if isinstance(planner, OptimalPlanner):
-        units = cfg.budget.initial / cfg.budget.measured_per_model if budget is None else budget
-        try:
-            planner.reset(units)
-            ServicePlanBounds.of(cfg).refuse_plan_time(planner.cold_plan.time, planner.cold_plan.binding)
-        except ShortBudgetError as exc:
-            unit = budget_unit(cfg)
-            raise MotionError(
-                f"the budget {units * cfg.budget.measured_per_model:.6g} {unit} is below the least "
-                f"energy the path needs within the limits, "
-                f"{exc.least_energy * cfg.budget.measured_per_model:.6g} {unit}"
-            ) from None
-        except (PlannerError, PlanRefusedError) as exc:
-            raise MotionError(planner_refusal(exc)) from None
-        return
-    if cfg.planner.v0 is None:  # the config requires v0 with the thesis timing
-        raise MotionError('planner.v0: required with planner.timing = "thesis"')
-    planner.reset(cfg.planner.v0)
+def restart(planner: Timing, cfg: ServiceConfig, budget: float | None = None) -> None:
+    """Restarts a run's planner at the path start at ``budget`` (planner units; default the
+    configured initial budget): the thesis timing at ``planner.v0``, the optimal timing with its cold
+    plan. Raises MotionError when the budget is below the least energy under policy refuse, or the
+    plan cannot be made or run within ``loops.max_duration_s``."""
+    units = cfg.budget.initial / cfg.budget.measured_per_model if budget is None else budget
+    try:
+        planner.restart(units)
+        planned = planner.summary().get("optimal")  # a plan made before moving (the optimal's)
+        if planned is not None:
+            ServicePlanBounds.of(cfg).refuse_plan_time(planned["planned_time_s"], planned["planned_binding"])
+    except ShortBudgetError as exc:
+        unit = budget_unit(cfg)
+        raise MotionError(
+            f"the budget {units * cfg.budget.measured_per_model:.6g} {unit} is below the least "
+            f"energy the path needs within the limits, "
+            f"{exc.least_energy * cfg.budget.measured_per_model:.6g} {unit}"
+        ) from None
+    except (PlannerError, PlanRefusedError) as exc:
+        raise MotionError(planner_refusal(exc)) from None

@@ -8,35 +8,50 @@ at the path end of a run that stopped before it) is ``null``, never ``NaN``, and
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
-if TYPE_CHECKING:  # the summary module stays light: no kernel import for a reader of results
+from controller.service.summary import OptimalSummary, finite
+
+if TYPE_CHECKING:  # annotations only: a reader of results imports no kernel
     from controller.planner import Timing
 
 F64 = npt.NDArray[np.float64]
 
 
-def timing_summary(planner: Timing) -> dict[str, Any]:
-    """The summary entries that say how the run was timed and in which unit its budget columns are
-    (``ebplan run`` and the daemon's runs alike; the figures read them): ``timing``, ``budget_unit``
-    (the planner's: ``J`` with the full-dynamics model) and, for the optimal timing, ``optimal``
-    (:meth:`controller.planner.Timing.summary`)."""
-    return planner.summary()
+@dataclass(frozen=True)
+class TimingSummary:
+    """How a run was timed, in the one schema's terms (:mod:`controller.service.summary`)."""
+
+    timing: Literal["thesis", "optimal"]  #: ``planner.timing``
+    planner_unit: str  #: the planner's energy unit (``J`` with the full-dynamics model)
+    optimal: OptimalSummary | None  #: what the optimal timing planned and did (None: thesis)
 
 
-def optimal_outcome(optimal: dict[str, Any]) -> str:
+def timing_summary(planner: Timing) -> TimingSummary:
+    """The run record's timing entries, from what the timing says of itself
+    (:meth:`controller.planner.Timing.summary`; its ``budget_unit`` is the planner's unit)."""
+    own = planner.summary()
+    optimal = own.get("optimal")
+    return TimingSummary(
+        timing=own["timing"],
+        planner_unit=str(own["budget_unit"]),
+        optimal=None if optimal is None else OptimalSummary.model_validate(finite(optimal)),  # NaN: null
+    )
+
+
+def optimal_outcome(optimal: dict[str, Any] | OptimalSummary) -> str:
     """The optimal timing's outcome in words, from a summary's ``optimal`` entry: where the
     motion came to rest and the limit that binds (its ``v`` is an energy price, not a pace)."""
-    rest = optimal.get("time_at_rest_s")
+    data = optimal.model_dump() if isinstance(optimal, OptimalSummary) else optimal
+    rest = data.get("time_at_rest_s")
     at = f"at rest at {rest:.2f} s" if isinstance(rest, float) and rest >= 0 else "not at rest"
-    return f"{at}, binding {optimal.get('binding') or 'none'}"
+    return f"{at}, binding {data.get('binding') or 'none'}"
 
 
 class ExitCode(IntEnum):
@@ -50,22 +65,9 @@ class ExitCode(IntEnum):
     INTERNAL = 4  #: a bug (traceback logged); the teardown ran
 
 
-def jsonable(x: Any) -> Any:
-    """``x`` with every non-finite float replaced by None and numpy scalars made plain."""
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    return x
-
-
 def dumps_strict(data: Any) -> str:
     """Strict JSON text of ``data`` (NaN/inf → null); raises ValueError on anything else non-JSON."""
-    return json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
+    return json.dumps(finite(data), indent=2, allow_nan=False) + "\n"
 
 
 @dataclass

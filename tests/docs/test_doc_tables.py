@@ -107,12 +107,10 @@ def _run_status_states() -> set[str]:
 
 def test_the_telemetry_table_has_the_streams_fields_and_states() -> None:
     from controller.daemon.states import State
-    from controller.telemetry import JOINTS_FIELDS, PLANNER_FIELDS, SCHEMAS, STATUS_FIELDS
+    from controller.streams import FIELDS, SCHEMAS  # the streams' records
 
     rows = {r[0].strip("`"): r for r in table_rows(SERVICE.read_text(), "| key | schema | fields |")}
-    for key, schema, fields in zip(
-        ("…/planner", "…/joints", "…/status"), SCHEMAS, (PLANNER_FIELDS, JOINTS_FIELDS, STATUS_FIELDS), strict=True
-    ):
+    for key, schema, fields in zip(("…/planner", "…/joints", "…/status"), SCHEMAS, FIELDS, strict=True):
         assert rows[key][1] == f"`{schema}`", key
         named = list(dict.fromkeys(_backticked_fields(rows[key][2])))  # in order, each once
         assert [f for f in named if f in fields] == list(fields), key

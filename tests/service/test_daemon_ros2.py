@@ -110,7 +110,8 @@ def test_a_raw_zenoh_peer_decodes_every_ros2_topic_of_the_daemon_with_rosbags(tm
         op.ok("enable")
         op.ok("goto-start", path="short")
         op.wait_state("ready", 30)
-        op.ok("run", path="short")
+        op.ok("run", path="short")  # accepted once the run has the axes
+        run_ns = time.time_ns()  # the states before it are the hold's and the goto-start's
         op.wait_state("running", 5)
         op.wait_state("ready", 60)
         tokens = peer.tokens()
@@ -164,7 +165,10 @@ def test_a_raw_zenoh_peer_decodes_every_ros2_topic_of_the_daemon_with_rosbags(tm
     states = decoded["ebplan/controller_state"]
     assert len(states) > 20  # while the path ran
     assert all(list(m.joint_names) == ["joint1", "joint2", "joint3", "joint4"] for m in states)
-    factors = [m.speed_scaling_factor for m in states]
+    # the daemon's own moves publish a reference too (goto-start, hold): no prediction there, NaN
+    run_states = [m for m in states if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec >= run_ns]
+    assert all(math.isnan(m.speed_scaling_factor) for m in states[: len(states) - len(run_states)])
+    factors = [m.speed_scaling_factor for m in run_states]
     first = next(k for k, f in enumerate(factors) if math.isfinite(f))
     assert first <= 15  # NaN only until the run's first re-plan (planner.predict_every = 10 ticks)
     assert all(math.isfinite(f) and 0.5 < f < 2.0 for f in factors[first:]), factors

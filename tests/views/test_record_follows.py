@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 
 from controller.config import load_service_config
-from controller.telemetry import JOINTS, PLANNER, STATUS, Telemetry, ZenohSettings, history_samples
+from controller.streams import JointsSample, PlannerSample, StatusSample
+from controller.telemetry import Telemetry, ZenohSettings, history_samples
 from controller.views.mcap_file import check, messages
 from tests.support.processes import ROOT, free_port
 
@@ -52,14 +53,14 @@ class Service:
     def run(self, ticks: int, state_after: str = "stopping") -> None:
         """A run's samples at the control rate (t from 0), then a status."""
         t = self.telemetry
-        t.offer(STATUS, (0.0, "running", [], 0, 0, 0, ""))
+        t.offer(StatusSample(0.0, "running", [], 0, 0, 0, ""))
         for k in range(ticks):
             tk = k * self.dt
-            t.offer(PLANNER, (tk, k / ticks, 0.1, 0.0, 0.0, 0.0, 1.0, 1.0, 10.0, ticks - k, 0))
+            t.offer(PlannerSample(tk, k / ticks, 0.1, 0.0, 0.0, 0.0, 1.0, 1.0, 10.0, ticks - k, 0))
             q = [0.1 * k / ticks, -0.44, 1.8, -1.37]
-            t.offer(JOINTS, (tk, q, [0.0] * 4, [0.2] * 4, [0.0] * 4, q, [0.0] * 4, [0.0] * 4))
+            t.offer(JointsSample(tk, q, [0.0] * 4, [0.2] * 4, [0.0] * 4, q, [0.0] * 4, [0.0] * 4))
             time.sleep(self.dt)
-        t.offer(STATUS, (ticks * self.dt, state_after, [], 0, 0, ticks, "run ended"))
+        t.offer(StatusSample(ticks * self.dt, state_after, [], 0, 0, ticks, "run ended"))
         time.sleep(0.3)
 
     def stop(self) -> None:
