@@ -46,7 +46,8 @@ def listening(pid: int) -> list[tuple[str, str]]:
 
 
 def test_the_shipped_service_listens_on_loopback_only(tmp_path: Path) -> None:
-    # the embedded demo with the shipped config, shortened, on a free port
+    # the embedded demo with the shipped config on a free port (stopped by SIGTERM once checked; a
+    # shorter loops.max_duration_s is refused now: the plan takes longer, config/bounds.py)
     port = free_port()
     proc = subprocess.Popen(
         [
@@ -54,8 +55,6 @@ def test_the_shipped_service_listens_on_loopback_only(tmp_path: Path) -> None:
             "-m",
             "controller.cli",
             "run",
-            "--set",
-            "loops.max_duration_s=8",
             "--set",
             f'telemetry.listen=["tcp/127.0.0.1:{port}"]',
             "--set",
